@@ -1,0 +1,739 @@
+//! Reading and validating a map file (`docs/map-format.md`).
+//!
+//! Every problem is reported as a [`Diagnostic`] that names the file, the 1-based line of the
+//! element and the element (`area "A3"`), and all problems of a file are reported together so a
+//! person can fix them in one pass. Nothing in here panics on any input.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use serde::Deserialize;
+use toml::Spanned;
+
+use crate::geometry::{self, Vec2};
+use crate::{
+    Area, AreaId, Boundary, BoundaryShape, Event, Interface, InterfaceId, Objective, ObjectiveKind,
+    SemanticMap,
+};
+
+/// Default speed limit of an area when the file gives none, m/s (paper Table I `v_max`).
+pub const DEFAULT_SPEED_LIMIT_MPS: f64 = 0.5;
+
+/// Sibling areas may share edges; an overlap larger than this is an error, m².
+const OVERLAP_TOLERANCE_M2: f64 = 1e-6;
+
+/// One located problem in a map file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Diagnostic {
+    /// 1-based line in the file, when known.
+    pub line: Option<usize>,
+    /// The element, as `area "A3"`, when the problem belongs to one.
+    pub element: Option<String>,
+    pub message: String,
+}
+
+/// Why a map could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum MapError {
+    #[error("{path}: cannot read the map file: {source}")]
+    Read {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{}", render(path, diagnostics))]
+    Invalid {
+        path: String,
+        diagnostics: Vec<Diagnostic>,
+    },
+}
+
+impl MapError {
+    /// The located problems (empty for a read error).
+    pub fn diagnostics(&self) -> &[Diagnostic] {
+        match self {
+            Self::Read { .. } => &[],
+            Self::Invalid { diagnostics, .. } => diagnostics,
+        }
+    }
+}
+
+fn render(path: &str, diagnostics: &[Diagnostic]) -> String {
+    diagnostics
+        .iter()
+        .map(|d| {
+            let mut s = path.to_string();
+            if let Some(l) = d.line {
+                s.push_str(&format!(":{l}"));
+            }
+            s.push_str(": ");
+            if let Some(e) = &d.element {
+                s.push_str(e);
+                s.push_str(": ");
+            }
+            s.push_str(&d.message);
+            s
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMap {
+    name: Option<String>,
+    #[serde(default)]
+    area: Vec<Spanned<RawArea>>,
+    #[serde(default)]
+    interface: Vec<Spanned<RawInterface>>,
+    #[serde(default)]
+    boundary: Vec<Spanned<RawBoundary>>,
+    #[serde(default)]
+    objective: Vec<Spanned<RawObjective>>,
+    #[serde(default)]
+    event: Vec<Spanned<RawEvent>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawArea {
+    id: String,
+    polygon: Vec<[f64; 2]>,
+    parent: Option<String>,
+    speed_limit_mps: Option<f64>,
+    wait: Option<bool>,
+    station: Option<bool>,
+    one_way: Option<[f64; 2]>,
+    single_robot: Option<bool>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawInterface {
+    id: String,
+    areas: [String; 2],
+    segment: [[f64; 2]; 2],
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBoundary {
+    id: String,
+    areas: Vec<String>,
+    segment: Option<[[f64; 2]; 2]>,
+    polygon: Option<Vec<[f64; 2]>>,
+    #[serde(rename = "virtual")]
+    is_virtual: Option<bool>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawObjective {
+    id: String,
+    interface: String,
+    kind: String,
+    weight: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawEvent {
+    id: String,
+    interface: String,
+    event: String,
+}
+
+fn v(p: [f64; 2]) -> Vec2 {
+    Vec2::new(p[0], p[1])
+}
+
+/// Byte offset → 1-based line.
+struct Lines(Vec<usize>);
+
+impl Lines {
+    fn new(text: &str) -> Self {
+        Self(text.match_indices('\n').map(|(i, _)| i).collect())
+    }
+    fn line(&self, offset: usize) -> usize {
+        self.0.partition_point(|&nl| nl < offset) + 1
+    }
+}
+
+struct Diags {
+    list: Vec<Diagnostic>,
+}
+
+impl Diags {
+    fn at(&mut self, line: usize, element: String, message: impl Into<String>) {
+        self.list.push(Diagnostic {
+            line: Some(line),
+            element: Some(element),
+            message: message.into(),
+        });
+    }
+}
+
+impl SemanticMap {
+    /// Reads and validates a map file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, MapError> {
+        let path = path.as_ref();
+        let label = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| MapError::Read {
+            path: label.clone(),
+            source,
+        })?;
+        Self::from_toml_str(&text, &label)
+    }
+
+    /// Parses and validates map text; `label` names the source in diagnostics.
+    pub fn from_toml_str(text: &str, label: &str) -> Result<Self, MapError> {
+        let invalid = |diagnostics| MapError::Invalid {
+            path: label.to_string(),
+            diagnostics,
+        };
+        let lines = Lines::new(text);
+        let raw: RawMap = toml::from_str(text).map_err(|e| {
+            let line = e.span().map(|s| lines.line(s.start));
+            let message = e.message().trim().to_string();
+            invalid(vec![Diagnostic {
+                line,
+                element: None,
+                message,
+            }])
+        })?;
+        build(raw, &lines).map_err(invalid)
+    }
+}
+
+fn build(raw: RawMap, lines: &Lines) -> Result<SemanticMap, Vec<Diagnostic>> {
+    let mut d = Diags { list: Vec::new() };
+    let line_of = |s: &std::ops::Range<usize>| lines.line(s.start);
+
+    // Duplicate ids, across every kind of element (an id names one thing in the map).
+    let mut seen: HashMap<String, (String, usize)> = HashMap::new();
+    let mut all_ids: Vec<(&str, String, usize)> = Vec::new();
+    all_ids.extend(
+        raw.area
+            .iter()
+            .map(|a| ("area", a.get_ref().id.clone(), line_of(&a.span()))),
+    );
+    all_ids.extend(
+        raw.interface
+            .iter()
+            .map(|a| ("interface", a.get_ref().id.clone(), line_of(&a.span()))),
+    );
+    all_ids.extend(
+        raw.boundary
+            .iter()
+            .map(|a| ("boundary", a.get_ref().id.clone(), line_of(&a.span()))),
+    );
+    all_ids.extend(
+        raw.objective
+            .iter()
+            .map(|a| ("objective", a.get_ref().id.clone(), line_of(&a.span()))),
+    );
+    all_ids.extend(
+        raw.event
+            .iter()
+            .map(|a| ("event", a.get_ref().id.clone(), line_of(&a.span()))),
+    );
+    for (kind, id, line) in &all_ids {
+        if id.trim().is_empty() {
+            d.at(*line, format!("{kind} \"\""), "id is empty");
+            continue;
+        }
+        if let Some((k0, l0)) = seen.get(id) {
+            d.at(
+                *line,
+                format!("{kind} \"{id}\""),
+                format!("duplicate id: {k0} \"{id}\" at line {l0} has it already"),
+            );
+        } else {
+            seen.insert(id.clone(), (kind.to_string(), *line));
+        }
+    }
+
+    if raw.area.is_empty() {
+        d.list.push(Diagnostic {
+            line: None,
+            element: None,
+            message: "the map has no [[area]]".into(),
+        });
+        return Err(d.list);
+    }
+
+    let area_index: HashMap<&str, AreaId> = raw
+        .area
+        .iter()
+        .enumerate()
+        .map(|(i, a)| (a.get_ref().id.as_str(), AreaId(i as u32)))
+        .rev() // the first of duplicates wins
+        .collect();
+
+    // Areas: polygon, properties, parent references.
+    let mut areas: Vec<Area> = Vec::with_capacity(raw.area.len());
+    let mut polygon_ok = vec![true; raw.area.len()];
+    for (i, sa) in raw.area.iter().enumerate() {
+        let line = line_of(&sa.span());
+        let a = sa.get_ref();
+        let el = format!("area \"{}\"", a.id);
+        let poly: Vec<Vec2> = a.polygon.iter().copied().map(v).collect();
+        if let Err(defect) = geometry::check_convex(&poly) {
+            d.at(line, el.clone(), defect.to_string());
+            polygon_ok[i] = false;
+        }
+        let speed = a.speed_limit_mps.unwrap_or(DEFAULT_SPEED_LIMIT_MPS);
+        if !(speed.is_finite() && speed > 0.0) {
+            d.at(
+                line,
+                el.clone(),
+                format!("speed_limit_mps must be a positive number, got {speed}"),
+            );
+        }
+        let one_way = match a.one_way.map(v) {
+            Some(dir) if !(dir.is_finite() && dir.norm() > geometry::EPS_M) => {
+                d.at(
+                    line,
+                    el.clone(),
+                    "one_way must be a non-zero direction vector [dx, dy]",
+                );
+                None
+            }
+            Some(dir) => Some(dir.scale(1.0 / dir.norm())),
+            None => None,
+        };
+        let parent = match &a.parent {
+            None => None,
+            Some(p) => match area_index.get(p.as_str()) {
+                Some(&pid) if pid.index() == i => {
+                    d.at(line, el.clone(), "area is its own parent");
+                    None
+                }
+                Some(&pid) => Some(pid),
+                None => {
+                    d.at(line, el.clone(), format!("unknown parent area \"{p}\""));
+                    None
+                }
+            },
+        };
+        let polygon = if polygon_ok[i] {
+            geometry::to_ccw(poly)
+        } else {
+            poly
+        };
+        areas.push(Area {
+            name: a.id.clone(),
+            centroid: geometry::centroid(&polygon),
+            polygon,
+            parent,
+            children: Vec::new(),
+            speed_limit_mps: speed,
+            wait_allowed: a.wait.unwrap_or(true),
+            station: a.station.unwrap_or(false),
+            one_way,
+            single_robot: a.single_robot.unwrap_or(false),
+            interfaces: Vec::new(),
+            line,
+        });
+    }
+
+    // Nesting must be a forest: follow each parent chain, a revisit is a cycle.
+    let mut in_cycle = vec![false; areas.len()];
+    for start in 0..areas.len() {
+        let mut steps = 0;
+        let mut cur = areas[start].parent;
+        while let Some(p) = cur {
+            steps += 1;
+            if p.index() == start {
+                in_cycle[start] = true;
+                let a = &areas[start];
+                d.at(
+                    a.line,
+                    format!("area \"{}\"", a.name),
+                    "cycle in the sub-area nesting (following parent leads back here)",
+                );
+                break;
+            }
+            if steps > areas.len() {
+                break; // a cycle further up the chain, reported at its own members
+            }
+            cur = areas[p.index()].parent;
+        }
+    }
+    if in_cycle.iter().any(|c| *c) {
+        // Break the cycles so the rest of validation (and closures) terminate.
+        for (i, c) in in_cycle.iter().enumerate() {
+            if *c {
+                areas[i].parent = None;
+            }
+        }
+    }
+    for i in 0..areas.len() {
+        if let Some(p) = areas[i].parent {
+            areas[p.index()].children.push(AreaId(i as u32));
+        }
+    }
+
+    // Sub-areas lie inside their super-area; siblings do not overlap.
+    for (i, a) in areas.iter().enumerate() {
+        if let Some(p) = a.parent
+            && polygon_ok[i]
+            && polygon_ok[p.index()]
+        {
+            let sup = &areas[p.index()];
+            if let Some(k) = a
+                .polygon
+                .iter()
+                .position(|q| !geometry::convex_contains(&sup.polygon, *q))
+            {
+                d.at(
+                    a.line,
+                    format!("area \"{}\"", a.name),
+                    format!("vertex {k} lies outside its super-area \"{}\"", sup.name),
+                );
+            }
+        }
+    }
+    let mut sibling_groups: BTreeMap<Option<AreaId>, Vec<usize>> = BTreeMap::new();
+    for (i, a) in areas.iter().enumerate() {
+        if !in_cycle[i] {
+            sibling_groups.entry(a.parent).or_default().push(i);
+        }
+    }
+    for group in sibling_groups.values() {
+        for (gi, &i) in group.iter().enumerate() {
+            for &j in &group[gi + 1..] {
+                if !(polygon_ok[i] && polygon_ok[j]) {
+                    continue;
+                }
+                let overlap = geometry::convex_overlap_area(&areas[i].polygon, &areas[j].polygon);
+                if overlap > OVERLAP_TOLERANCE_M2 {
+                    let b = &areas[j];
+                    d.at(
+                        b.line,
+                        format!("area \"{}\"", b.name),
+                        format!(
+                            "overlaps sibling area \"{}\" by {overlap:.3} m²",
+                            areas[i].name
+                        ),
+                    );
+                }
+            }
+        }
+    }
+
+    let is_ancestor = |areas: &[Area], anc: AreaId, mut a: AreaId| {
+        let mut steps = 0;
+        while let Some(p) = areas[a.index()].parent {
+            if p == anc || steps > areas.len() {
+                return p == anc;
+            }
+            a = p;
+            steps += 1;
+        }
+        false
+    };
+
+    // Interfaces: both areas known, distinct, not nested, segment on an edge of each.
+    let mut interfaces: Vec<Interface> = Vec::new();
+    let mut interface_index: HashMap<&str, InterfaceId> = HashMap::new();
+    for si in &raw.interface {
+        let line = line_of(&si.span());
+        let r = si.get_ref();
+        let el = format!("interface \"{}\"", r.id);
+        let ids: Vec<Option<AreaId>> = r
+            .areas
+            .iter()
+            .map(|n| area_index.get(n.as_str()).copied())
+            .collect();
+        for (n, id) in r.areas.iter().zip(&ids) {
+            if id.is_none() {
+                d.at(line, el.clone(), format!("unknown area \"{n}\""));
+            }
+        }
+        let (Some(a), Some(b)) = (ids[0], ids[1]) else {
+            continue;
+        };
+        let seg = [v(r.segment[0]), v(r.segment[1])];
+        if !(seg[0].is_finite() && seg[1].is_finite()) || seg[0].distance(seg[1]) < geometry::EPS_M
+        {
+            d.at(line, el.clone(), "segment has zero length or is not finite");
+            continue;
+        }
+        if a == b {
+            d.at(
+                line,
+                el.clone(),
+                format!("joins area \"{}\" to itself", r.areas[0]),
+            );
+            continue;
+        }
+        if is_ancestor(&areas, a, b) || is_ancestor(&areas, b, a) {
+            d.at(
+                line,
+                el.clone(),
+                format!(
+                    "joins \"{}\" and \"{}\", but one is a sub-area of the other",
+                    r.areas[0], r.areas[1]
+                ),
+            );
+            continue;
+        }
+        for id in [a, b] {
+            let area = &areas[id.index()];
+            if polygon_ok[id.index()]
+                && !geometry::segment_on_boundary(&area.polygon, seg[0], seg[1])
+            {
+                d.at(
+                    line,
+                    el.clone(),
+                    format!("segment does not lie on an edge of area \"{}\"", area.name),
+                );
+            }
+        }
+        let id = InterfaceId(interfaces.len() as u32);
+        interface_index.entry(r.id.as_str()).or_insert(id);
+        areas[a.index()].interfaces.push(id);
+        areas[b.index()].interfaces.push(id);
+        interfaces.push(Interface {
+            name: r.id.clone(),
+            areas: [a, b],
+            segment: seg,
+            line,
+        });
+    }
+
+    // Boundaries.
+    let mut boundaries = Vec::new();
+    for sb in &raw.boundary {
+        let line = line_of(&sb.span());
+        let r = sb.get_ref();
+        let el = format!("boundary \"{}\"", r.id);
+        let mut ids = Vec::new();
+        for n in &r.areas {
+            match area_index.get(n.as_str()) {
+                Some(id) => ids.push(*id),
+                None => d.at(line, el.clone(), format!("unknown area \"{n}\"")),
+            }
+        }
+        if r.areas.is_empty() {
+            d.at(
+                line,
+                el.clone(),
+                "areas is empty: a boundary limits at least one area",
+            );
+        }
+        let shape = match (&r.segment, &r.polygon) {
+            (Some(s), None) => {
+                let s = [v(s[0]), v(s[1])];
+                if !(s[0].is_finite() && s[1].is_finite()) || s[0].distance(s[1]) < geometry::EPS_M
+                {
+                    d.at(line, el.clone(), "segment has zero length or is not finite");
+                    continue;
+                }
+                BoundaryShape::Segment(s)
+            }
+            (None, Some(p)) => {
+                let poly: Vec<Vec2> = p.iter().copied().map(v).collect();
+                if let Err(defect) = geometry::check_convex(&poly) {
+                    d.at(line, el.clone(), defect.to_string());
+                    continue;
+                }
+                BoundaryShape::Polygon(geometry::to_ccw(poly))
+            }
+            _ => {
+                d.at(
+                    line,
+                    el.clone(),
+                    "give exactly one of `segment` or `polygon`",
+                );
+                continue;
+            }
+        };
+        boundaries.push(Boundary {
+            name: r.id.clone(),
+            areas: ids,
+            shape,
+            is_virtual: r.is_virtual.unwrap_or(false),
+            line,
+        });
+    }
+
+    let resolve_interface =
+        |d: &mut Diags, line, el: &str, name: &str| match interface_index.get(name) {
+            Some(i) => Some(*i),
+            None => {
+                d.at(
+                    line,
+                    el.to_string(),
+                    format!("unknown interface \"{name}\""),
+                );
+                None
+            }
+        };
+    let mut objectives = Vec::new();
+    for so in &raw.objective {
+        let line = line_of(&so.span());
+        let r = so.get_ref();
+        let el = format!("objective \"{}\"", r.id);
+        let kind = match r.kind.as_str() {
+            "traverse" => Some(ObjectiveKind::Traverse),
+            "stop" => Some(ObjectiveKind::Stop),
+            other => {
+                d.at(
+                    line,
+                    el.clone(),
+                    format!("unknown kind \"{other}\" (expected \"traverse\" or \"stop\")"),
+                );
+                None
+            }
+        };
+        let weight = r.weight.unwrap_or(1.0);
+        if !(weight.is_finite() && weight >= 0.0) {
+            d.at(
+                line,
+                el.clone(),
+                format!("weight must be a non-negative number, got {weight}"),
+            );
+        }
+        if let (Some(interface), Some(kind)) =
+            (resolve_interface(&mut d, line, &el, &r.interface), kind)
+        {
+            objectives.push(Objective {
+                name: r.id.clone(),
+                interface,
+                kind,
+                weight,
+                line,
+            });
+        }
+    }
+    let mut events = Vec::new();
+    for se in &raw.event {
+        let line = line_of(&se.span());
+        let r = se.get_ref();
+        let el = format!("event \"{}\"", r.id);
+        if let Some(interface) = resolve_interface(&mut d, line, &el, &r.interface) {
+            events.push(Event {
+                name: r.id.clone(),
+                interface,
+                event: r.event.clone(),
+                line,
+            });
+        }
+    }
+
+    // Connectivity: interfaces and nesting join areas; one component is required. Skipped when
+    // references are already broken: a dangling interface would only add a knock-on report.
+    if !d.list.is_empty() {
+        d.list.sort_by_key(|x| x.line);
+        return Err(d.list);
+    }
+    let mut uf: Vec<usize> = (0..areas.len()).collect();
+    fn find(uf: &mut [usize], mut x: usize) -> usize {
+        while uf[x] != x {
+            uf[x] = uf[uf[x]];
+            x = uf[x];
+        }
+        x
+    }
+    let join = |uf: &mut Vec<usize>, a: usize, b: usize| {
+        let (ra, rb) = (find(uf, a), find(uf, b));
+        if ra != rb {
+            uf[ra.max(rb)] = ra.min(rb);
+        }
+    };
+    for i in &interfaces {
+        join(&mut uf, i.areas[0].index(), i.areas[1].index());
+    }
+    for (i, a) in areas.iter().enumerate() {
+        if let Some(p) = a.parent {
+            join(&mut uf, i, p.index());
+        }
+    }
+    let root0 = find(&mut uf, 0);
+    let cut_off: Vec<usize> = (0..areas.len())
+        .filter(|&i| find(&mut uf, i) != root0)
+        .collect();
+    if let Some(&first) = cut_off.first() {
+        let a = &areas[first];
+        let names: Vec<&str> = cut_off
+            .iter()
+            .take(5)
+            .map(|&i| areas[i].name.as_str())
+            .collect();
+        d.at(
+            a.line,
+            format!("area \"{}\"", a.name),
+            format!(
+                "the topology is disconnected: no chain of interfaces joins {} to area \"{}\"",
+                if cut_off.len() == 1 {
+                    "it".to_string()
+                } else {
+                    format!(
+                        "{} areas ({}{})",
+                        cut_off.len(),
+                        names.join(", "),
+                        if cut_off.len() > 5 { ", …" } else { "" }
+                    )
+                },
+                areas[0].name
+            ),
+        );
+    }
+
+    if !d.list.is_empty() {
+        d.list.sort_by_key(|x| x.line);
+        return Err(d.list);
+    }
+    let name = raw.name.unwrap_or_else(|| "unnamed".into());
+    Ok(SemanticMap::with_closures(
+        name, areas, interfaces, boundaries, objectives, events,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TWO: &str = r#"
+name = "two"
+[[area]]
+id = "A"
+polygon = [[0, 0], [1, 0], [1, 1], [0, 1]]
+[[area]]
+id = "B"
+polygon = [[1, 0], [2, 0], [2, 1], [1, 1]]
+[[interface]]
+id = "I"
+areas = ["A", "B"]
+segment = [[1, 0], [1, 1]]
+"#;
+
+    #[test]
+    fn a_valid_map_loads() {
+        let m = SemanticMap::from_toml_str(TWO, "two.toml").unwrap();
+        assert_eq!(m.areas.len(), 2);
+        assert_eq!(m.interfaces.len(), 1);
+        assert_eq!(m.area(AreaId(0)).interfaces, vec![InterfaceId(0)]);
+    }
+
+    #[test]
+    fn an_error_names_the_file_line_and_element() {
+        let bad = TWO.replace("areas = [\"A\", \"B\"]", "areas = [\"A\", \"Q\"]");
+        let err = SemanticMap::from_toml_str(&bad, "two.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("two.toml:9: interface \"I\": unknown area \"Q\""),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn syntax_errors_carry_a_line() {
+        let bad = TWO.replace("segment = [[1, 0], [1, 1]]", "segment = [[1, 0], [1, 1]");
+        let err = SemanticMap::from_toml_str(&bad, "two.toml").unwrap_err();
+        assert_eq!(err.diagnostics()[0].line, Some(12), "{err}");
+    }
+}
