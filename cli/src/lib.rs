@@ -1,0 +1,273 @@
+//! The `claimnav` command line: the commands over the pure cores. Composition lives here (above
+//! `map` and `coordinator`); nothing depends on this crate.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use claimnav_coordinator::{ClaimParams, PolicyVariant, feasibility, instance, verify};
+use claimnav_map::SemanticMap;
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "claimnav",
+    version,
+    about = "Fleet navigation by area claims: maps, claim policy, verification"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Check, render or route on a map file.
+    #[command(subcommand)]
+    Map(MapCommand),
+    /// Verify the claim policy: safety (no area held twice) and progress (no deadlock).
+    Verify(VerifyArgs),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum MapCommand {
+    /// Validate a map file; prints a one-line summary or the located errors.
+    Check { file: PathBuf },
+    /// Draw a map as SVG.
+    Render {
+        file: PathBuf,
+        /// Output file.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+    /// Print the shortest route between two areas.
+    Route {
+        file: PathBuf,
+        from: String,
+        to: String,
+    },
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum PolicyArg {
+    /// claimnav's policy (Algorithm 1 with the documented fixes).
+    Claimnav,
+    /// Algorithm 1 as printed in the paper, for comparison.
+    Paper,
+}
+
+#[derive(Debug, Args)]
+pub struct MapSource {
+    /// A scenario under `scenarios/` (s1, s2, s3, s4, or any file stem there).
+    #[arg(long, conflicts_with = "map", required_unless_present = "map")]
+    pub scenario: Option<String>,
+    /// A map file.
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct VerifyArgs {
+    #[command(flatten)]
+    pub source: MapSource,
+    /// Robots per instance.
+    #[arg(long, default_value_t = 3)]
+    pub robots: usize,
+    /// Random mode: how many feasible instances to verify.
+    #[arg(long, default_value_t = 1000)]
+    pub instances: u64,
+    /// Seed of the random mode (instance t uses seed + t).
+    #[arg(long, default_value_t = 1, env = "CLAIMNAV_SEED")]
+    pub seed: u64,
+    /// Explore every reachable state of every start/goal combination instead.
+    #[arg(long)]
+    pub exhaustive: bool,
+    /// Exhaustive mode: start/goal candidates are the stations only (default: every area that
+    /// allows waiting).
+    #[arg(long)]
+    pub stations_only: bool,
+    #[arg(long, value_enum, default_value_t = PolicyArg::Claimnav)]
+    pub policy: PolicyArg,
+    /// Claim horizon N_ch.
+    #[arg(long, default_value_t = 4)]
+    pub n_ch: usize,
+    /// Semantic horizon N_h.
+    #[arg(long, default_value_t = 4)]
+    pub n_h: usize,
+    /// State budget of the schedule search.
+    #[arg(long, default_value_t = feasibility::DEFAULT_BUDGET_STATES)]
+    pub budget_states: usize,
+    /// Print one JSON object instead of a summary.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs one command; the exit code is 1 when a verification found a violation.
+pub fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Map(m) => map_command(m),
+        Command::Verify(v) => verify_command(v),
+    }
+}
+
+fn load(path: &Path) -> Result<SemanticMap> {
+    Ok(SemanticMap::load(path)?)
+}
+
+/// Where `--scenario NAME` looks: `$CLAIMNAV_SCENARIOS`, `./scenarios`, then the source tree's.
+pub fn scenario_path(name: &str) -> Result<PathBuf> {
+    let file = if name.ends_with(".toml") {
+        name.to_string()
+    } else {
+        format!("{name}.toml")
+    };
+    let mut dirs: Vec<PathBuf> = Vec::new();
+    if let Ok(d) = std::env::var("CLAIMNAV_SCENARIOS") {
+        dirs.push(d.into());
+    }
+    dirs.push("scenarios".into());
+    dirs.push(Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios"));
+    for d in &dirs {
+        let p = d.join(&file);
+        if p.is_file() {
+            return Ok(p);
+        }
+    }
+    bail!(
+        "scenario \"{name}\" not found (looked for {file} in {})",
+        dirs.iter()
+            .map(|d| d.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    )
+}
+
+pub fn resolve_map(src: &MapSource) -> Result<(PathBuf, SemanticMap)> {
+    let path = match (&src.scenario, &src.map) {
+        (Some(s), _) => scenario_path(s)?,
+        (None, Some(m)) => m.clone(),
+        (None, None) => bail!("give --scenario or --map"),
+    };
+    let map = load(&path)?;
+    Ok((path, map))
+}
+
+fn map_command(cmd: MapCommand) -> Result<ExitCode> {
+    match cmd {
+        MapCommand::Check { file } => {
+            let m = load(&file)?;
+            let subs = m.areas.iter().filter(|a| a.parent.is_some()).count();
+            println!(
+                "{}: ok — map \"{}\": {} areas ({} sub-areas, {} stations), {} interfaces, {} boundaries, {} objectives, {} events",
+                file.display(),
+                m.name,
+                m.areas.len(),
+                subs,
+                m.stations().len(),
+                m.interfaces.len(),
+                m.boundaries.len(),
+                m.objectives.len(),
+                m.events.len()
+            );
+        }
+        MapCommand::Render { file, output } => {
+            let m = load(&file)?;
+            std::fs::write(&output, claimnav_map::svg::render_map(&m))
+                .with_context(|| format!("writing {}", output.display()))?;
+            println!("wrote {}", output.display());
+        }
+        MapCommand::Route { file, from, to } => {
+            let m = load(&file)?;
+            let id = |n: &str| {
+                m.area_by_name(n)
+                    .with_context(|| format!("{}: no area \"{n}\"", file.display()))
+            };
+            let r = m.route(id(&from)?, id(&to)?)?;
+            let names: Vec<&str> = r.areas.iter().map(|a| m.area(*a).name.as_str()).collect();
+            println!("{} ({:.2} m)", names.join(" → "), r.length_m);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn verify_command(a: VerifyArgs) -> Result<ExitCode> {
+    let (path, map) = resolve_map(&a.source)?;
+    let params = ClaimParams {
+        n_h: a.n_h,
+        n_ch: a.n_ch,
+        variant: match a.policy {
+            PolicyArg::Claimnav => PolicyVariant::Claimnav,
+            PolicyArg::Paper => PolicyVariant::Paper,
+        },
+        budget_states: a.budget_states,
+    };
+    if a.robots == 0 {
+        bail!("--robots must be at least 1");
+    }
+    let mut report = if a.exhaustive {
+        let candidates = if a.stations_only {
+            map.stations()
+        } else {
+            instance::wait_areas(&map)
+        };
+        if candidates.len() < a.robots {
+            bail!(
+                "{}: {} candidate areas for {} robots",
+                path.display(),
+                candidates.len(),
+                a.robots
+            );
+        }
+        verify::verify_exhaustive(&map, &candidates, a.robots, params)
+    } else {
+        let candidates = instance::candidate_areas(&map);
+        if candidates.len() < a.robots {
+            bail!(
+                "{}: {} stations for {} robots: each robot needs its own start and goal",
+                path.display(),
+                candidates.len(),
+                a.robots
+            );
+        }
+        verify::verify_random(&map, &candidates, a.robots, a.instances, a.seed, params)
+    };
+    report.policy = format!("{:?}", params.variant).to_lowercase();
+    let failed = report.safety_violations + report.deadlocks > 0;
+    if a.json {
+        let mut v = serde_json::to_value(&report)?;
+        v["map"] = serde_json::Value::String(path.display().to_string());
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "{} ({} mode, {} policy, {} robots{}): {} instances verified, {} rejected, {} states explored in {:.1} s — {} safety violations, {} deadlocks",
+            path.display(),
+            report.mode,
+            report.policy,
+            report.robots,
+            if a.exhaustive {
+                String::new()
+            } else {
+                format!(", seed {}", report.seed)
+            },
+            report.instances,
+            report.rejected,
+            report.states_explored,
+            report.elapsed_s,
+            report.safety_violations,
+            report.deadlocks
+        );
+        if let Some(c) = &report.counterexample {
+            println!(
+                "counterexample ({:?}): {}\n{}",
+                c.kind,
+                c.detail,
+                serde_json::to_string_pretty(c)?
+            );
+        }
+    }
+    Ok(if failed {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}

@@ -1,0 +1,163 @@
+//! Problem instances: start and goal areas per robot, routes, and the feasibility check that
+//! rejects what the paper's assumptions exclude (shared start or goal area, no schedule).
+//!
+//! The benchmarks draw their instances through [`draw`] + [`check`], so every run they report
+//! satisfies the same documented rule.
+
+use claimnav_map::{AreaId, SemanticMap};
+use serde::Serialize;
+
+use crate::feasibility::{self, Feasibility};
+use crate::fleet::RouteTable;
+
+/// A checked instance: robot `i` drives `routes[i]` from `starts[i]` to `goals[i]`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Instance {
+    pub starts: Vec<AreaId>,
+    pub goals: Vec<AreaId>,
+    pub routes: Vec<Vec<AreaId>>,
+}
+
+/// Why an instance was rejected.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, thiserror::Error)]
+#[serde(tag = "reason", rename_all = "snake_case")]
+pub enum Rejection {
+    #[error("robots {a} and {b} start in conflicting areas \"{area_a}\" and \"{area_b}\"")]
+    SharedStart {
+        a: usize,
+        b: usize,
+        area_a: String,
+        area_b: String,
+    },
+    #[error("robots {a} and {b} have conflicting goal areas \"{area_a}\" and \"{area_b}\"")]
+    SharedGoal {
+        a: usize,
+        b: usize,
+        area_a: String,
+        area_b: String,
+    },
+    #[error("robot {robot}'s goal \"{area}\" does not allow waiting")]
+    GoalNoWait { robot: usize, area: String },
+    #[error("robot {robot}: {message}")]
+    NoRoute { robot: usize, message: String },
+    #[error("no area schedule brings every robot to its goal (exhaustive search)")]
+    NoSchedule,
+    #[error("no schedule found within the search budget of {budget_states} states")]
+    Undecided { budget_states: usize },
+}
+
+impl Rejection {
+    /// A short, stable name for counting rejections by reason.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::SharedStart { .. } => "shared_start",
+            Self::SharedGoal { .. } => "shared_goal",
+            Self::GoalNoWait { .. } => "goal_no_wait",
+            Self::NoRoute { .. } => "no_route",
+            Self::NoSchedule => "no_schedule",
+            Self::Undecided { .. } => "undecided",
+        }
+    }
+}
+
+fn pairwise_conflict(map: &SemanticMap, areas: &[AreaId]) -> Option<(usize, usize)> {
+    (0..areas.len())
+        .flat_map(|a| (a + 1..areas.len()).map(move |b| (a, b)))
+        .find(|&(a, b)| map.conflicts(areas[a], areas[b]))
+}
+
+/// The feasibility check: distinct (non-conflicting) starts and goals, goals where waiting is
+/// allowed, a route for every robot, and an area schedule that brings all robots home
+/// ([`feasibility::schedule_exists`], from the start positions).
+pub fn check(
+    map: &SemanticMap,
+    starts: &[AreaId],
+    goals: &[AreaId],
+    budget_states: usize,
+) -> Result<Instance, Rejection> {
+    let name = |a: AreaId| map.area(a).name.clone();
+    if let Some((a, b)) = pairwise_conflict(map, starts) {
+        return Err(Rejection::SharedStart {
+            a,
+            b,
+            area_a: name(starts[a]),
+            area_b: name(starts[b]),
+        });
+    }
+    if let Some((a, b)) = pairwise_conflict(map, goals) {
+        return Err(Rejection::SharedGoal {
+            a,
+            b,
+            area_a: name(goals[a]),
+            area_b: name(goals[b]),
+        });
+    }
+    if let Some(robot) = goals.iter().position(|g| !map.area(*g).wait_allowed) {
+        return Err(Rejection::GoalNoWait {
+            robot,
+            area: name(goals[robot]),
+        });
+    }
+    let mut routes = Vec::with_capacity(starts.len());
+    for (robot, (s, g)) in starts.iter().zip(goals).enumerate() {
+        match map.route(*s, *g) {
+            Ok(r) => routes.push(r.areas),
+            Err(e) => {
+                return Err(Rejection::NoRoute {
+                    robot,
+                    message: e.to_string(),
+                });
+            }
+        }
+    }
+    let table = RouteTable::new(map, routes);
+    match feasibility::schedule_exists(map, &table, &vec![0; starts.len()], budget_states) {
+        Feasibility::Feasible => {}
+        Feasibility::Infeasible => return Err(Rejection::NoSchedule),
+        Feasibility::Unknown => return Err(Rejection::Undecided { budget_states }),
+    }
+    let routes = (0..table.len()).map(|i| table.route(i).to_vec()).collect();
+    Ok(Instance {
+        starts: starts.to_vec(),
+        goals: goals.to_vec(),
+        routes,
+    })
+}
+
+/// Random distinct start and goal areas for `n_robots`, drawn from `candidates` (usually the
+/// map's stations). `None` when there are fewer candidates than robots.
+pub fn draw(
+    candidates: &[AreaId],
+    n_robots: usize,
+    rng: &mut fastrand::Rng,
+) -> Option<(Vec<AreaId>, Vec<AreaId>)> {
+    if candidates.len() < n_robots {
+        return None;
+    }
+    let mut pick = || {
+        let mut c = candidates.to_vec();
+        rng.shuffle(&mut c);
+        c.truncate(n_robots);
+        c
+    };
+    let starts = pick();
+    let goals = pick();
+    Some((starts, goals))
+}
+
+/// Areas robots may start from and be sent to: the stations, or every area that allows waiting
+/// when the map marks no station.
+pub fn candidate_areas(map: &SemanticMap) -> Vec<AreaId> {
+    let stations = map.stations();
+    if !stations.is_empty() {
+        return stations;
+    }
+    wait_areas(map)
+}
+
+/// Every area a robot can drive into and wait in (allows waiting and has an interface).
+pub fn wait_areas(map: &SemanticMap) -> Vec<AreaId> {
+    map.area_ids()
+        .filter(|a| map.area(*a).wait_allowed && !map.area(*a).interfaces.is_empty())
+        .collect()
+}

@@ -1,0 +1,416 @@
+//! The discrete verifier: robots advance area by area; a robot may cross into its next area only
+//! if it holds it; claims are recomputed after every crossing; an adversary picks which robot
+//! moves next (robots have arbitrary, changing speeds).
+//!
+//! - [`explore`] visits *every* reachable state of one instance (breadth-first, so the trace to a
+//!   violation is a shortest one) and reports any safety violation (an area, counting sub-/
+//!   super-areas and single-robot zones, held by two robots) or deadlock (not all done, nobody
+//!   can move).
+//! - [`random_run`] follows one random interleaving.
+//! - [`verify_exhaustive`] and [`verify_random`] run them over many instances, on all cores.
+
+use std::collections::HashMap;
+use std::time::Instant;
+
+use claimnav_map::{AreaId, SemanticMap};
+use serde::Serialize;
+
+use crate::instance::{self, Instance};
+use crate::policy::{self, ClaimParams, Claims, Ctx};
+
+/// What went wrong in a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ViolationKind {
+    /// An area held by two robots at once.
+    Safety,
+    /// Not every robot is done and none can move.
+    Deadlock,
+}
+
+/// One step of a trace: which robot crossed into which area, and what everybody holds after the
+/// claim update that followed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TraceStep {
+    pub robot: usize,
+    pub entered: String,
+    pub holdings: Vec<Vec<String>>,
+}
+
+/// A failing instance with the shortest (exhaustive) or the found (random) trace to the failure.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Counterexample {
+    pub kind: ViolationKind,
+    pub detail: String,
+    pub starts: Vec<String>,
+    pub goals: Vec<String>,
+    pub routes: Vec<Vec<String>>,
+    /// Holdings after the initial claim update.
+    pub initial_holdings: Vec<Vec<String>>,
+    pub trace: Vec<TraceStep>,
+}
+
+/// Result of exploring one instance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunOutcome {
+    pub states: usize,
+    pub violation: Option<(ViolationKind, String, Vec<usize>)>,
+}
+
+fn holdings(ctx: &Ctx<'_>, c: &Claims) -> Vec<Vec<String>> {
+    (0..c.n_robots())
+        .map(|i| {
+            c.held(ctx, i)
+                .iter()
+                .map(|a| ctx.map.area(*a).name.clone())
+                .collect()
+        })
+        .collect()
+}
+
+fn check_state(ctx: &Ctx<'_>, c: &Claims) -> Option<(ViolationKind, String)> {
+    if let Some((i, j, a)) = c.safety_violation(ctx) {
+        return Some((
+            ViolationKind::Safety,
+            format!(
+                "robots {i} and {j} both hold area \"{}\"",
+                ctx.map.area(a).name
+            ),
+        ));
+    }
+    if !c.all_done(ctx) && (0..c.n_robots()).all(|i| !c.can_move(i)) {
+        let waiting: Vec<String> = (0..c.n_robots())
+            .filter(|&i| !c.is_done(ctx, i))
+            .map(|i| {
+                format!(
+                    "robot {i} in \"{}\"",
+                    ctx.map.area(ctx.table.route(i)[c.k(i)]).name
+                )
+            })
+            .collect();
+        return Some((
+            ViolationKind::Deadlock,
+            format!("nobody can move: {}", waiting.join(", ")),
+        ));
+    }
+    None
+}
+
+/// Explores every reachable state of one instance. The returned moves (robot indices) are a
+/// shortest trace to the first violation found.
+pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
+    let mut init = Claims::new(ctx);
+    policy::update(ctx, &mut init);
+    if let Some((k, d)) = check_state(ctx, &init) {
+        return RunOutcome {
+            states: 1,
+            violation: Some((k, d, vec![])),
+        };
+    }
+    let mut states = vec![init];
+    let mut parent: Vec<(usize, usize)> = vec![(usize::MAX, usize::MAX)];
+    let mut index: HashMap<Vec<(u32, u32)>, usize> = HashMap::new();
+    index.insert(states[0].key(), 0);
+    let mut head = 0;
+    while head < states.len() {
+        let cur = states[head].clone();
+        for i in 0..cur.n_robots() {
+            if !cur.can_move(i) {
+                continue;
+            }
+            let mut next = cur.clone();
+            if next.cross(ctx, i).is_err() {
+                continue;
+            }
+            policy::update(ctx, &mut next);
+            let key = next.key();
+            if index.contains_key(&key) {
+                continue;
+            }
+            let id = states.len();
+            index.insert(key, id);
+            parent.push((head, i));
+            if let Some((k, d)) = check_state(ctx, &next) {
+                let mut moves = Vec::new();
+                let mut s = id;
+                while parent[s].0 != usize::MAX {
+                    moves.push(parent[s].1);
+                    s = parent[s].0;
+                }
+                moves.reverse();
+                return RunOutcome {
+                    states: states.len() + 1,
+                    violation: Some((k, d, moves)),
+                };
+            }
+            states.push(next);
+        }
+        head += 1;
+    }
+    RunOutcome {
+        states: states.len(),
+        violation: None,
+    }
+}
+
+/// Follows one interleaving, the next robot to move drawn from those that can.
+pub fn random_run(ctx: &Ctx<'_>, rng: &mut fastrand::Rng) -> RunOutcome {
+    let mut c = Claims::new(ctx);
+    policy::update(ctx, &mut c);
+    let mut moves = Vec::new();
+    let mut states = 1;
+    loop {
+        if let Some((k, d)) = check_state(ctx, &c) {
+            return RunOutcome {
+                states,
+                violation: Some((k, d, moves)),
+            };
+        }
+        if c.all_done(ctx) {
+            return RunOutcome {
+                states,
+                violation: None,
+            };
+        }
+        let movable: Vec<usize> = (0..c.n_robots()).filter(|&i| c.can_move(i)).collect();
+        let i = movable[rng.usize(..movable.len())];
+        if c.cross(ctx, i).is_err() {
+            // Unreachable: `i` was movable. Report instead of looping.
+            return RunOutcome {
+                states,
+                violation: Some((
+                    ViolationKind::Deadlock,
+                    format!("robot {i} could not cross"),
+                    moves,
+                )),
+            };
+        }
+        moves.push(i);
+        policy::update(ctx, &mut c);
+        states += 1;
+    }
+}
+
+/// Replays `moves` on the instance and renders the counterexample.
+pub fn counterexample(
+    map: &SemanticMap,
+    inst: &Instance,
+    params: ClaimParams,
+    kind: ViolationKind,
+    detail: String,
+    moves: &[usize],
+) -> Counterexample {
+    let ctx = Ctx::new(map, inst.routes.clone(), params);
+    let names = |v: &[AreaId]| {
+        v.iter()
+            .map(|a| map.area(*a).name.clone())
+            .collect::<Vec<_>>()
+    };
+    let mut c = Claims::new(&ctx);
+    policy::update(&ctx, &mut c);
+    let initial_holdings = holdings(&ctx, &c);
+    let mut trace = Vec::new();
+    for &i in moves {
+        if c.cross(&ctx, i).is_err() {
+            break;
+        }
+        policy::update(&ctx, &mut c);
+        trace.push(TraceStep {
+            robot: i,
+            entered: map.area(ctx.table.route(i)[c.k(i)]).name.clone(),
+            holdings: holdings(&ctx, &c),
+        });
+    }
+    Counterexample {
+        kind,
+        detail,
+        starts: names(&inst.starts),
+        goals: names(&inst.goals),
+        routes: inst.routes.iter().map(|r| names(r)).collect(),
+        initial_holdings,
+        trace,
+    }
+}
+
+/// Totals over many instances (the `claimnav verify --json` object).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct VerifyReport {
+    pub mode: String,
+    pub policy: String,
+    pub robots: usize,
+    /// Instances that passed the feasibility check and were verified.
+    pub instances: u64,
+    /// Instances the feasibility check rejected.
+    pub rejected: u64,
+    pub rejected_by_reason: std::collections::BTreeMap<String, u64>,
+    pub safety_violations: u64,
+    pub deadlocks: u64,
+    pub states_explored: u64,
+    pub seed: u64,
+    pub elapsed_s: f64,
+    pub counterexample: Option<Counterexample>,
+}
+
+impl VerifyReport {
+    fn merge(&mut self, o: Self) {
+        self.instances += o.instances;
+        self.rejected += o.rejected;
+        for (k, v) in o.rejected_by_reason {
+            *self.rejected_by_reason.entry(k).or_default() += v;
+        }
+        self.safety_violations += o.safety_violations;
+        self.deadlocks += o.deadlocks;
+        self.states_explored += o.states_explored;
+        if self.counterexample.is_none() {
+            self.counterexample = o.counterexample;
+        }
+    }
+
+    fn record(&mut self, map: &SemanticMap, inst: &Instance, params: ClaimParams, out: RunOutcome) {
+        self.instances += 1;
+        self.states_explored += out.states as u64;
+        if let Some((kind, detail, moves)) = out.violation {
+            match kind {
+                ViolationKind::Safety => self.safety_violations += 1,
+                ViolationKind::Deadlock => self.deadlocks += 1,
+            }
+            if self.counterexample.is_none() {
+                self.counterexample = Some(counterexample(map, inst, params, kind, detail, &moves));
+            }
+        }
+    }
+
+    fn reject(&mut self, r: &instance::Rejection) {
+        self.rejected += 1;
+        *self
+            .rejected_by_reason
+            .entry(r.kind().to_string())
+            .or_default() += 1;
+    }
+}
+
+fn threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// Splits `0..total` over the cores; results merged in chunk order (deterministic).
+fn parallel(total: u64, work: impl Fn(u64, u64) -> VerifyReport + Sync) -> VerifyReport {
+    let n = threads() as u64;
+    let chunk = total.div_ceil(n.max(1)).max(1);
+    let parts: Vec<VerifyReport> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..n)
+            .map(|t| {
+                let work = &work;
+                s.spawn(move || work(t * chunk, ((t + 1) * chunk).min(total)))
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_default())
+            .collect()
+    });
+    let mut total_report = VerifyReport::default();
+    for p in parts {
+        total_report.merge(p);
+    }
+    total_report
+}
+
+/// The `index`-th ordered tuple of `n` distinct elements of `0..m` (mixed radix, m·(m-1)·…).
+fn nth_permutation(mut index: u64, m: usize, n: usize) -> Vec<usize> {
+    let mut pool: Vec<usize> = (0..m).collect();
+    let mut out = Vec::with_capacity(n);
+    for t in 0..n {
+        let radix = (m - t) as u64;
+        let pick = (index % radix) as usize;
+        index /= radix;
+        out.push(pool.remove(pick));
+    }
+    out
+}
+
+fn permutations(m: usize, n: usize) -> u64 {
+    (0..n).map(|t| (m - t) as u64).product()
+}
+
+/// Every combination of distinct start areas and distinct goal areas among `candidates`, each
+/// checked for feasibility and explored exhaustively.
+pub fn verify_exhaustive(
+    map: &SemanticMap,
+    candidates: &[AreaId],
+    n_robots: usize,
+    params: ClaimParams,
+) -> VerifyReport {
+    let started = Instant::now();
+    if candidates.len() < n_robots {
+        return VerifyReport {
+            mode: "exhaustive".into(),
+            robots: n_robots,
+            ..Default::default()
+        };
+    }
+    let per = permutations(candidates.len(), n_robots);
+    let total = per * per;
+    let mut report = parallel(total, |lo, hi| {
+        let mut r = VerifyReport::default();
+        for idx in lo..hi {
+            let s = nth_permutation(idx % per, candidates.len(), n_robots);
+            let g = nth_permutation(idx / per, candidates.len(), n_robots);
+            let starts: Vec<AreaId> = s.iter().map(|&x| candidates[x]).collect();
+            let goals: Vec<AreaId> = g.iter().map(|&x| candidates[x]).collect();
+            match instance::check(map, &starts, &goals, params.budget_states) {
+                Err(rej) => r.reject(&rej),
+                Ok(inst) => {
+                    let ctx = Ctx::new(map, inst.routes.clone(), params);
+                    let out = explore(&ctx);
+                    r.record(map, &inst, params, out);
+                }
+            }
+        }
+        r
+    });
+    report.mode = "exhaustive".into();
+    report.robots = n_robots;
+    report.elapsed_s = started.elapsed().as_secs_f64();
+    report
+}
+
+/// `instances` random feasible instances (drawn from `candidates`, rejected draws counted), each
+/// with one random interleaving. Instance `t` uses the seed `seed + t`.
+pub fn verify_random(
+    map: &SemanticMap,
+    candidates: &[AreaId],
+    n_robots: usize,
+    instances: u64,
+    seed: u64,
+    params: ClaimParams,
+) -> VerifyReport {
+    let started = Instant::now();
+    let mut report = parallel(instances, |lo, hi| {
+        let mut r = VerifyReport::default();
+        for t in lo..hi {
+            let mut rng = fastrand::Rng::with_seed(seed.wrapping_add(t));
+            // Redraw until feasible; bounded so an impossible request terminates.
+            for _attempt in 0..1000 {
+                let Some((starts, goals)) = instance::draw(candidates, n_robots, &mut rng) else {
+                    return r;
+                };
+                match instance::check(map, &starts, &goals, params.budget_states) {
+                    Err(rej) => r.reject(&rej),
+                    Ok(inst) => {
+                        let ctx = Ctx::new(map, inst.routes.clone(), params);
+                        let out = random_run(&ctx, &mut rng);
+                        r.record(map, &inst, params, out);
+                        break;
+                    }
+                }
+            }
+        }
+        r
+    });
+    report.mode = "random".into();
+    report.robots = n_robots;
+    report.seed = seed;
+    report.elapsed_s = started.elapsed().as_secs_f64();
+    report
+}
