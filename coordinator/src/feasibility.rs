@@ -38,7 +38,7 @@ pub const DEFAULT_BUDGET_STATES: usize = 20_000;
 fn occupancy(map: &SemanticMap, table: &RouteTable, pos: &[usize]) -> Vec<Option<u32>> {
     let mut occ = vec![None; table.n_areas()];
     for (j, &k) in pos.iter().enumerate() {
-        for a in map.exclusive_set(table.route(j)[k]).iter() {
+        for a in map.exclusive_areas(table.route(j)[k]).iter().copied() {
             occ[a.index()] = Some(j as u32);
         }
     }
@@ -58,31 +58,51 @@ fn free_of_others(
 
 /// Applies every free move until none is left (see the module doc): a robot drives through
 /// unoccupied areas to the first area of its route that meets no other robot's remaining route.
+/// A worklist: after a robot moves, only robots whose routes touch what it freed are retried.
 fn free_closure(map: &SemanticMap, table: &RouteTable, pos: &mut [usize]) {
     let mut cov = Coverage::build(table, pos);
     let mut occ = occupancy(map, table, pos);
-    loop {
-        let mut moved = false;
-        for j in 0..pos.len() {
-            let route = table.route(j);
-            let mut t = pos[j] + 1;
-            while t < route.len() && free_of_others(map, &occ, j, route[t]) {
-                if !cov.meets_others(map, table, j, pos[j], route[t]) {
-                    for a in map.exclusive_set(route[pos[j]]).iter() {
-                        occ[a.index()] = None;
+    let mut queue: std::collections::VecDeque<usize> = (0..pos.len()).collect();
+    let mut queued = vec![true; pos.len()];
+    while let Some(j) = queue.pop_front() {
+        queued[j] = false;
+        let route = table.route(j);
+        let from = pos[j];
+        let mut to = from;
+        let mut t = from + 1;
+        while t < route.len() && free_of_others(map, &occ, j, route[t]) {
+            if !cov.meets_others(map, table, j, to, route[t]) {
+                to = t;
+            }
+            t += 1;
+        }
+        if to == from {
+            continue;
+        }
+        for a in map.exclusive_areas(route[from]).iter().copied() {
+            occ[a.index()] = None;
+        }
+        for a in map.exclusive_areas(route[to]).iter().copied() {
+            occ[a.index()] = Some(j as u32);
+        }
+        // What j no longer needs (its old area and everything before `to`): wake who touches it.
+        let (old, new) = (table.remaining(j, from), table.remaining(j, to));
+        cov.advance(table, j, from, to);
+        pos[j] = to;
+        if let Some(old) = old {
+            for b in old.iter().filter(|b| !new.is_some_and(|n| n.contains(*b))) {
+                for &l in table.touching(b) {
+                    let l = l as usize;
+                    if l != j && !queued[l] {
+                        queued[l] = true;
+                        queue.push_back(l);
                     }
-                    for a in map.exclusive_set(route[t]).iter() {
-                        occ[a.index()] = Some(j as u32);
-                    }
-                    cov.advance(table, j, pos[j], t);
-                    pos[j] = t;
-                    moved = true;
                 }
-                t += 1;
             }
         }
-        if !moved {
-            return;
+        if to < table.last(j) && !queued[j] {
+            queued[j] = true;
+            queue.push_back(j);
         }
     }
 }

@@ -10,6 +10,11 @@ pub struct RouteTable {
     routes: Vec<Vec<AreaId>>,
     /// `suffix[i][k]` = ∪ exclusive_set(p_i[t]) for t ≥ k: what robot i still needs from index k.
     suffix: Vec<Vec<AreaSet>>,
+    /// `visits[a]` = every `(robot, index)` with `p_robot[index] = a`, ascending.
+    visits: Vec<Vec<(u32, u32)>>,
+    /// `touching[b]` = every robot whose route has an area whose exclusive set contains area
+    /// bit `b`, ascending: the robots a change at `b` can affect.
+    touching: Vec<Vec<u32>>,
     n_areas: usize,
 }
 
@@ -29,11 +34,40 @@ impl RouteTable {
                 out
             })
             .collect();
+        let mut visits = vec![Vec::new(); n_areas];
+        for (i, r) in routes.iter().enumerate() {
+            for (k, a) in r.iter().enumerate() {
+                visits[a.index()].push((i as u32, k as u32));
+            }
+        }
+        let mut touching: Vec<Vec<u32>> = vec![Vec::new(); n_areas];
+        for (i, r) in routes.iter().enumerate() {
+            for a in r {
+                for b in map.exclusive_areas(*a).iter().copied() {
+                    let t = &mut touching[b.index()];
+                    if t.last() != Some(&(i as u32)) {
+                        t.push(i as u32);
+                    }
+                }
+            }
+        }
         Self {
             routes,
             suffix,
+            visits,
+            touching,
             n_areas,
         }
+    }
+
+    /// Robots whose route needs area bit `b` somewhere (see the field doc).
+    pub fn touching(&self, b: AreaId) -> &[u32] {
+        &self.touching[b.index()]
+    }
+
+    /// Every `(robot, index)` whose route has `area` at that index.
+    pub fn visits(&self, area: AreaId) -> &[(u32, u32)] {
+        &self.visits[area.index()]
     }
 
     pub fn len(&self) -> usize {
@@ -105,7 +139,7 @@ impl Coverage {
         area: AreaId,
     ) -> bool {
         let own = table.remaining(i, k_i);
-        map.exclusive_set(area).iter().any(|a| {
+        map.exclusive_areas(area).iter().copied().any(|a| {
             let mine = u32::from(own.is_some_and(|s| s.contains(a)));
             self.count[a.index()] > mine
         })

@@ -39,6 +39,12 @@
 //! - **Priority order**: groups in ascending order of their smallest robot id; robots of a group
 //!   in ascending id. Fixed and documented so that runs are reproducible.
 //!
+//! **Incremental evaluation.** After the first update, steps 2 and 3 are re-run only for the
+//! robots a crossing can affect (the crossing robot and those whose routes touch the area it
+//! left, counting sub-/super-areas): nothing else changes what they may claim, except the
+//! schedule check of a partial claim, which only adds concurrency; progress comes from the
+//! fallback, which always considers every robot.
+//!
 //! # Where claimnav departs from Algorithm 1 as written (and why)
 //! The verifier (`claimnav verify --policy paper`) shows each of these on small instances; the
 //! instances are kept as regression tests in `coordinator/tests/`.
@@ -134,6 +140,10 @@ pub struct Claims {
     owner: Vec<Option<u32>>,
     /// Coverage of the actual remaining routes `p_j[k_j..]`.
     cov: Coverage,
+    /// Robots whose step 2/3 outcome may have changed since the last update: the crossing robot
+    /// and every robot whose route touches the area it left. All false after an update, so a
+    /// state after [`update`] is fully described by [`Claims::key`].
+    dirty: Vec<bool>,
 }
 
 /// Why a crossing was refused.
@@ -176,6 +186,7 @@ impl Claims {
             held_to: vec![0; n],
             owner: vec![None; ctx.map.areas.len()],
             cov: Coverage::build(&ctx.table, &vec![0; n]),
+            dirty: vec![true; n],
         };
         for i in 0..n {
             c.take(ctx, i, ctx.table.route(i)[0]);
@@ -223,7 +234,7 @@ impl Claims {
     }
 
     fn take(&mut self, ctx: &Ctx<'_>, i: usize, area: AreaId) {
-        for a in ctx.map.exclusive_set(area).iter() {
+        for a in ctx.map.exclusive_areas(area).iter().copied() {
             self.owner[a.index()] = Some(i as u32);
         }
     }
@@ -246,7 +257,12 @@ impl Claims {
     /// Gives back everything but the current area (the paper's from-scratch rebuild).
     fn reset_to_current(&mut self, ctx: &Ctx<'_>, i: usize) {
         for t in self.k[i] + 1..=self.held_to[i] {
-            for a in ctx.map.exclusive_set(ctx.table.route(i)[t]).iter() {
+            for a in ctx
+                .map
+                .exclusive_areas(ctx.table.route(i)[t])
+                .iter()
+                .copied()
+            {
                 self.owner[a.index()] = None;
             }
         }
@@ -269,12 +285,18 @@ impl Claims {
         let left = route[self.k[i]];
         self.cov.advance(&ctx.table, i, self.k[i], self.k[i] + 1);
         self.k[i] += 1;
-        for a in ctx.map.exclusive_set(left).iter() {
+        for a in ctx.map.exclusive_areas(left).iter().copied() {
             self.owner[a.index()] = None;
         }
         // Re-assert what is still held (an exclusive set shared with a held area stays held).
         for t in self.k[i]..=self.held_to[i] {
             self.take(ctx, i, route[t]);
+        }
+        self.dirty[i] = true;
+        for b in ctx.map.exclusive_areas(left).iter().copied() {
+            for &j in ctx.table.touching(b) {
+                self.dirty[j as usize] = true;
+            }
         }
         Ok(())
     }
@@ -357,22 +379,22 @@ impl Eval<'_, '_> {
         s
     }
 
-    /// The head-on test of `k_nblock` for waiting at index `kappa`.
+    /// The head-on test of `k_nblock` for waiting at index `kappa`: no other robot `j` enters
+    /// `barvp(p_i[κ])` at an index `q > k_j` coming from an area that meets `p_i[κ+1]`.
     fn head_on_ok(&self, c: &Claims, i: usize, kappa: usize) -> bool {
         let (map, table) = (self.ctx.map, &self.ctx.table);
         let route = table.route(i);
         let Some(&next) = route.get(kappa + 1) else {
             return true;
         };
-        let wait_up = map.barvp(route[kappa]);
-        (0..c.n_robots()).filter(|&j| j != i).all(|j| {
-            let rj = table.route(j);
-            (c.k[j] + 1..rj.len())
-                .filter(|&q| wait_up.contains(rj[q]))
-                .all(|q| {
-                    !map.exclusive_set(next)
-                        .intersects(map.exclusive_set(rj[q - 1]))
-                })
+        let next_ex = map.exclusive_set(next);
+        map.barvp(route[kappa]).iter().all(|w| {
+            table.visits(w).iter().all(|&(j, q)| {
+                let (j, q) = (j as usize, q as usize);
+                j == i
+                    || q <= c.k[j]
+                    || !next_ex.intersects(map.exclusive_set(table.route(j)[q - 1]))
+            })
         })
     }
 
@@ -409,7 +431,7 @@ pub fn groups(ctx: &Ctx<'_>, c: &Claims) -> Vec<Vec<usize>> {
         let kf = eval.k_free(c, &Scope::All, i, false).unwrap_or(last);
         let kh = kf.max(c.k[i] + ctx.params.n_h).min(last);
         for &a in &ctx.table.route(i)[c.k[i]..=kh] {
-            for b in ctx.map.exclusive_set(a).iter() {
+            for b in ctx.map.exclusive_areas(a).iter().copied() {
                 match first_at[b.index()] {
                     None => first_at[b.index()] = Some(i),
                     Some(j) => {
@@ -441,10 +463,11 @@ pub fn update(ctx: &Ctx<'_>, c: &mut Claims) -> UpdateReport {
     match ctx.params.variant {
         PolicyVariant::Claimnav => {
             for g in &groups {
-                for &i in g {
+                let todo: Vec<usize> = g.iter().copied().filter(|&i| c.dirty[i]).collect();
+                for &i in &todo {
                     claim_conflict_areas(&eval, c, i, &mut report);
                 }
-                for &i in g {
+                for &i in &todo {
                     claim_nconf(&eval, c, &Scope::All, i, &mut report);
                 }
             }
@@ -479,6 +502,7 @@ pub fn update(ctx: &Ctx<'_>, c: &mut Claims) -> UpdateReport {
             }
         }
     }
+    c.dirty.iter_mut().for_each(|d| *d = false);
     report.groups = groups;
     report
 }

@@ -11,6 +11,7 @@ pub mod geometry;
 mod load;
 mod route;
 pub mod svg;
+pub mod synth;
 
 pub use area_set::AreaSet;
 pub use geometry::Vec2;
@@ -154,6 +155,9 @@ pub struct SemanticMap {
     vp: Vec<AreaSet>,
     barvp: Vec<AreaSet>,
     exclusive: Vec<AreaSet>,
+    /// The same sets as sorted lists: they hold one to a few areas, and iterating a bitset of a
+    /// large map walks every word.
+    exclusive_list: Vec<Vec<AreaId>>,
 }
 
 impl SemanticMap {
@@ -192,6 +196,11 @@ impl SemanticMap {
     /// once exactly when their exclusive sets are disjoint.
     pub fn exclusive_set(&self, a: AreaId) -> &AreaSet {
         &self.exclusive[a.index()]
+    }
+
+    /// [`Self::exclusive_set`] as an ascending list (cheap to iterate on large maps).
+    pub fn exclusive_areas(&self, a: AreaId) -> &[AreaId] {
+        &self.exclusive_list[a.index()]
     }
 
     /// Whether two robots may not hold `a` and `b` at the same time.
@@ -264,8 +273,10 @@ impl SemanticMap {
                     .unwrap_or(a);
                 vp[top.index()].clone()
             })
-            .collect();
+            .collect::<Vec<AreaSet>>();
+        let exclusive_list = exclusive.iter().map(|s| s.iter().collect()).collect();
         Self {
+            exclusive_list,
             name,
             areas,
             interfaces,
