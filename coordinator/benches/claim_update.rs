@@ -1,6 +1,8 @@
 //! One claim update (a robot crosses an interface, Algorithm 1 runs over the whole fleet) for
 //! 12, 100 and 1000 robots on synthetic warehouse grids. Run: `cargo bench -p claimnav-coordinator`.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a failed setup should panic
+
 use claimnav_coordinator::{ClaimParams, Claims, Ctx, instance, update};
 use claimnav_map::{SemanticMap, synth};
 use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};

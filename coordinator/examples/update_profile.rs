@@ -1,6 +1,8 @@
 //! Prints how much work claim updates do on a large synthetic fleet (schedule checks per
 //! update, groups), to see where the claim-update time goes. `cargo run --release -p
 //! claimnav-coordinator --example update_profile -- 1000`
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a failed setup should panic
 use claimnav_coordinator::{ClaimParams, Claims, Ctx, instance, update};
 use claimnav_map::synth;
 

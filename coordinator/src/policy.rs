@@ -14,12 +14,11 @@
 //!   area *meets* `C_ij` iff it meets robot `j`'s remaining route, so "meets no `C_ij`" is one
 //!   per-area count ([`crate::fleet::Coverage`]) instead of `n²` sets.
 //! - **`k_free`** = the smallest `κ > k_t` such that `p_i[κ]` meets no `C_ij` (a place to wait
-//!   without blocking anyone). The paper's fallback "`κ = |p_i| + 1`" (past the route's end)
-//!   lets a robot claim all the way into a goal that another robot still has to pass:
-//!   in a dead-end corridor `G1–G2–X` with robot 1 going to `G1` and robot 2 leaving from `G2`
-//!   through `G1`, it parks in `G1` and robot 2 can never leave. In the claimnav policy there is no
-//!   past-the-end: the goal counts only if it meets no `C_ij` itself, and `p_i[κ]` must allow
-//!   waiting (`wait = true`: no stopping in a junction).
+//!   without blocking anyone). When no later area qualifies, the paper sets `κ = |p_i| + 1`,
+//!   past the route's end; since `k_claim` never exceeds the last index, the through-claim
+//!   branch then cannot fire and the robot falls to `k_nblock`. We represent that case as
+//!   `None`. The goal counts as a waiting place only if it meets no `C_ij` itself, and in the
+//!   claimnav policy `p_i[κ]` must also allow waiting (`wait = true`: no parking in a junction).
 //! - **`k_claim`** = the largest `κ ≥ k_t` such that every `p_i[k_t..=κ]` is free of every
 //!   other robot's claims.
 //! - **`T`**: the formula as printed (`vp_i^(n-k) ∩ vp_j^(m-k) ≠ ∅` for all `k ≤ κ`) is empty
@@ -289,8 +288,8 @@ impl Claims {
             self.owner[a.index()] = None;
         }
         // Re-assert what is still held (an exclusive set shared with a held area stays held).
-        for t in self.k[i]..=self.held_to[i] {
-            self.take(ctx, i, route[t]);
+        for &a in &route[self.k[i]..=self.held_to[i]] {
+            self.take(ctx, i, a);
         }
         self.dirty[i] = true;
         for b in ctx.map.exclusive_areas(left).iter().copied() {

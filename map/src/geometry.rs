@@ -5,6 +5,8 @@
 //! than pulling a collision library into the ground floor of the workspace. Collision and distance
 //! queries for the controller and the simulator belong to parry2d in the crates above.
 
+use std::ops::{Add, Sub};
+
 use serde::{Deserialize, Serialize};
 
 /// Tolerance for "lies on", "is inside" and collinearity tests, in metres.
@@ -20,12 +22,6 @@ pub struct Vec2 {
 impl Vec2 {
     pub const fn new(x: f64, y: f64) -> Self {
         Self { x, y }
-    }
-    pub fn sub(self, o: Self) -> Self {
-        Self::new(self.x - o.x, self.y - o.y)
-    }
-    pub fn add(self, o: Self) -> Self {
-        Self::new(self.x + o.x, self.y + o.y)
     }
     pub fn scale(self, s: f64) -> Self {
         Self::new(self.x * s, self.y * s)
@@ -48,6 +44,20 @@ impl Vec2 {
     }
     pub fn is_finite(self) -> bool {
         self.x.is_finite() && self.y.is_finite()
+    }
+}
+
+impl Add for Vec2 {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
+        Self::new(self.x + o.x, self.y + o.y)
+    }
+}
+
+impl Sub for Vec2 {
+    type Output = Self;
+    fn sub(self, o: Self) -> Self {
+        Self::new(self.x - o.x, self.y - o.y)
     }
 }
 

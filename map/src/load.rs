@@ -737,3 +737,38 @@ segment = [[1, 0], [1, 1]]
         assert_eq!(err.diagnostics()[0].line, Some(12), "{err}");
     }
 }
+
+#[cfg(test)]
+mod fuzz {
+    use proptest::prelude::*;
+
+    use crate::SemanticMap;
+
+    const VALID: &str = include_str!("../../tests/maps/two_lane.toml");
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+
+        /// Arbitrary text never panics the loader; an error always names the file.
+        #[test]
+        fn arbitrary_text_gives_a_result_not_a_panic(text in "\\PC{0,400}") {
+            if let Err(e) = SemanticMap::from_toml_str(&text, "fuzz.toml") {
+                prop_assert!(e.to_string().starts_with("fuzz.toml"));
+            }
+        }
+
+        /// A valid map with bytes overwritten (numbers, brackets, names broken) never panics.
+        #[test]
+        fn mutated_maps_give_a_result_not_a_panic(edits in proptest::collection::vec((any::<prop::sample::Index>(), prop::sample::select(vec!['0', '9', '-', '.', '[', ']', '"', ',', 'x', '\n', '='])), 1..8)) {
+            let mut bytes: Vec<char> = VALID.chars().collect();
+            for (at, ch) in edits {
+                let i = at.index(bytes.len());
+                bytes[i] = ch;
+            }
+            let text: String = bytes.into_iter().collect();
+            if let Err(e) = SemanticMap::from_toml_str(&text, "fuzz.toml") {
+                prop_assert!(!e.diagnostics().is_empty());
+            }
+        }
+    }
+}

@@ -6,6 +6,7 @@
 //! trajectories) with its primitives before [`Canvas::finish`].
 
 use std::fmt::Write as _;
+use std::ops::{Add, Sub};
 
 use crate::{BoundaryShape, SemanticMap, Vec2};
 

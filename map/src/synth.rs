@@ -78,7 +78,7 @@ pub fn grid_joined(
 /// corridor; between them lie 2×2 blocks of storage cells, every storage cell a station and a
 /// dead end joined only to the vertical corridor beside it.
 pub fn warehouse(cols: usize, rows: usize) -> Option<SemanticMap> {
-    let corridor = |c: usize, r: usize| c % 3 == 0 || r % 3 == 0;
+    let corridor = |c: usize, r: usize| c.is_multiple_of(3) || r.is_multiple_of(3);
     grid_joined(
         cols,
         rows,

@@ -1,0 +1,159 @@
+//! The `claimnav` binary end to end: map check/render/route on good and broken files, and the
+//! `verify --json` interface.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a failed setup should panic
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn claimnav(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_claimnav"))
+        .args(args)
+        .current_dir(repo())
+        .output()
+        .expect("claimnav runs")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// Every file under tests/maps/broken starts with `# expect: FILE:LINE: message`; `map check`
+/// must fail with exactly that located error.
+#[test]
+fn broken_maps_fail_with_their_located_error() {
+    let dir = repo().join("tests/maps/broken");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 10, "only {} broken maps", files.len());
+    for f in files {
+        let body = std::fs::read_to_string(&f).unwrap();
+        let expect = body
+            .lines()
+            .next()
+            .and_then(|l| l.strip_prefix("# expect: "))
+            .unwrap_or_else(|| panic!("{}: no `# expect:` line", f.display()));
+        let rel = format!(
+            "tests/maps/broken/{}",
+            f.file_name().unwrap().to_string_lossy()
+        );
+        let out = claimnav(&["map", "check", &rel]);
+        assert_eq!(out.status.code(), Some(2), "{rel} must be rejected");
+        let err = text(&out.stderr);
+        assert!(
+            err.contains(&format!("tests/maps/broken/{expect}")),
+            "{rel}: expected\n  {expect}\ngot\n  {err}"
+        );
+        assert!(!err.contains("panicked"), "{rel}: {err}");
+    }
+}
+
+#[test]
+fn map_check_summarises_a_valid_map() {
+    let out = claimnav(&["map", "check", "scenarios/s1.toml"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let s = text(&out.stdout);
+    assert!(
+        s.contains("13 areas") && s.contains("12 interfaces") && s.contains("28 boundaries"),
+        "{s}"
+    );
+}
+
+#[test]
+fn map_render_draws_every_area_label() {
+    let svg = std::env::temp_dir().join(format!("claimnav-test-{}.svg", std::process::id()));
+    let out = claimnav(&[
+        "map",
+        "render",
+        "scenarios/s4.toml",
+        "-o",
+        svg.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let doc = std::fs::read_to_string(&svg).unwrap();
+    std::fs::remove_file(&svg).ok();
+    assert!(doc.starts_with("<svg"));
+    for name in ["J0", "NC01e", "NC01w", "D", "Dn", "Ds", "P4c"] {
+        assert!(
+            doc.contains(&format!(">{name}</text>")),
+            "label {name} missing"
+        );
+    }
+}
+
+#[test]
+fn map_route_respects_one_way_lanes() {
+    let east = text(&claimnav(&["map", "route", "tests/maps/two_lane.toml", "WN", "EN"]).stdout);
+    let west = text(&claimnav(&["map", "route", "tests/maps/two_lane.toml", "EN", "WN"]).stdout);
+    assert!(east.starts_with("WN → WJ → S0e → EJ → EN"), "{east}");
+    assert!(west.starts_with("EN → EJ → S0w → WJ → WN"), "{west}");
+}
+
+#[test]
+fn verify_json_reports_the_documented_fields() {
+    let out = claimnav(&[
+        "verify",
+        "--scenario",
+        "s2",
+        "--robots",
+        "6",
+        "--instances",
+        "300",
+        "--seed",
+        "3",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["instances"], 300);
+    assert_eq!(v["safety_violations"], 0);
+    assert_eq!(v["deadlocks"], 0);
+    assert_eq!(v["seed"], 3);
+    assert!(v["states_explored"].as_u64().unwrap() > 300 * 6);
+    assert!(v["rejected"].is_u64());
+    assert!(v["counterexample"].is_null());
+}
+
+/// The verifier finds what it is there to find: the paper's Algorithm 1 deadlocks on the
+/// two-lane corridor, and the exit code and counterexample say so.
+#[test]
+fn verify_reports_a_counterexample_and_fails_when_the_policy_is_broken() {
+    let out = claimnav(&[
+        "verify",
+        "--map",
+        "tests/maps/two_lane.toml",
+        "--robots",
+        "2",
+        "--exhaustive",
+        "--policy",
+        "paper",
+        "--json",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["deadlocks"].as_u64().unwrap() > 0);
+    assert_eq!(v["counterexample"]["kind"], "deadlock");
+    assert_eq!(v["counterexample"]["routes"].as_array().unwrap().len(), 2);
+}
+
+#[test]
+fn a_missing_scenario_and_too_many_robots_are_clear_errors() {
+    let out = claimnav(&["verify", "--scenario", "nope", "--robots", "2"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("scenario \"nope\" not found"));
+    let out = claimnav(&["verify", "--scenario", "s1", "--robots", "7"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("6 stations for 7 robots"),
+        "{}",
+        text(&out.stderr)
+    );
+}

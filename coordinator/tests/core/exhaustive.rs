@@ -1,0 +1,83 @@
+//! Every start/goal combination on the three small maps, every interleaving: no area held twice,
+//! no deadlock. Also random interleavings on the four scenario maps.
+
+use claimnav_coordinator::{ClaimParams, instance, verify};
+
+use crate::load;
+
+fn exhaustive_clean(rel: &str, robots: usize) -> verify::VerifyReport {
+    let map = load(rel);
+    let candidates = instance::wait_areas(&map);
+    let r = verify::verify_exhaustive(&map, &candidates, robots, ClaimParams::default());
+    assert!(
+        r.instances > 0,
+        "{rel}: no feasible instance for {robots} robots"
+    );
+    assert_eq!(
+        r.safety_violations, 0,
+        "{rel}, {robots} robots: {:?}",
+        r.counterexample
+    );
+    assert_eq!(
+        r.deadlocks, 0,
+        "{rel}, {robots} robots: {:?}",
+        r.counterexample
+    );
+    r
+}
+
+#[test]
+fn t_junction_every_instance_and_interleaving_is_safe_and_deadlock_free() {
+    for robots in 2..=4 {
+        exhaustive_clean("tests/maps/t_junction.toml", robots);
+    }
+}
+
+#[test]
+fn dead_end_with_pockets_every_instance_and_interleaving_is_safe_and_deadlock_free() {
+    for robots in 2..=4 {
+        exhaustive_clean("tests/maps/dead_end.toml", robots);
+    }
+}
+
+#[test]
+fn two_lane_corridor_every_instance_and_interleaving_is_safe_and_deadlock_free() {
+    for robots in 2..=3 {
+        exhaustive_clean("tests/maps/two_lane.toml", robots);
+    }
+}
+
+#[test]
+fn two_lane_corridor_four_robots() {
+    let r = exhaustive_clean("tests/maps/two_lane.toml", 4);
+    // The lanes must really be shared by robots in opposite directions in some instance.
+    assert!(r.states_explored > r.instances * 5);
+}
+
+#[test]
+fn scenario_maps_random_interleavings_are_safe_and_deadlock_free() {
+    for (rel, robots) in [
+        ("scenarios/s1.toml", 3),
+        ("scenarios/s2.toml", 6),
+        ("scenarios/s3.toml", 9),
+        ("scenarios/s4.toml", 12),
+        ("scenarios/xl.toml", 30),
+    ] {
+        let map = load(rel);
+        let r = verify::verify_random(
+            &map,
+            &instance::candidate_areas(&map),
+            robots,
+            150,
+            42,
+            ClaimParams::default(),
+        );
+        assert_eq!(r.instances, 150, "{rel}");
+        assert_eq!(
+            (r.safety_violations, r.deadlocks),
+            (0, 0),
+            "{rel}: {:?}",
+            r.counterexample
+        );
+    }
+}

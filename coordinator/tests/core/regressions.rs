@@ -1,0 +1,126 @@
+//! Instances on which Algorithm 1 as printed (our reading, `PolicyVariant::Paper`) deadlocks,
+//! found by the verifier, and which the claimnav policy completes for every interleaving.
+
+use claimnav_coordinator::policy::CrossError;
+use claimnav_coordinator::verify::{ViolationKind, explore};
+use claimnav_coordinator::{ClaimParams, Claims, Ctx, PolicyVariant, Rejection, instance, update};
+use claimnav_map::SemanticMap;
+
+use crate::load;
+
+fn names(map: &SemanticMap, v: &[&str]) -> Vec<claimnav_map::AreaId> {
+    v.iter()
+        .map(|n| map.area_by_name(n).unwrap_or_else(|| panic!("no area {n}")))
+        .collect()
+}
+
+fn both_policies(
+    map: &SemanticMap,
+    starts: &[&str],
+    goals: &[&str],
+) -> (Option<ViolationKind>, Option<ViolationKind>) {
+    let inst = instance::check(map, &names(map, starts), &names(map, goals), 20_000)
+        .expect("instance is feasible");
+    let run = |variant| {
+        let ctx = Ctx::new(
+            map,
+            inst.routes.clone(),
+            ClaimParams {
+                variant,
+                ..Default::default()
+            },
+        );
+        explore(&ctx).violation.map(|v| v.0)
+    };
+    (run(PolicyVariant::Paper), run(PolicyVariant::Claimnav))
+}
+
+/// Two robots whose goal lanes lie on each other's route: every area ahead meets the other's
+/// conflict set, so `k_free` is past the end, `T` covers the whole route and neither robot claims
+/// anything. The claimnav fallback finds the step that keeps a schedule.
+#[test]
+fn paper_deadlocks_when_every_area_ahead_is_an_in_conflict_goal_approach() {
+    let map = load("tests/maps/two_lane.toml");
+    let (paper, ours) = both_policies(&map, &["EN", "WN"], &["S0e", "S0w"]);
+    assert_eq!(paper, Some(ViolationKind::Deadlock));
+    assert_eq!(ours, None);
+}
+
+/// Six robots in the S2 warehouse (found by `claimnav verify --scenario s2 --robots 6
+/// --instances 2000 --seed 7 --policy paper`): partial `k_nblock` claims into the two-lane
+/// corridor set up a cycle of waits that no pairwise head-on test sees.
+#[test]
+fn paper_deadlocks_on_a_six_robot_warehouse_instance() {
+    let map = load("scenarios/s2.toml");
+    let (paper, ours) = both_policies(
+        &map,
+        &["N0", "A03", "P1", "A23", "P0", "N3"],
+        &["P3", "A23", "P0", "N0", "N2", "A03"],
+    );
+    assert_eq!(paper, Some(ViolationKind::Deadlock));
+    assert_eq!(ours, None);
+}
+
+#[test]
+fn the_feasibility_check_names_why_it_rejects() {
+    let map = load("tests/maps/t_junction.toml");
+    let check =
+        |s: &[&str], g: &[&str]| instance::check(&map, &names(&map, s), &names(&map, g), 20_000);
+    assert!(matches!(
+        check(&["W1", "W1"], &["E1", "E2"]),
+        Err(Rejection::SharedStart { a: 0, b: 1, .. })
+    ));
+    assert!(matches!(
+        check(&["W1", "W2"], &["E1", "E1"]),
+        Err(Rejection::SharedGoal { .. })
+    ));
+    assert!(matches!(
+        check(&["W1"], &["J"]),
+        Err(Rejection::GoalNoWait { robot: 0, .. })
+    ));
+    // A head-on swap through a single-lane corridor has no schedule at all.
+    assert_eq!(
+        check(&["W1", "E1"], &["E1", "W1"]),
+        Err(Rejection::NoSchedule)
+    );
+    // Crossing paths are feasible when an order exists: robot 1 turns south before robot 0 passes.
+    assert!(check(&["W1", "E1"], &["E2", "S2"]).is_ok());
+}
+
+#[test]
+fn a_robot_cannot_cross_into_an_area_it_does_not_hold() {
+    let map = load("tests/maps/t_junction.toml");
+    let inst = instance::check(
+        &map,
+        &names(&map, &["W2", "E2"]),
+        &names(&map, &["E1", "W1"]),
+        20_000,
+    );
+    // W2→E1 and E2→W1 swap through J with no side arm used: infeasible, rejected.
+    assert_eq!(inst, Err(Rejection::NoSchedule));
+    let inst = instance::check(
+        &map,
+        &names(&map, &["W2", "E2"]),
+        &names(&map, &["S2", "W1"]),
+        20_000,
+    )
+    .expect("feasible");
+    let ctx = Ctx::new(&map, inst.routes.clone(), ClaimParams::default());
+    let mut c = Claims::new(&ctx);
+    // Before the first update nobody holds more than its start area.
+    assert_eq!(c.cross(&ctx, 0), Err(CrossError::NotHeld(0)));
+    assert_eq!(c.cross(&ctx, 7), Err(CrossError::UnknownRobot(7)));
+    update(&ctx, &mut c);
+    let j = map.area_by_name("J").expect("junction");
+    let holding_j: Vec<usize> = (0..2).filter(|&i| c.held(&ctx, i).contains(&j)).collect();
+    assert_eq!(
+        holding_j,
+        vec![0],
+        "robot 0 claims through the junction to S1, robot 1 waits short of it"
+    );
+    assert!(
+        c.can_move(1),
+        "robot 1 may still advance into E1, which robot 0 never needs"
+    );
+    assert!(c.safety_violation(&ctx).is_none());
+}
