@@ -85,7 +85,7 @@ class Map:
         return out
 
     def toml(self):
-        f = lambda v: f"{v:g}"
+        f = lambda v: f"{v + 0.0:g}"  # + 0.0 turns -0.0 into 0
         pt = lambda p: f"[{f(p[0])}, {f(p[1])}]"
         lines = [f"# {l}".rstrip() for l in self.comment.strip().splitlines()]
         lines += ["# Drawn by scenarios/make_maps.py; units: metres, x east, y north.", "", f'name = "{self.name}"', ""]

@@ -1,6 +1,7 @@
 //! The `claimnav` command line: the commands over the pure cores. Composition lives here (above
 //! `map` and `coordinator`); nothing depends on this crate.
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -94,19 +95,34 @@ pub struct VerifyArgs {
     /// Semantic horizon N_h.
     #[arg(long, default_value_t = 4)]
     pub n_h: usize,
-    /// State budget of the schedule search.
+    /// State budget of the schedule search (feasibility check, progress fallback).
     #[arg(long, default_value_t = feasibility::DEFAULT_BUDGET_STATES)]
     pub budget_states: usize,
+    /// State budget of the schedule check that guards optional partial claims.
+    #[arg(long, default_value_t = ClaimParams::default().partial_budget_states)]
+    pub partial_budget_states: usize,
     /// Print one JSON object instead of a summary.
     #[arg(long)]
     pub json: bool,
 }
+
+/// Exhaustive verification refuses to start beyond this many start/goal combinations.
+const MAX_EXHAUSTIVE_INSTANCES: u64 = 50_000_000;
 
 /// Runs one command; the exit code is 1 when a verification found a violation.
 pub fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Map(m) => map_command(m),
         Command::Verify(v) => verify_command(v),
+    }
+}
+
+/// Writes to stdout; a closed pipe (`claimnav … | head`) ends output quietly instead of panicking.
+fn emit(text: &str) -> Result<()> {
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{text}").and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => Ok(r?),
     }
 }
 
@@ -157,7 +173,7 @@ fn map_command(cmd: MapCommand) -> Result<ExitCode> {
         MapCommand::Check { file } => {
             let m = load(&file)?;
             let subs = m.areas.iter().filter(|a| a.parent.is_some()).count();
-            println!(
+            emit(&format!(
                 "{}: ok — map \"{}\": {} areas ({} sub-areas, {} stations), {} interfaces, {} boundaries, {} objectives, {} events",
                 file.display(),
                 m.name,
@@ -168,13 +184,13 @@ fn map_command(cmd: MapCommand) -> Result<ExitCode> {
                 m.boundaries.len(),
                 m.objectives.len(),
                 m.events.len()
-            );
+            ))?;
         }
         MapCommand::Render { file, output } => {
             let m = load(&file)?;
             std::fs::write(&output, claimnav_map::svg::render_map(&m))
                 .with_context(|| format!("writing {}", output.display()))?;
-            println!("wrote {}", output.display());
+            emit(&format!("wrote {}", output.display()))?;
         }
         MapCommand::Route { file, from, to } => {
             let m = load(&file)?;
@@ -184,7 +200,7 @@ fn map_command(cmd: MapCommand) -> Result<ExitCode> {
             };
             let r = m.route(id(&from)?, id(&to)?)?;
             let names: Vec<&str> = r.areas.iter().map(|a| m.area(*a).name.as_str()).collect();
-            println!("{} ({:.2} m)", names.join(" → "), r.length_m);
+            emit(&format!("{} ({:.2} m)", names.join(" → "), r.length_m))?;
         }
     }
     Ok(ExitCode::SUCCESS)
@@ -200,6 +216,7 @@ fn verify_command(a: VerifyArgs) -> Result<ExitCode> {
             PolicyArg::Paper => PolicyVariant::Paper,
         },
         budget_states: a.budget_states,
+        partial_budget_states: a.partial_budget_states,
     };
     if a.robots == 0 {
         bail!("--robots must be at least 1");
@@ -216,6 +233,15 @@ fn verify_command(a: VerifyArgs) -> Result<ExitCode> {
                 path.display(),
                 candidates.len(),
                 a.robots
+            );
+        }
+        let combos = verify::exhaustive_instance_count(candidates.len(), a.robots);
+        if combos > MAX_EXHAUSTIVE_INSTANCES {
+            bail!(
+                "{}: {combos} start/goal combinations for {} robots over {} areas is too many to enumerate (limit {MAX_EXHAUSTIVE_INSTANCES}); use --stations-only, fewer robots, or random mode",
+                path.display(),
+                a.robots,
+                candidates.len()
             );
         }
         verify::verify_exhaustive(&map, &candidates, a.robots, params)
@@ -236,9 +262,9 @@ fn verify_command(a: VerifyArgs) -> Result<ExitCode> {
     if a.json {
         let mut v = serde_json::to_value(&report)?;
         v["map"] = serde_json::Value::String(path.display().to_string());
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        emit(&serde_json::to_string_pretty(&v)?)?;
     } else {
-        println!(
+        emit(&format!(
             "{} ({} mode, {} policy, {} robots{}): {} instances verified, {} rejected, {} states explored in {:.1} s — {} safety violations, {} deadlocks",
             path.display(),
             report.mode,
@@ -255,14 +281,14 @@ fn verify_command(a: VerifyArgs) -> Result<ExitCode> {
             report.elapsed_s,
             report.safety_violations,
             report.deadlocks
-        );
+        ))?;
         if let Some(c) = &report.counterexample {
-            println!(
+            emit(&format!(
                 "counterexample ({:?}): {}\n{}",
                 c.kind,
                 c.detail,
                 serde_json::to_string_pretty(c)?
-            );
+            ))?;
         }
     }
     Ok(if failed {

@@ -149,6 +149,20 @@ fn a_missing_scenario_and_too_many_robots_are_clear_errors() {
     let out = claimnav(&["verify", "--scenario", "nope", "--robots", "2"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("scenario \"nope\" not found"));
+    let out = claimnav(&[
+        "verify",
+        "--scenario",
+        "s4",
+        "--robots",
+        "12",
+        "--exhaustive",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("too many to enumerate"),
+        "{}",
+        text(&out.stderr)
+    );
     let out = claimnav(&["verify", "--scenario", "s1", "--robots", "7"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(
@@ -156,4 +170,38 @@ fn a_missing_scenario_and_too_many_robots_are_clear_errors() {
         "{}",
         text(&out.stderr)
     );
+}
+
+/// docs/map-format.md stays true: its worked example loads, matches docs/example-map.toml, and
+/// the command output it shows is what the commands print.
+#[test]
+fn the_map_format_doc_example_is_valid_and_its_outputs_are_current() {
+    let doc = std::fs::read_to_string(repo().join("docs/map-format.md")).unwrap();
+    let start = doc.find("```toml\n").expect("toml block") + 8;
+    let block = &doc[start..start + doc[start..].find("```").unwrap()];
+    let map = claimnav_map::SemanticMap::from_toml_str(block, "docs/map-format.md")
+        .unwrap_or_else(|e| panic!("{e}"));
+    let file = claimnav_map::SemanticMap::load(repo().join("docs/example-map.toml")).unwrap();
+    assert_eq!(map.areas.len(), file.areas.len());
+    assert_eq!(map.interfaces.len(), file.interfaces.len());
+    for (cmd, args) in [
+        (
+            "claimnav map check docs/example-map.toml",
+            vec!["map", "check", "docs/example-map.toml"],
+        ),
+        (
+            "claimnav map route docs/example-map.toml S3 D",
+            vec!["map", "route", "docs/example-map.toml", "S3", "D"],
+        ),
+        (
+            "claimnav map route docs/example-map.toml D S2",
+            vec!["map", "route", "docs/example-map.toml", "D", "S2"],
+        ),
+    ] {
+        let out = text(&claimnav(&args).stdout);
+        assert!(
+            doc.contains(&format!("$ {cmd}\n{out}")),
+            "docs/map-format.md shows stale output for `{cmd}`: now\n{out}"
+        );
+    }
 }

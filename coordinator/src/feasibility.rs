@@ -60,7 +60,7 @@ fn free_of_others(
 /// unoccupied areas to the first area of its route that meets no other robot's remaining route.
 /// A worklist: after a robot moves, only robots whose routes touch what it freed are retried.
 fn free_closure(map: &SemanticMap, table: &RouteTable, pos: &mut [usize]) {
-    let mut cov = Coverage::build(table, pos);
+    let mut cov = Coverage::build(map, table, pos);
     let mut occ = occupancy(map, table, pos);
     let mut queue: std::collections::VecDeque<usize> = (0..pos.len()).collect();
     let mut queued = vec![true; pos.len()];

@@ -104,12 +104,19 @@ pub struct Coverage {
 }
 
 impl Coverage {
-    pub fn build(table: &RouteTable, positions: &[usize]) -> Self {
+    /// Built from the routes (remaining areas × their exclusive lists), not from the suffix
+    /// bitsets: on a large map a bitset scan per robot dominates the schedule search.
+    pub fn build(map: &SemanticMap, table: &RouteTable, positions: &[usize]) -> Self {
         let mut count = vec![0u32; table.n_areas()];
+        let mut stamp = vec![u32::MAX; table.n_areas()];
         for (i, &k) in positions.iter().enumerate() {
-            if let Some(s) = table.remaining(i, k) {
-                for a in s.iter() {
-                    count[a.index()] += 1;
+            let route = table.route(i);
+            for &a in route.get(k..).unwrap_or(&[]) {
+                for &b in map.exclusive_areas(a) {
+                    if stamp[b.index()] != i as u32 {
+                        stamp[b.index()] = i as u32;
+                        count[b.index()] += 1;
+                    }
                 }
             }
         }

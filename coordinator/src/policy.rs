@@ -61,7 +61,8 @@
 //!    lets a robot advance into contested areas; `T` and the head-on test rule out the obvious
 //!    traps but not all (three robots can set up a cycle that no pairwise test sees). Claimnav
 //!    grants a partial claim only if a schedule still exists from the state where every robot
-//!    has reached the end of its claims ([`crate::feasibility::schedule_exists`]). Claims to
+//!    has reached the end of its claims ([`crate::feasibility::schedule_exists`]), shown within
+//!    a small search budget (`partial_budget_states`; not shown in time means not granted). Claims to
 //!    `k_free` and `k_nconf` need no check: they end in areas nobody else needs (see the proof in
 //!    the feasibility module).
 //! 4. **A progress fallback.** If after Algorithm 1 no robot can move and not all are done,
@@ -96,8 +97,13 @@ pub struct ClaimParams {
     /// Claim horizon `N_ch` for non-conflict areas ahead (not given in the paper; we use 4).
     pub n_ch: usize,
     pub variant: PolicyVariant,
-    /// State budget of the schedule search guarding partial claims.
+    /// State budget of the schedule search for the progress fallback (and the verifier's
+    /// feasibility check).
     pub budget_states: usize,
+    /// State budget of the schedule search guarding optional partial claims. Small: a partial
+    /// claim only adds concurrency, so one that cannot be shown safe quickly is not granted
+    /// (the fallback, with the full budget, keeps progress).
+    pub partial_budget_states: usize,
 }
 
 impl Default for ClaimParams {
@@ -107,6 +113,7 @@ impl Default for ClaimParams {
             n_ch: 4,
             variant: PolicyVariant::Claimnav,
             budget_states: feasibility::DEFAULT_BUDGET_STATES,
+            partial_budget_states: 64,
         }
     }
 }
@@ -184,7 +191,7 @@ impl Claims {
             k: vec![0; n],
             held_to: vec![0; n],
             owner: vec![None; ctx.map.areas.len()],
-            cov: Coverage::build(&ctx.table, &vec![0; n]),
+            cov: Coverage::build(ctx.map, &ctx.table, &vec![0; n]),
             dirty: vec![true; n],
         };
         for i in 0..n {
@@ -397,16 +404,21 @@ impl Eval<'_, '_> {
         })
     }
 
-    fn schedule_ok(&self, c: &Claims, i: usize, kappa: usize, report: &mut UpdateReport) -> bool {
+    /// Whether a schedule still exists once robot `i` holds up to `kappa` (and everyone has
+    /// reached the end of their claims), within `budget_states`.
+    fn schedule_ok(
+        &self,
+        c: &Claims,
+        i: usize,
+        kappa: usize,
+        budget_states: usize,
+        report: &mut UpdateReport,
+    ) -> bool {
         report.schedule_checks += 1;
         let mut proj = c.held_to.clone();
         proj[i] = kappa;
-        feasibility::schedule_exists(
-            self.ctx.map,
-            &self.ctx.table,
-            &proj,
-            self.ctx.params.budget_states,
-        ) == Feasibility::Feasible
+        feasibility::schedule_exists(self.ctx.map, &self.ctx.table, &proj, budget_states)
+            == Feasibility::Feasible
     }
 }
 
@@ -477,7 +489,8 @@ pub fn update(ctx: &Ctx<'_>, c: &mut Claims) -> UpdateReport {
                         continue;
                     }
                     let next = ctx.table.route(i)[c.k[i] + 1];
-                    if c.claimable(ctx, i, next) && eval.schedule_ok(c, i, c.k[i] + 1, &mut report)
+                    if c.claimable(ctx, i, next)
+                        && eval.schedule_ok(c, i, c.k[i] + 1, ctx.params.budget_states, &mut report)
                     {
                         c.grant(ctx, i, c.k[i] + 1, &mut report);
                         report.fallback_used = true;
@@ -535,7 +548,7 @@ fn claim_conflict_areas(eval: &Eval<'_, '_>, c: &mut Claims, i: usize, report: &
         {
             continue;
         }
-        if eval.schedule_ok(c, i, kappa, report) {
+        if eval.schedule_ok(c, i, kappa, ctx.params.partial_budget_states, report) {
             c.grant(ctx, i, kappa, report);
             return;
         }
@@ -593,5 +606,56 @@ fn claim_nconf(
     }
     if t > c.held_to[i] {
         c.grant(ctx, i, t, report);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn map() -> SemanticMap {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/s2.toml");
+        SemanticMap::load(path).unwrap()
+    }
+
+    fn ctx_for<'m>(m: &'m SemanticMap, pairs: &[(&str, &str)]) -> Ctx<'m> {
+        let id = |n: &str| m.area_by_name(n).unwrap();
+        let routes = pairs
+            .iter()
+            .map(|(s, g)| m.route(id(s), id(g)).unwrap().areas)
+            .collect();
+        Ctx::new(m, routes, ClaimParams::default())
+    }
+
+    #[test]
+    fn robots_with_overlapping_horizons_form_one_group_and_distant_ones_do_not() {
+        let m = map();
+        // Robots 0 and 1 both head through junction J0 within N_h = 4 areas; robot 2 works at
+        // the far end of the warehouse.
+        let ctx = ctx_for(&m, &[("N0", "A03"), ("P0", "N1"), ("A33", "P3")]);
+        let c = Claims::new(&ctx);
+        assert_eq!(groups(&ctx, &c), vec![vec![0, 1], vec![2]]);
+    }
+
+    #[test]
+    fn claims_are_recomputed_on_crossing_and_released_behind() {
+        let m = map();
+        let ctx = ctx_for(&m, &[("A03", "N3")]);
+        let mut c = Claims::new(&ctx);
+        update(&ctx, &mut c);
+        let before = c.held_to(0);
+        assert!(before > 0, "a lone robot claims ahead");
+        assert!(
+            c.held_to(0) <= ctx.params.n_ch,
+            "but not past the claim horizon N_ch"
+        );
+        c.cross(&ctx, 0).unwrap();
+        assert_eq!(
+            c.held(&ctx, 0)[0],
+            ctx.table.route(0)[1],
+            "the area left behind is released"
+        );
+        update(&ctx, &mut c);
+        assert!(c.held_to(0) >= before, "claims are never revoked");
     }
 }

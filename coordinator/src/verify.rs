@@ -330,7 +330,18 @@ fn nth_permutation(mut index: u64, m: usize, n: usize) -> Vec<usize> {
 }
 
 fn permutations(m: usize, n: usize) -> u64 {
-    (0..n).map(|t| (m - t) as u64).product()
+    (0..n)
+        .map(|t| (m - t) as u64)
+        .fold(1u64, |acc, x| acc.saturating_mul(x))
+}
+
+/// How many start/goal combinations [`verify_exhaustive`] would enumerate.
+pub fn exhaustive_instance_count(n_candidates: usize, n_robots: usize) -> u64 {
+    if n_candidates < n_robots {
+        return 0;
+    }
+    let per = permutations(n_candidates, n_robots);
+    per.saturating_mul(per)
 }
 
 /// Every combination of distinct start areas and distinct goal areas among `candidates`, each

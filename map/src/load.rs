@@ -143,6 +143,24 @@ struct RawEvent {
     event: String,
 }
 
+/// Every element kind has an id.
+trait HasId {
+    fn id(&self) -> &str;
+}
+
+macro_rules! has_id {
+    ($($t:ty),*) => { $(impl HasId for $t { fn id(&self) -> &str { &self.id } })* };
+}
+has_id!(RawArea, RawInterface, RawBoundary, RawObjective, RawEvent);
+
+/// `(id, line)` of each element of one kind.
+fn ids_of<T: HasId>(elements: &[Spanned<T>], lines: &Lines) -> Vec<(String, usize)> {
+    elements
+        .iter()
+        .map(|e| (e.get_ref().id().to_string(), lines.line(e.span().start)))
+        .collect()
+}
+
 fn v(p: [f64; 2]) -> Vec2 {
     Vec2::new(p[0], p[1])
 }
@@ -212,31 +230,14 @@ fn build(raw: RawMap, lines: &Lines) -> Result<SemanticMap, Vec<Diagnostic>> {
     // Duplicate ids, across every kind of element (an id names one thing in the map).
     let mut seen: HashMap<String, (String, usize)> = HashMap::new();
     let mut all_ids: Vec<(&str, String, usize)> = Vec::new();
-    all_ids.extend(
-        raw.area
-            .iter()
-            .map(|a| ("area", a.get_ref().id.clone(), line_of(&a.span()))),
-    );
-    all_ids.extend(
-        raw.interface
-            .iter()
-            .map(|a| ("interface", a.get_ref().id.clone(), line_of(&a.span()))),
-    );
-    all_ids.extend(
-        raw.boundary
-            .iter()
-            .map(|a| ("boundary", a.get_ref().id.clone(), line_of(&a.span()))),
-    );
-    all_ids.extend(
-        raw.objective
-            .iter()
-            .map(|a| ("objective", a.get_ref().id.clone(), line_of(&a.span()))),
-    );
-    all_ids.extend(
-        raw.event
-            .iter()
-            .map(|a| ("event", a.get_ref().id.clone(), line_of(&a.span()))),
-    );
+    let mut add_ids = |kind: &'static str, ids: Vec<(String, usize)>| {
+        all_ids.extend(ids.into_iter().map(|(id, line)| (kind, id, line)));
+    };
+    add_ids("area", ids_of(&raw.area, lines));
+    add_ids("interface", ids_of(&raw.interface, lines));
+    add_ids("boundary", ids_of(&raw.boundary, lines));
+    add_ids("objective", ids_of(&raw.objective, lines));
+    add_ids("event", ids_of(&raw.event, lines));
     for (kind, id, line) in &all_ids {
         if id.trim().is_empty() {
             d.at(*line, format!("{kind} \"\""), "id is empty");

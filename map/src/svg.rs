@@ -166,9 +166,11 @@ pub fn draw_map(canvas: &mut Canvas, map: &SemanticMap) {
         }
         if let Some(dir) = a.one_way {
             let c = a.centroid;
+            // Beside the label, to the right of the direction of travel.
+            let side = Vec2::new(dir.y, -dir.x).scale(0.15);
             canvas.arrow(
-                c.sub(dir.scale(0.35)).add(Vec2::new(0.0, -0.12)),
-                c.add(dir.scale(0.35)).add(Vec2::new(0.0, -0.12)),
+                c.sub(dir.scale(0.3)).add(side),
+                c.add(dir.scale(0.3)).add(side),
                 "#555",
             );
         }
@@ -189,23 +191,18 @@ pub fn draw_map(canvas: &mut Canvas, map: &SemanticMap) {
     }
     for &id in &order {
         let a = map.area(id);
-        // Super-area labels sit above their sub-areas' labels.
-        let at = if a.children.is_empty() {
-            a.centroid
+        if a.children.is_empty() {
+            canvas.text(a.centroid, &a.name, 11.0, "#222");
         } else {
-            a.centroid.add(Vec2::new(0.0, 0.18))
-        };
-        let weight = if a.children.is_empty() {
-            "#222"
-        } else {
-            "#000"
-        };
-        canvas.text(
-            at,
-            &a.name,
-            if a.children.is_empty() { 11.0 } else { 13.0 },
-            weight,
-        );
+            // Super-area labels go to the top-left corner, clear of their sub-areas' labels.
+            let lo_x = a.polygon.iter().map(|p| p.x).fold(f64::INFINITY, f64::min);
+            let hi_y = a
+                .polygon
+                .iter()
+                .map(|p| p.y)
+                .fold(f64::NEG_INFINITY, f64::max);
+            canvas.text(Vec2::new(lo_x + 0.22, hi_y - 0.12), &a.name, 12.0, "#000");
+        }
     }
     canvas.text(
         Vec2::new(canvas.lo.x + 0.5 * (canvas.hi.x - canvas.lo.x), canvas.hi.y - MARGIN_M * 0.45),
