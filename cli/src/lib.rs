@@ -104,6 +104,10 @@ pub struct VerifyArgs {
     /// Print one JSON object instead of a summary.
     #[arg(long)]
     pub json: bool,
+    /// Draw the counterexample, if one is found, as SVG: each robot's route, what it holds at
+    /// the failure, where it stands.
+    #[arg(long)]
+    pub svg: Option<PathBuf>,
 }
 
 /// Exhaustive verification refuses to start beyond this many start/goal combinations.
@@ -258,6 +262,10 @@ fn verify_command(a: VerifyArgs) -> Result<ExitCode> {
         verify::verify_random(&map, &candidates, a.robots, a.instances, a.seed, params)
     };
     report.policy = format!("{:?}", params.variant).to_lowercase();
+    if let (Some(out), Some(c)) = (&a.svg, &report.counterexample) {
+        std::fs::write(out, counterexample_svg(&map, c))
+            .with_context(|| format!("writing {}", out.display()))?;
+    }
     let failed = report.safety_violations + report.deadlocks > 0;
     if a.json {
         let mut v = serde_json::to_value(&report)?;
@@ -296,4 +304,59 @@ fn verify_command(a: VerifyArgs) -> Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// Robot colours for drawings (colour-blind-safe palette, repeated past eight robots).
+const ROBOT_COLOURS: [&str; 8] = [
+    "#0072b2", "#d55e00", "#009e73", "#cc79a7", "#e69f00", "#56b4e9", "#7a5195", "#222222",
+];
+
+/// The map with a counterexample drawn on it: routes as lines, the areas each robot holds at the
+/// failure filled in its colour, its position as a numbered disc, goals as rings.
+pub fn counterexample_svg(map: &SemanticMap, c: &verify::Counterexample) -> String {
+    use claimnav_map::svg::{Canvas, draw_map};
+    let mut canvas = Canvas::for_map(map);
+    draw_map(&mut canvas, map);
+    let holdings = c.trace.last().map_or(&c.initial_holdings, |s| &s.holdings);
+    let centre = |name: &str| map.area_by_name(name).map(|a| map.area(a).centroid);
+    for (i, route) in c.routes.iter().enumerate() {
+        let colour = ROBOT_COLOURS[i % ROBOT_COLOURS.len()];
+        for name in holdings.get(i).into_iter().flatten() {
+            if let Some(a) = map.area_by_name(name) {
+                canvas.polygon(
+                    &map.area(a).polygon,
+                    colour,
+                    colour,
+                    2.0,
+                    r#"fill-opacity="0.3""#,
+                );
+            }
+        }
+        let pts: Vec<claimnav_map::Vec2> = route.iter().filter_map(|n| centre(n)).collect();
+        canvas.polyline(&pts, colour, 2.0, r#"stroke-dasharray="6 4""#);
+        if let Some(g) = route.last().and_then(|n| centre(n)) {
+            canvas.circle(g, 0.14, "none", colour);
+        }
+        if let Some(p) = holdings
+            .get(i)
+            .and_then(|h| h.first())
+            .and_then(|n| centre(n))
+        {
+            canvas.circle(p, 0.15, colour, "#000");
+            canvas.text(p, &i.to_string(), 11.0, "#fff");
+        }
+    }
+    let (lo, hi) = map.bounds();
+    canvas.text(
+        claimnav_map::Vec2::new(0.5 * (lo.x + hi.x), lo.y - 0.2),
+        &format!(
+            "{:?} after {} crossings: {}",
+            c.kind,
+            c.trace.len(),
+            c.detail
+        ),
+        12.0,
+        "#b00",
+    );
+    canvas.finish()
 }

@@ -142,6 +142,27 @@ fn verify_reports_a_counterexample_and_fails_when_the_policy_is_broken() {
     assert!(v["deadlocks"].as_u64().unwrap() > 0);
     assert_eq!(v["counterexample"]["kind"], "deadlock");
     assert_eq!(v["counterexample"]["routes"].as_array().unwrap().len(), 2);
+    // And it can be drawn: both robots' positions and the failure are on the picture.
+    let svg = std::env::temp_dir().join(format!("claimnav-cex-{}.svg", std::process::id()));
+    let out = claimnav(&[
+        "verify",
+        "--map",
+        "tests/maps/two_lane.toml",
+        "--robots",
+        "2",
+        "--exhaustive",
+        "--policy",
+        "paper",
+        "--svg",
+        svg.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let doc = std::fs::read_to_string(&svg).unwrap();
+    std::fs::remove_file(&svg).ok();
+    assert!(
+        doc.contains(">0</text>") && doc.contains(">1</text>") && doc.contains("Deadlock after"),
+        "{doc}"
+    );
 }
 
 #[test]
