@@ -1,0 +1,621 @@
+//! The single-robot MPC (paper, "MPC Formulation", Table I), solved by sequential convex
+//! programming on Clarabel.
+//!
+//! State `x = [x, y, θ, v]`, input `u = [a, ω]`, unicycle dynamics with step `ΔT`, horizon `N`.
+//! Each control step linearises the dynamics around a nominal trajectory (the previous solution
+//! shifted by one step and rolled out from the measured state) and replaces every wall by a
+//! separating half-plane through the wall's point closest to the nominal position of each stage:
+//! `n·p_k ≥ n·c + r_hard` (hard) and `n·p_k ≥ n·c + r_soft − s_k`, `s_k ≥ 0` with an L1 penalty
+//! (soft). The cost tracks points along the reference path (active interfaces to the exit of the
+//! last held area, or the goal) at the predicted area's speed limit, and penalises inputs and
+//! input rates. The QP has a fixed sparsity pattern, so one Clarabel solver is built once and its
+//! data updated each step.
+//!
+//! An infeasible or time-capped solve is an [`MpcStatus`], not an error: the returned command is
+//! then a braking stop along the current heading.
+
+use claimnav_map::Vec2;
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use parry2d_f64::math::{Pose, Vector};
+use parry2d_f64::query::PointQuery;
+use parry2d_f64::shape::{ConvexPolygon, Segment};
+use serde::Serialize;
+
+const NX: usize = 4;
+const NU: usize = 2;
+
+/// MPC parameters; defaults are the paper's Table I.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MpcParams {
+    pub dt_s: f64,
+    pub horizon: usize,
+    pub v_max_mps: f64,
+    pub a_max_mps2: f64,
+    pub omega_max_radps: f64,
+    /// Robot radius, hard constraint, m.
+    pub r_hard_m: f64,
+    /// Enlarged radius, soft constraint, m.
+    pub r_soft_m: f64,
+    /// Nearest walls kept per stage.
+    pub walls_per_stage: usize,
+    /// Convex subproblems solved per control step.
+    pub iterations: usize,
+    /// Solver wall-clock cap, s.
+    pub time_cap_s: f64,
+    pub w_position: f64,
+    pub w_terminal: f64,
+    pub w_speed: f64,
+    pub w_accel: f64,
+    pub w_turn: f64,
+    pub w_accel_rate: f64,
+    pub w_turn_rate: f64,
+    /// L1 weight of the soft-radius slack (1e3 was too small in our prototype, 1e4 fine).
+    pub w_slack: f64,
+}
+
+impl Default for MpcParams {
+    fn default() -> Self {
+        Self {
+            dt_s: 0.2,
+            horizon: 20,
+            v_max_mps: 0.5,
+            a_max_mps2: 0.5,
+            omega_max_radps: 0.5,
+            r_hard_m: 0.15,
+            r_soft_m: 0.19,
+            walls_per_stage: 4,
+            iterations: 2,
+            time_cap_s: 0.15,
+            w_position: 1.0,
+            w_terminal: 10.0,
+            w_speed: 0.5,
+            w_accel: 0.1,
+            w_turn: 0.1,
+            w_accel_rate: 0.5,
+            w_turn_rate: 2.0,
+            w_slack: 1e4,
+        }
+    }
+}
+
+/// A wall the robot's disc must not touch: a boundary, or an inactive interface.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Wall {
+    Segment([Vec2; 2]),
+    /// Convex.
+    Polygon(Vec<Vec2>),
+}
+
+/// One control step's data.
+#[derive(Debug, Clone, Copy)]
+pub struct MpcInput<'a> {
+    /// Measured `[x_m, y_m, heading_rad, v_mps]`.
+    pub state: [f64; 4],
+    /// Reference path, from near the robot to its target (exit point or goal), metres.
+    pub path: &'a [Vec2],
+    /// Speed limit per stage `1..=N` (of the area predicted for it), m/s; a shorter slice
+    /// repeats its last value.
+    pub speed_limit_mps: &'a [f64],
+    pub walls: &'a [Wall],
+}
+
+/// How a solve ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MpcStatus {
+    Solved,
+    /// The QP was infeasible (or the solver failed): the command is a braking stop.
+    Infeasible,
+    /// The solver hit the time cap: the command is a braking stop.
+    TimeCapped,
+}
+
+/// The result of one control step.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MpcOutput {
+    pub status: MpcStatus,
+    /// Command for the base: speed, m/s, and turn rate, rad/s.
+    pub v_mps: f64,
+    pub omega_radps: f64,
+    /// Predicted states `x_0..=x_N` (the nominal when not solved).
+    pub predicted: Vec<[f64; 4]>,
+    /// Solver time summed over the step's subproblems, s.
+    pub solve_time_s: f64,
+}
+
+fn f(x: &[f64; 4], u: &[f64; 2], dt: f64) -> [f64; 4] {
+    [
+        x[0] + dt * x[3] * x[2].cos(),
+        x[1] + dt * x[3] * x[2].sin(),
+        x[2] + dt * u[1],
+        x[3] + dt * u[0],
+    ]
+}
+
+struct Layout {
+    n: usize,
+    m: usize,
+}
+
+impl Layout {
+    fn x(&self, k: usize, i: usize) -> usize {
+        NX * k + i
+    }
+    fn u(&self, k: usize, j: usize) -> usize {
+        NX * (self.n + 1) + NU * k + j
+    }
+    /// Slack of stage `k` in `1..=n`.
+    fn s(&self, k: usize) -> usize {
+        NX * (self.n + 1) + NU * self.n + k - 1
+    }
+    fn n_vars(&self) -> usize {
+        NX * (self.n + 1) + NU * self.n + self.n
+    }
+    fn n_eq(&self) -> usize {
+        NX * (self.n + 1)
+    }
+}
+
+/// Triplets in a fixed order; converted to CSC once, values re-permuted on every update.
+struct Pattern {
+    perm: Vec<usize>,
+    colptr: Vec<usize>,
+    rowval: Vec<usize>,
+}
+
+impl Pattern {
+    fn new(n_cols: usize, trip: &[(usize, usize, f64)]) -> Self {
+        let mut perm: Vec<usize> = (0..trip.len()).collect();
+        perm.sort_by_key(|&t| (trip[t].1, trip[t].0));
+        let mut colptr = vec![0usize; n_cols + 1];
+        for &(_, c, _) in trip {
+            colptr[c + 1] += 1;
+        }
+        for c in 0..n_cols {
+            colptr[c + 1] += colptr[c];
+        }
+        let rowval = perm.iter().map(|&t| trip[t].0).collect();
+        Self {
+            perm,
+            colptr,
+            rowval,
+        }
+    }
+    fn values(&self, trip: &[(usize, usize, f64)]) -> Vec<f64> {
+        self.perm.iter().map(|&t| trip[t].2).collect()
+    }
+    fn matrix(&self, n_rows: usize, trip: &[(usize, usize, f64)]) -> CscMatrix<f64> {
+        CscMatrix::new(
+            n_rows,
+            self.colptr.len() - 1,
+            self.colptr.clone(),
+            self.rowval.clone(),
+            self.values(trip),
+        )
+    }
+}
+
+struct Problem {
+    a_trip: Vec<(usize, usize, f64)>,
+    b: Vec<f64>,
+    q: Vec<f64>,
+}
+
+/// A robot's MPC: keeps the solver and the previous solution between steps.
+pub struct Mpc {
+    params: MpcParams,
+    layout: Layout,
+    solver: Option<DefaultSolver<f64>>,
+    a_pattern: Option<Pattern>,
+    p: CscMatrix<f64>,
+    /// Previous solution's inputs (warm start of the nominal), `u_0..u_{N-1}`.
+    u_prev: Vec<[f64; 2]>,
+    /// The last command's turn rate and acceleration (for the rate penalty at stage 0).
+    last_u: [f64; 2],
+}
+
+impl std::fmt::Debug for Mpc {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Mpc")
+            .field("params", &self.params)
+            .finish_non_exhaustive()
+    }
+}
+
+fn settings(time_cap_s: f64) -> DefaultSettings<f64> {
+    // Tolerances 1e-5 and no iterative refinement: the largest speed-ups in our prototype.
+    // Presolve off and structural zeros kept, as data updates require.
+    DefaultSettingsBuilder::default()
+        .verbose(false)
+        .time_limit(time_cap_s)
+        .tol_gap_abs(1e-5)
+        .tol_gap_rel(1e-5)
+        .tol_feas(1e-5)
+        .iterative_refinement_enable(false)
+        .presolve_enable(false)
+        .input_sparse_dropzeros(false)
+        .build()
+        .unwrap_or_default()
+}
+
+/// Point on `wall` closest to `p`, and whether `p` lies inside it.
+fn closest(wall: &Wall, p: Vec2) -> Option<(Vec2, bool)> {
+    let pt = Vector::new(p.x, p.y);
+    let proj = match wall {
+        Wall::Segment([a, b]) => Segment::new(Vector::new(a.x, a.y), Vector::new(b.x, b.y))
+            .project_point(&Pose::identity(), pt, false),
+        Wall::Polygon(poly) => ConvexPolygon::from_convex_polyline(
+            poly.iter().map(|q| Vector::new(q.x, q.y)).collect(),
+        )?
+        .project_point(&Pose::identity(), pt, false),
+    };
+    Some((Vec2::new(proj.point.x, proj.point.y), proj.is_inside))
+}
+
+/// Arc length of the projection of `p` onto the polyline, and the polyline's length.
+fn project_on_path(path: &[Vec2], p: Vec2) -> (f64, f64) {
+    let (mut best, mut best_s, mut acc) = (f64::INFINITY, 0.0, 0.0);
+    for w in path.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let d = b - a;
+        let len = d.norm();
+        let t = if len > 1e-12 {
+            ((p - a).dot(d) / (len * len)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let q = a + d.scale(t);
+        let dist = q.distance(p);
+        if dist < best {
+            best = dist;
+            best_s = acc + t * len;
+        }
+        acc += len;
+    }
+    (best_s, acc)
+}
+
+fn point_at(path: &[Vec2], s: f64) -> Vec2 {
+    let mut acc = 0.0;
+    for w in path.windows(2) {
+        let len = w[0].distance(w[1]);
+        if s <= acc + len && len > 1e-12 {
+            return w[0] + (w[1] - w[0]).scale((s - acc) / len);
+        }
+        acc += len;
+    }
+    path.last().copied().unwrap_or_default()
+}
+
+impl Mpc {
+    pub fn new(params: MpcParams) -> Self {
+        let layout = Layout {
+            n: params.horizon.max(1),
+            m: params.walls_per_stage,
+        };
+        let p = Self::cost_matrix(&params, &layout);
+        Self {
+            params,
+            layout,
+            solver: None,
+            a_pattern: None,
+            p,
+            u_prev: vec![[0.0; 2]; params.horizon.max(1)],
+            last_u: [0.0; 2],
+        }
+    }
+
+    pub fn params(&self) -> &MpcParams {
+        &self.params
+    }
+
+    /// Forgets the previous solution (after a fallback stop, or a new route).
+    pub fn reset(&mut self) {
+        self.u_prev.iter_mut().for_each(|u| *u = [0.0; 2]);
+        self.last_u = [0.0; 2];
+    }
+
+    fn cost_matrix(pr: &MpcParams, l: &Layout) -> CscMatrix<f64> {
+        let mut entries: std::collections::BTreeMap<(usize, usize), f64> =
+            std::collections::BTreeMap::new();
+        let mut add =
+            |r: usize, c: usize, v: f64| *entries.entry((r.min(c), r.max(c))).or_insert(0.0) += v;
+        for k in 1..=l.n {
+            let w = if k == l.n {
+                pr.w_terminal
+            } else {
+                pr.w_position
+            };
+            add(l.x(k, 0), l.x(k, 0), 2.0 * w);
+            add(l.x(k, 1), l.x(k, 1), 2.0 * w);
+            add(l.x(k, 3), l.x(k, 3), 2.0 * pr.w_speed);
+        }
+        for k in 0..l.n {
+            add(l.u(k, 0), l.u(k, 0), 2.0 * (pr.w_accel + pr.w_accel_rate));
+            add(l.u(k, 1), l.u(k, 1), 2.0 * (pr.w_turn + pr.w_turn_rate));
+            if k > 0 {
+                add(l.u(k - 1, 0), l.u(k - 1, 0), 2.0 * pr.w_accel_rate);
+                add(l.u(k - 1, 1), l.u(k - 1, 1), 2.0 * pr.w_turn_rate);
+                add(l.u(k - 1, 0), l.u(k, 0), -2.0 * pr.w_accel_rate);
+                add(l.u(k - 1, 1), l.u(k, 1), -2.0 * pr.w_turn_rate);
+            }
+        }
+        // Every variable gets a diagonal entry (slacks and heading at zero weight) so the pattern
+        // is complete.
+        for v in 0..l.n_vars() {
+            add(v, v, 0.0);
+        }
+        let trip: Vec<(usize, usize, f64)> =
+            entries.into_iter().map(|((r, c), v)| (r, c, v)).collect();
+        Pattern::new(l.n_vars(), &trip).matrix(l.n_vars(), &trip)
+    }
+
+    /// Linearised problem data around `nominal` (states `0..=N`, inputs `0..N`).
+    fn assemble(&self, input: &MpcInput<'_>, xs: &[[f64; 4]], us: &[[f64; 2]]) -> Problem {
+        let (pr, l) = (&self.params, &self.layout);
+        let dt = pr.dt_s;
+        let mut a_trip = Vec::new();
+        let mut b = Vec::new();
+        let mut row = 0usize;
+        // x_0 = measured state.
+        for i in 0..NX {
+            a_trip.push((row, l.x(0, i), 1.0));
+            b.push(input.state[i]);
+            row += 1;
+        }
+        // x_{k+1} − A_k x_k − B_k u_k = c_k.
+        for k in 0..l.n {
+            let (x, u) = (&xs[k], &us[k]);
+            let (st, ct) = (x[2].sin(), x[2].cos());
+            let fx = f(x, u, dt);
+            // A_k = I + dt·J: rows px, py depend on θ and v; θ on ω; v on a.
+            let jx = [
+                [1.0, 0.0, -dt * x[3] * st, dt * ct],
+                [0.0, 1.0, dt * x[3] * ct, dt * st],
+                [0.0, 0.0, 1.0, 0.0],
+                [0.0, 0.0, 0.0, 1.0],
+            ];
+            let ju = [[0.0, 0.0], [0.0, 0.0], [0.0, dt], [dt, 0.0]];
+            for i in 0..NX {
+                a_trip.push((row, l.x(k + 1, i), 1.0));
+                let mut c = fx[i];
+                for j in 0..NX {
+                    c -= jx[i][j] * x[j];
+                }
+                for j in 0..NU {
+                    c -= ju[i][j] * u[j];
+                }
+                // Fixed pattern: px/py rows carry px|py, θ, v; θ row carries θ, ω; v row v, a.
+                let cols: &[usize] = match i {
+                    0 => &[0, 2, 3],
+                    1 => &[1, 2, 3],
+                    2 => &[2],
+                    _ => &[3],
+                };
+                for &j in cols {
+                    a_trip.push((row, l.x(k, j), -jx[i][j]));
+                }
+                match i {
+                    2 => a_trip.push((row, l.u(k, 1), -ju[i][1])),
+                    3 => a_trip.push((row, l.u(k, 0), -ju[i][0])),
+                    _ => {}
+                }
+                b.push(c);
+                row += 1;
+            }
+        }
+        debug_assert_eq!(row, l.n_eq());
+        let limit = |k: usize| -> f64 {
+            let lim = input
+                .speed_limit_mps
+                .get(k - 1)
+                .or(input.speed_limit_mps.last())
+                .copied()
+                .unwrap_or(pr.v_max_mps);
+            lim.min(pr.v_max_mps).max(0.0)
+        };
+        // Bounds: 0 ≤ v_k ≤ limit, |a_k| ≤ a_max, |ω_k| ≤ ω_max, s_k ≥ 0.
+        for k in 1..=l.n {
+            a_trip.push((row, l.x(k, 3), 1.0));
+            b.push(limit(k));
+            row += 1;
+            a_trip.push((row, l.x(k, 3), -1.0));
+            b.push(0.0);
+            row += 1;
+        }
+        for k in 0..l.n {
+            for (j, bound) in [(0, pr.a_max_mps2), (1, pr.omega_max_radps)] {
+                a_trip.push((row, l.u(k, j), 1.0));
+                b.push(bound);
+                row += 1;
+                a_trip.push((row, l.u(k, j), -1.0));
+                b.push(bound);
+                row += 1;
+            }
+        }
+        for k in 1..=l.n {
+            a_trip.push((row, l.s(k), -1.0));
+            b.push(0.0);
+            row += 1;
+        }
+        // Walls: the `m` nearest per stage, as half-planes through the closest point.
+        for (k, xk) in xs.iter().enumerate().take(l.n + 1).skip(1) {
+            let p = Vec2::new(xk[0], xk[1]);
+            let mut near: Vec<(f64, Vec2, Vec2)> = input
+                .walls
+                .iter()
+                .filter_map(|w| closest(w, p))
+                .filter_map(|(c, inside)| {
+                    let d = if inside { c - p } else { p - c };
+                    let len = d.norm();
+                    (len > 1e-9).then(|| (if inside { -len } else { len }, c, d.scale(1.0 / len)))
+                })
+                .collect();
+            near.sort_by(|a, b| a.0.total_cmp(&b.0));
+            for slot in 0..l.m {
+                let (nx, ny, rhs_hard, rhs_soft) = match near.get(slot) {
+                    Some(&(_, c, n)) => {
+                        let nc = n.dot(c);
+                        (n.x, n.y, -(nc + pr.r_hard_m), -(nc + pr.r_soft_m))
+                    }
+                    None => (0.0, 0.0, 1.0, 1.0),
+                };
+                a_trip.push((row, l.x(k, 0), -nx));
+                a_trip.push((row, l.x(k, 1), -ny));
+                b.push(rhs_hard);
+                row += 1;
+                a_trip.push((row, l.x(k, 0), -nx));
+                a_trip.push((row, l.x(k, 1), -ny));
+                a_trip.push((row, l.s(k), -1.0));
+                b.push(rhs_soft);
+                row += 1;
+            }
+        }
+        // Linear cost: position targets along the path, speed targets, slack, input rate at 0.
+        let mut q = vec![0.0; l.n_vars()];
+        let here = Vec2::new(input.state[0], input.state[1]);
+        let (s0, length) = project_on_path(input.path, here);
+        let mut s = s0;
+        for k in 1..=l.n {
+            let lim = limit(k);
+            let remaining = (length - s).max(0.0);
+            // Slow down to stop at the end of the path.
+            let v_ref = lim.min((2.0 * 0.8 * pr.a_max_mps2 * remaining).sqrt());
+            s = (s + v_ref * dt).min(length);
+            let target = point_at(input.path, s);
+            let w = if k == l.n {
+                pr.w_terminal
+            } else {
+                pr.w_position
+            };
+            q[l.x(k, 0)] = -2.0 * w * target.x;
+            q[l.x(k, 1)] = -2.0 * w * target.y;
+            q[l.x(k, 3)] = -2.0 * pr.w_speed * v_ref;
+            q[l.s(k)] = pr.w_slack;
+        }
+        q[l.u(0, 0)] = -2.0 * pr.w_accel_rate * self.last_u[0];
+        q[l.u(0, 1)] = -2.0 * pr.w_turn_rate * self.last_u[1];
+        Problem { a_trip, b, q }
+    }
+
+    fn cones(&self, n_rows: usize) -> Vec<SupportedConeT<f64>> {
+        let n_eq = self.layout.n_eq();
+        vec![
+            SupportedConeT::ZeroConeT(n_eq),
+            SupportedConeT::NonnegativeConeT(n_rows - n_eq),
+        ]
+    }
+
+    /// One QP: builds the solver on first use, updates its data afterwards.
+    fn solve_qp(&mut self, prob: &Problem) -> (SolverStatus, Vec<f64>, f64) {
+        let n_rows = prob.b.len();
+        let n_vars = self.layout.n_vars();
+        let reuse = match (&mut self.solver, &self.a_pattern) {
+            (Some(solver), Some(pat)) => {
+                let vals = pat.values(&prob.a_trip);
+                solver.update_A(&vals).is_ok()
+                    && solver.update_b(&prob.b).is_ok()
+                    && solver.update_q(&prob.q).is_ok()
+            }
+            _ => false,
+        };
+        if !reuse {
+            let pat = Pattern::new(n_vars, &prob.a_trip);
+            let a = pat.matrix(n_rows, &prob.a_trip);
+            self.solver = DefaultSolver::new(
+                &self.p,
+                &prob.q,
+                &a,
+                &prob.b,
+                &self.cones(n_rows),
+                settings(self.params.time_cap_s),
+            )
+            .ok();
+            self.a_pattern = Some(pat);
+        }
+        let Some(solver) = self.solver.as_mut() else {
+            return (SolverStatus::NumericalError, vec![], 0.0);
+        };
+        solver.solve();
+        (
+            solver.solution.status,
+            solver.solution.x.clone(),
+            solver.solution.solve_time,
+        )
+    }
+
+    /// One control step.
+    pub fn step(&mut self, input: &MpcInput<'_>) -> MpcOutput {
+        let (n, dt) = (self.layout.n, self.params.dt_s);
+        // Nominal: previous inputs shifted by one step, rolled out from the measured state.
+        let mut us: Vec<[f64; 2]> = (0..n)
+            .map(|k| {
+                self.u_prev
+                    .get(k + 1)
+                    .or(self.u_prev.last())
+                    .copied()
+                    .unwrap_or([0.0; 2])
+            })
+            .collect();
+        let rollout = |us: &[[f64; 2]]| {
+            let mut xs = vec![input.state];
+            for k in 0..n {
+                let mut nx = f(&xs[k], &us[k], dt);
+                nx[3] = nx[3].max(0.0);
+                xs.push(nx);
+            }
+            xs
+        };
+        let mut xs = rollout(&us);
+        let mut total_time = 0.0;
+        let mut status = MpcStatus::Solved;
+        for _ in 0..self.params.iterations.max(1) {
+            let prob = self.assemble(input, &xs, &us);
+            let (st, z, t) = self.solve_qp(&prob);
+            total_time += t;
+            match st {
+                SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                    let l = &self.layout;
+                    us = (0..n).map(|k| [z[l.u(k, 0)], z[l.u(k, 1)]]).collect();
+                    xs = (0..=n)
+                        .map(|k| [z[l.x(k, 0)], z[l.x(k, 1)], z[l.x(k, 2)], z[l.x(k, 3)]])
+                        .collect();
+                }
+                SolverStatus::MaxTime => {
+                    status = MpcStatus::TimeCapped;
+                    break;
+                }
+                _ => {
+                    status = MpcStatus::Infeasible;
+                    break;
+                }
+            }
+        }
+        if status != MpcStatus::Solved {
+            // Safe stop: brake along the current heading, no turning.
+            self.reset();
+            let v = (input.state[3] - self.params.a_max_mps2 * dt).max(0.0);
+            return MpcOutput {
+                status,
+                v_mps: v,
+                omega_radps: 0.0,
+                predicted: xs,
+                solve_time_s: total_time,
+            };
+        }
+        self.u_prev = us.clone();
+        self.last_u = us[0];
+        let v_cmd = xs[1][3].clamp(0.0, self.params.v_max_mps);
+        let w_cmd = us[0][1].clamp(-self.params.omega_max_radps, self.params.omega_max_radps);
+        MpcOutput {
+            status,
+            v_mps: v_cmd,
+            omega_radps: w_cmd,
+            predicted: xs,
+            solve_time_s: total_time,
+        }
+    }
+}
