@@ -1,0 +1,201 @@
+//! Controller configuration from claims (paper, "Controller Configuration").
+//!
+//! A robot holds the run `p[k..=h]` of its route. The interfaces between consecutive held areas
+//! are *active*: the reference path goes through their midpoints. Every other edge of a held area
+//! is a wall: a physical boundary, or an *inactive* interface (a virtual wall, so the robot
+//! cannot drive into an area it does not hold). The path ends at the goal when the goal is held,
+//! otherwise just short of the exit of the last held area, where the robot waits for its next
+//! claim.
+
+use claimnav_map::{AreaId, BoundaryShape, InterfaceId, SemanticMap, Vec2};
+
+use crate::mpc::Wall;
+
+/// What the MPC needs for one control step, derived from the robot's claims.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControllerConfig {
+    pub walls: Vec<Wall>,
+    /// From the robot's position through the active interfaces to the target.
+    pub path: Vec<Vec2>,
+    /// Whether the path ends at the goal (else at the exit of the last held area).
+    pub ends_at_goal: bool,
+}
+
+/// Pieces of the edge `a`–`b` not covered by any of `cuts` (segments lying on it).
+fn subtract(a: Vec2, b: Vec2, cuts: &[[Vec2; 2]]) -> Vec<[Vec2; 2]> {
+    let d = b - a;
+    let len2 = d.dot(d);
+    if len2 < 1e-18 {
+        return vec![];
+    }
+    let on_edge = |p: Vec2| d.cross(p - a).abs() / len2.sqrt() < 1e-6;
+    let mut intervals: Vec<(f64, f64)> = cuts
+        .iter()
+        .filter(|c| on_edge(c[0]) && on_edge(c[1]))
+        .map(|c| {
+            let (t0, t1) = ((c[0] - a).dot(d) / len2, (c[1] - a).dot(d) / len2);
+            (t0.min(t1).max(0.0), t0.max(t1).min(1.0))
+        })
+        .filter(|(lo, hi)| hi > lo)
+        .collect();
+    intervals.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let mut out = Vec::new();
+    let mut t = 0.0;
+    for (lo, hi) in intervals {
+        if lo > t + 1e-9 {
+            out.push([a + d.scale(t), a + d.scale(lo)]);
+        }
+        t = t.max(hi);
+    }
+    if t < 1.0 - 1e-9 {
+        out.push([a + d.scale(t), b]);
+    }
+    out
+}
+
+/// What a robot holds: `route[k..=held_to]`, where `interfaces[t]` joins `route[t]` and
+/// `route[t + 1]`.
+#[derive(Debug, Clone, Copy)]
+pub struct Holding<'a> {
+    pub route: &'a [AreaId],
+    pub interfaces: &'a [InterfaceId],
+    pub k: usize,
+    pub held_to: usize,
+}
+
+/// The configuration for a robot at `position`; `goal_m` is the goal point in the last area;
+/// `clearance_m` is how far short of an inactive exit the path stops (at most half way back to
+/// the last held area's centroid).
+pub fn configure(
+    map: &SemanticMap,
+    holding: Holding<'_>,
+    position: Vec2,
+    goal_m: Vec2,
+    clearance_m: f64,
+) -> ControllerConfig {
+    let Holding {
+        route,
+        interfaces,
+        k,
+        held_to,
+    } = holding;
+    let last = route.len().saturating_sub(1);
+    let held_to = held_to.min(last);
+    let k = k.min(held_to);
+    let held = &route[k..=held_to];
+    let active: Vec<[Vec2; 2]> = interfaces[k..held_to.min(interfaces.len())]
+        .iter()
+        .map(|i| map.interface(*i).segment)
+        .collect();
+    let mut walls = Vec::new();
+    for &a in held {
+        let poly = &map.area(a).polygon;
+        for e in 0..poly.len() {
+            for piece in subtract(poly[e], poly[(e + 1) % poly.len()], &active) {
+                walls.push(Wall::Segment(piece));
+            }
+        }
+    }
+    for b in map
+        .boundaries
+        .iter()
+        .filter(|b| b.areas.iter().any(|a| held.contains(a)))
+    {
+        match &b.shape {
+            BoundaryShape::Segment(s) => walls.push(Wall::Segment(*s)),
+            BoundaryShape::Polygon(p) => walls.push(Wall::Polygon(p.clone())),
+        }
+    }
+    let mut path = vec![position];
+    path.extend(
+        interfaces[k..held_to.min(interfaces.len())]
+            .iter()
+            .map(|i| map.interface(*i).midpoint()),
+    );
+    let ends_at_goal = held_to == last;
+    if ends_at_goal {
+        path.push(goal_m);
+    } else if let Some(exit) = interfaces.get(held_to).map(|i| map.interface(*i)) {
+        // Short of the exit: back from its midpoint towards the held area's centroid.
+        let m = exit.midpoint();
+        let inward = map.area(route[held_to]).centroid - m;
+        let n = inward.norm();
+        path.push(if n > 1e-9 {
+            m + inward.scale(clearance_m.min(0.5 * n) / n)
+        } else {
+            m
+        });
+    }
+    ControllerConfig {
+        walls,
+        path,
+        ends_at_goal,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const THREE: &str = r#"
+[[area]]
+id = "A"
+polygon = [[0, 0], [1, 0], [1, 0.8], [0, 0.8]]
+[[area]]
+id = "B"
+polygon = [[1, 0], [2, 0], [2, 0.8], [1, 0.8]]
+[[area]]
+id = "C"
+polygon = [[2, 0], [3, 0], [3, 0.8], [2, 0.8]]
+[[interface]]
+id = "AB"
+areas = ["A", "B"]
+segment = [[1, 0], [1, 0.8]]
+[[interface]]
+id = "BC"
+areas = ["B", "C"]
+segment = [[2, 0], [2, 0.8]]
+"#;
+
+    #[test]
+    fn active_interfaces_open_and_the_inactive_exit_is_a_wall() {
+        let m = SemanticMap::from_toml_str(THREE, "three.toml").unwrap();
+        let r = m.route(AreaId(0), AreaId(2)).unwrap();
+        // Holding A and B: AB is active (no wall there), BC is a wall, path stops short of BC.
+        let wall_at = |c: &ControllerConfig, x: f64| {
+            c.walls.iter().any(|w| matches!(w, Wall::Segment([a, b]) if (a.x - x).abs() < 1e-9 && (b.x - x).abs() < 1e-9))
+        };
+        let hold = |held_to| Holding {
+            route: &r.areas,
+            interfaces: &r.interfaces,
+            k: 0,
+            held_to,
+        };
+        let c = configure(&m, hold(1), Vec2::new(0.5, 0.4), Vec2::new(2.5, 0.4), 0.3);
+        assert!(
+            !wall_at(&c, 1.0),
+            "the active interface AB must not be a wall"
+        );
+        assert!(wall_at(&c, 2.0), "the inactive interface BC must be a wall");
+        assert!(wall_at(&c, 0.0), "the outer edge of A is a wall");
+        assert!(!c.ends_at_goal);
+        let end = *c.path.last().unwrap();
+        // 0.3 m short of BC, capped at half the 0.5 m back to B's centroid.
+        assert!(
+            (end.x - 1.75).abs() < 1e-9 && (end.y - 0.4).abs() < 1e-9,
+            "{end:?}"
+        );
+        // Holding everything: the path runs to the goal through both interface midpoints.
+        let c = configure(&m, hold(2), Vec2::new(0.5, 0.4), Vec2::new(2.5, 0.4), 0.3);
+        assert!(c.ends_at_goal && !wall_at(&c, 2.0));
+        assert_eq!(
+            c.path,
+            vec![
+                Vec2::new(0.5, 0.4),
+                Vec2::new(1.0, 0.4),
+                Vec2::new(2.0, 0.4),
+                Vec2::new(2.5, 0.4)
+            ]
+        );
+    }
+}
