@@ -7,6 +7,7 @@
 //! otherwise just short of the exit of the last held area, where the robot waits for its next
 //! claim.
 
+use claimnav_map::geometry::convex_contains;
 use claimnav_map::{AreaId, BoundaryShape, InterfaceId, SemanticMap, Vec2};
 
 use crate::mpc::Wall;
@@ -106,9 +107,16 @@ pub fn configure(
             BoundaryShape::Polygon(p) => walls.push(Wall::Polygon(p.clone())),
         }
     }
+    // The robot may already be across an interface while its disc still overlaps the area behind
+    // (claims advance only when the disc is clear): route from the furthest held area its centre
+    // is in, not back through the interface it has just passed.
+    let from = (k..=held_to)
+        .rev()
+        .find(|&j| convex_contains(&map.area(route[j]).polygon, position))
+        .unwrap_or(k);
     let mut path = vec![position];
     path.extend(
-        interfaces[k..held_to.min(interfaces.len())]
+        interfaces[from..held_to.min(interfaces.len())]
             .iter()
             .map(|i| map.interface(*i).midpoint()),
     );
@@ -193,6 +201,16 @@ segment = [[2, 0], [2, 0.8]]
             vec![
                 Vec2::new(0.5, 0.4),
                 Vec2::new(1.0, 0.4),
+                Vec2::new(2.0, 0.4),
+                Vec2::new(2.5, 0.4)
+            ]
+        );
+        // Already across AB (centre in B) though still holding A: the path does not go back to AB.
+        let c = configure(&m, hold(2), Vec2::new(1.1, 0.4), Vec2::new(2.5, 0.4), 0.3);
+        assert_eq!(
+            c.path,
+            vec![
+                Vec2::new(1.1, 0.4),
                 Vec2::new(2.0, 0.4),
                 Vec2::new(2.5, 0.4)
             ]

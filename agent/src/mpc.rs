@@ -41,10 +41,20 @@ pub struct MpcParams {
     pub r_soft_m: f64,
     /// Nearest walls kept per stage.
     pub walls_per_stage: usize,
+    /// Stages `1..=hard_stages` keep the robot radius as a hard constraint; later stages carry
+    /// it with the L1 slack. Around a convex corner the half-plane built for a late stage's
+    /// nominal position can cut off the robot's current position, which makes the linearised
+    /// problem infeasible although the robot is nowhere near a wall (seen on S4's pockets); the
+    /// commands actually applied act on the first stages, which stay hard.
+    pub hard_stages: usize,
     /// Convex subproblems solved per control step.
     pub iterations: usize,
     /// Solver wall-clock cap, s.
     pub time_cap_s: f64,
+    /// A (nearly) stopped robot whose heading is further than this from the path direction turns
+    /// in place first, rad. Turning a disc in place touches nothing; it gets the robot out of the
+    /// local minimum of facing a corner that the convexified problem cannot see past.
+    pub align_first_rad: f64,
     pub w_position: f64,
     pub w_terminal: f64,
     pub w_speed: f64,
@@ -67,8 +77,10 @@ impl Default for MpcParams {
             r_hard_m: 0.15,
             r_soft_m: 0.19,
             walls_per_stage: 4,
+            hard_stages: 5,
             iterations: 2,
             time_cap_s: 0.15,
+            align_first_rad: 0.8,
             w_position: 1.0,
             w_terminal: 10.0,
             w_speed: 0.5,
@@ -124,6 +136,15 @@ pub struct MpcOutput {
     pub predicted: Vec<[f64; 4]>,
     /// Solver time summed over the step's subproblems, s.
     pub solve_time_s: f64,
+    /// Clarabel's status of the last subproblem (`Solved`, `PrimalInfeasible`, …).
+    pub solver_status: String,
+}
+
+/// An angle in (-π, π].
+fn wrap(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let w = (a + std::f64::consts::PI).rem_euclid(t) - std::f64::consts::PI;
+    if w <= -std::f64::consts::PI { w + t } else { w }
 }
 
 fn f(x: &[f64; 4], u: &[f64; 2], dt: f64) -> [f64; 4] {
@@ -465,6 +486,9 @@ impl Mpc {
                 };
                 a_trip.push((row, l.x(k, 0), -nx));
                 a_trip.push((row, l.x(k, 1), -ny));
+                // Beyond the first `hard_stages` the hard radius is slackened too (same pattern,
+                // coefficient 0 while hard): see `MpcParams::hard_stages`.
+                a_trip.push((row, l.s(k), if k <= pr.hard_stages { 0.0 } else { -1.0 }));
                 b.push(rhs_hard);
                 row += 1;
                 a_trip.push((row, l.x(k, 0), -nx));
@@ -547,9 +571,77 @@ impl Mpc {
         )
     }
 
+    /// Turn in place towards the path when stopped and facing far away from it.
+    fn align_first(&mut self, input: &MpcInput<'_>) -> Option<MpcOutput> {
+        let pr = self.params;
+        let x = input.state;
+        if x[3] > 0.05 {
+            return None;
+        }
+        let p = Vec2::new(x[0], x[1]);
+        let (s, length) = project_on_path(input.path, p);
+        if length - s < 0.05 {
+            return None; // at the end of the path: nothing to face
+        }
+        let d = point_at(input.path, (s + 0.3).min(length)) - p;
+        if d.norm() < 0.05 {
+            return None;
+        }
+        let err = wrap(d.y.atan2(d.x) - x[2]);
+        if err.abs() <= pr.align_first_rad {
+            return None;
+        }
+        self.reset();
+        let omega = (2.0 * err).clamp(-pr.omega_max_radps, pr.omega_max_radps);
+        self.last_u = [0.0, omega];
+        Some(MpcOutput {
+            status: MpcStatus::Solved,
+            v_mps: 0.0,
+            omega_radps: omega,
+            predicted: vec![x],
+            solve_time_s: 0.0,
+            solver_status: "AlignInPlace".into(),
+        })
+    }
+
+    /// Inputs of a pure-pursuit rollout along the path: turn towards a point 0.4 m ahead,
+    /// accelerate only when roughly facing it.
+    fn pursuit_guess(&self, input: &MpcInput<'_>) -> Vec<[f64; 2]> {
+        let pr = &self.params;
+        let mut x = input.state;
+        let (_, length) = project_on_path(input.path, Vec2::new(x[0], x[1]));
+        (0..self.layout.n)
+            .map(|_| {
+                let p = Vec2::new(x[0], x[1]);
+                let (s, _) = project_on_path(input.path, p);
+                let target = point_at(input.path, (s + 0.4).min(length));
+                let d = target - p;
+                let err = if d.norm() < 1e-6 {
+                    0.0
+                } else {
+                    wrap(d.y.atan2(d.x) - x[2])
+                };
+                let omega = (2.0 * err).clamp(-pr.omega_max_radps, pr.omega_max_radps);
+                let v_goal = if err.abs() < 0.6 {
+                    0.5 * pr.v_max_mps
+                } else {
+                    0.0
+                };
+                let a = ((v_goal - x[3]) / pr.dt_s).clamp(-pr.a_max_mps2, pr.a_max_mps2);
+                let u = [a, omega];
+                x = f(&x, &u, pr.dt_s);
+                x[3] = x[3].max(0.0);
+                u
+            })
+            .collect()
+    }
+
     /// One control step.
     pub fn step(&mut self, input: &MpcInput<'_>) -> MpcOutput {
         let (n, dt) = (self.layout.n, self.params.dt_s);
+        if let Some(out) = self.align_first(input) {
+            return out;
+        }
         // Nominal: previous inputs shifted by one step, rolled out from the measured state.
         let mut us: Vec<[f64; 2]> = (0..n)
             .map(|k| {
@@ -570,12 +662,21 @@ impl Mpc {
             xs
         };
         let mut xs = rollout(&us);
+        // A (nearly) stationary nominal makes the linearisation blind to turning (∂p/∂θ = 0 at
+        // v = 0): a robot facing a corner would stand still for ever. Seed it with a pursuit
+        // rollout that turns towards the path first.
+        if xs.iter().all(|x| x[3] < 0.05) {
+            us = self.pursuit_guess(input);
+            xs = rollout(&us);
+        }
         let mut total_time = 0.0;
         let mut status = MpcStatus::Solved;
+        let mut last_status = SolverStatus::Unsolved;
         for _ in 0..self.params.iterations.max(1) {
             let prob = self.assemble(input, &xs, &us);
             let (st, z, t) = self.solve_qp(&prob);
             total_time += t;
+            last_status = st;
             match st {
                 SolverStatus::Solved | SolverStatus::AlmostSolved => {
                     let l = &self.layout;
@@ -604,6 +705,7 @@ impl Mpc {
                 omega_radps: 0.0,
                 predicted: xs,
                 solve_time_s: total_time,
+                solver_status: format!("{last_status:?}"),
             };
         }
         self.u_prev = us.clone();
@@ -616,6 +718,7 @@ impl Mpc {
             omega_radps: w_cmd,
             predicted: xs,
             solve_time_s: total_time,
+            solver_status: format!("{last_status:?}"),
         }
     }
 }

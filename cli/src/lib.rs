@@ -1,6 +1,8 @@
 //! The `claimnav` command line: the commands over the pure cores. Composition lives here (above
 //! `map` and `coordinator`); nothing depends on this crate.
 
+pub mod closed_loop;
+
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -28,6 +30,35 @@ pub enum Command {
     Map(MapCommand),
     /// Verify the claim policy: safety (no area held twice) and progress (no deadlock).
     Verify(VerifyArgs),
+    /// Run one closed-loop simulation in this process: claims, one MPC per robot, the simulator.
+    Sim(SimArgs),
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum MethodArg {
+    /// The paper's method: area claims, one single-robot MPC per robot.
+    Claim,
+}
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub source: MapSource,
+    /// Robots (default: 3, 6, 9, 12 for s1..s4).
+    #[arg(long)]
+    pub robots: Option<usize>,
+    #[arg(long, value_enum, default_value_t = MethodArg::Claim)]
+    pub method: MethodArg,
+    #[arg(long, default_value_t = 1, env = "CLAIMNAV_SEED")]
+    pub seed: u64,
+    /// Sim-time limit of the run, s.
+    #[arg(long, default_value_t = 180.0)]
+    pub max_time_s: f64,
+    #[arg(long)]
+    pub json: bool,
+    /// Draw every robot's trajectory (start square, goal ring, collisions as red crosses).
+    #[arg(long)]
+    pub svg: Option<PathBuf>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -118,6 +149,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Map(m) => map_command(m),
         Command::Verify(v) => verify_command(v),
+        Command::Sim(a) => sim_command(a),
     }
 }
 
@@ -357,6 +389,130 @@ pub fn counterexample_svg(map: &SemanticMap, c: &verify::Counterexample) -> Stri
         ),
         12.0,
         "#b00",
+    );
+    canvas.finish()
+}
+
+/// The robot count of a paper scenario (s1..s4: 3, 6, 9, 12).
+fn scenario_robots(name: Option<&str>) -> Option<usize> {
+    match name? {
+        "s1" => Some(3),
+        "s2" => Some(6),
+        "s3" => Some(9),
+        "s4" => Some(12),
+        _ => None,
+    }
+}
+
+fn sim_command(a: SimArgs) -> Result<ExitCode> {
+    let (path, map) = resolve_map(&a.source)?;
+    let robots = match a
+        .robots
+        .or_else(|| scenario_robots(a.source.scenario.as_deref()))
+    {
+        Some(r) if r > 0 => r,
+        _ => bail!("give --robots (at least 1) for {}", path.display()),
+    };
+    let MethodArg::Claim = a.method;
+    let cfg = closed_loop::RunConfig {
+        max_time_s: a.max_time_s,
+        ..closed_loop::RunConfig::new(robots, a.seed)
+    };
+    let result = closed_loop::run(&map, &cfg).with_context(|| path.display().to_string())?;
+    if let Some(out) = &a.svg {
+        std::fs::write(out, trajectories_svg(&map, &result))
+            .with_context(|| format!("writing {}", out.display()))?;
+    }
+    if a.json {
+        let mut v = serde_json::to_value(&result)?;
+        v["map"] = serde_json::Value::String(path.display().to_string());
+        v["method"] = serde_json::Value::String("claim".into());
+        emit(&serde_json::to_string_pretty(&v)?)?;
+    } else {
+        emit(&format!(
+            "{} (claim, {} robots, seed {}): {} — {}/{} robots home{}, {} collisions, {} infeasible solves, T_mpc median {:.2} ms (p99 {:.2})",
+            path.display(),
+            robots,
+            a.seed,
+            if result.success { "success" } else { "FAILED" },
+            result.robots_done,
+            robots,
+            result
+                .t_task_s
+                .map_or(String::new(), |t| format!(" in {t:.1} s")),
+            result.collisions,
+            result.infeasible_solves,
+            result.t_mpc_ms.median,
+            result.t_mpc_ms.p99
+        ))?;
+    }
+    Ok(if result.success {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+/// The map with every robot's trajectory.
+pub fn trajectories_svg(map: &SemanticMap, r: &closed_loop::RunResult) -> String {
+    use claimnav_map::svg::{Canvas, draw_map};
+    let mut canvas = Canvas::for_map(map);
+    draw_map(&mut canvas, map);
+    for (i, traj) in r.trajectories.iter().enumerate() {
+        let colour = ROBOT_COLOURS[i % ROBOT_COLOURS.len()];
+        // Thin the polyline: one point in five is plenty at 50 Hz.
+        let pts: Vec<claimnav_map::Vec2> =
+            traj.iter().step_by(5).chain(traj.last()).copied().collect();
+        canvas.polyline(&pts, colour, 2.5, "");
+        if let Some(s) = traj.first() {
+            let d = 0.1;
+            canvas.polygon(
+                &[
+                    claimnav_map::Vec2::new(s.x - d, s.y - d),
+                    claimnav_map::Vec2::new(s.x + d, s.y - d),
+                    claimnav_map::Vec2::new(s.x + d, s.y + d),
+                    claimnav_map::Vec2::new(s.x - d, s.y + d),
+                ],
+                colour,
+                "#000",
+                1.0,
+                "",
+            );
+            canvas.text(*s, &i.to_string(), 10.0, "#fff");
+        }
+        if let Some(g) = r.goals.get(i).and_then(|n| map.area_by_name(n)) {
+            canvas.circle(map.area(g).centroid, 0.16, "none", colour);
+        }
+    }
+    for c in &r.contact_points {
+        canvas.polyline(
+            &[
+                claimnav_map::Vec2::new(c.x - 0.12, c.y - 0.12),
+                claimnav_map::Vec2::new(c.x + 0.12, c.y + 0.12),
+            ],
+            "#d00",
+            3.0,
+            "",
+        );
+        canvas.polyline(
+            &[
+                claimnav_map::Vec2::new(c.x - 0.12, c.y + 0.12),
+                claimnav_map::Vec2::new(c.x + 0.12, c.y - 0.12),
+            ],
+            "#d00",
+            3.0,
+            "",
+        );
+    }
+    let (lo, hi) = map.bounds();
+    canvas.text(
+        claimnav_map::Vec2::new(0.5 * (lo.x + hi.x), lo.y - 0.2),
+        &format!(
+            "claim, {} robots, seed {}: {}/{} home, {} collisions",
+            r.robots, r.seed, r.robots_done, r.robots, r.collisions
+        ),
+        12.0,
+        "#333",
     );
     canvas.finish()
 }

@@ -1,0 +1,60 @@
+//! The in-process closed loop (claims + one MPC per robot + the simulator) end to end.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code
+
+use claimnav::closed_loop::{RunConfig, run};
+use claimnav_map::SemanticMap;
+
+fn scenario(name: &str) -> SemanticMap {
+    SemanticMap::load(format!(
+        "{}/../scenarios/{name}.toml",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap()
+}
+
+/// Every robot reaches its goal, nobody collides, no solve is infeasible, and no robot's disc is
+/// ever outside the areas it holds.
+#[test]
+fn s1_runs_complete_without_collisions_inside_held_areas() {
+    let map = scenario("s1");
+    for seed in 1..=3 {
+        let r = run(&map, &RunConfig::new(3, seed)).unwrap();
+        assert!(
+            r.success,
+            "seed {seed}: {}/{} home",
+            r.robots_done, r.robots
+        );
+        assert_eq!(r.collisions, 0, "seed {seed}");
+        assert_eq!(r.infeasible_solves, 0, "seed {seed}");
+        assert_eq!(
+            r.left_held_areas, 0,
+            "seed {seed}: a robot left its held areas"
+        );
+        assert_eq!(r.wall_contacts, 0, "seed {seed}");
+        assert!(r.t_task_s.unwrap() > 5.0);
+    }
+}
+
+/// The 12-robot warehouse with its lanes and its single-robot divider zone.
+#[test]
+fn s4_twelve_robots_complete() {
+    let r = run(&scenario("s4"), &RunConfig::new(12, 1)).unwrap();
+    assert!(r.success, "{}/{} home", r.robots_done, r.robots);
+    assert_eq!((r.collisions, r.left_held_areas), (0, 0));
+    assert!(r.largest_group_mean >= 1.0);
+}
+
+/// Same seed, same run: identical instance, trajectories and arrival times.
+#[test]
+fn a_seed_reproduces_a_run() {
+    let map = scenario("s2");
+    let a = run(&map, &RunConfig::new(6, 4)).unwrap();
+    let b = run(&map, &RunConfig::new(6, 4)).unwrap();
+    assert_eq!(a.starts, b.starts);
+    assert_eq!(a.goals, b.goals);
+    assert_eq!(a.arrival_s, b.arrival_s);
+    assert_eq!(a.trajectories, b.trajectories);
+    let c = run(&map, &RunConfig::new(6, 5)).unwrap();
+    assert_ne!(a.starts, c.starts, "another seed draws another instance");
+}
