@@ -15,6 +15,7 @@
 //! then a braking stop along the current heading.
 
 use claimnav_map::Vec2;
+use claimnav_map::geometry::wrap_angle;
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
@@ -138,13 +139,6 @@ pub struct MpcOutput {
     pub solve_time_s: f64,
     /// Clarabel's status of the last subproblem (`Solved`, `PrimalInfeasible`, …).
     pub solver_status: String,
-}
-
-/// An angle in (-π, π].
-fn wrap(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    let w = (a + std::f64::consts::PI).rem_euclid(t) - std::f64::consts::PI;
-    if w <= -std::f64::consts::PI { w + t } else { w }
 }
 
 fn f(x: &[f64; 4], u: &[f64; 2], dt: f64) -> [f64; 4] {
@@ -587,7 +581,7 @@ impl Mpc {
         if d.norm() < 0.05 {
             return None;
         }
-        let err = wrap(d.y.atan2(d.x) - x[2]);
+        let err = wrap_angle(d.y.atan2(d.x) - x[2]);
         if err.abs() <= pr.align_first_rad {
             return None;
         }
@@ -619,7 +613,7 @@ impl Mpc {
                 let err = if d.norm() < 1e-6 {
                     0.0
                 } else {
-                    wrap(d.y.atan2(d.x) - x[2])
+                    wrap_angle(d.y.atan2(d.x) - x[2])
                 };
                 let omega = (2.0 * err).clamp(-pr.omega_max_radps, pr.omega_max_radps);
                 let v_goal = if err.abs() < 0.6 {

@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use claimnav_agent::{Holding, Mpc, MpcInput, MpcParams, MpcStatus, configure};
 use claimnav_coordinator::{ClaimParams, Claims, Ctx, instance, update};
-use claimnav_map::geometry::convex_contains;
+use claimnav_map::geometry::{convex_contains, disc_in_union};
 use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2};
 use claimnav_sim::{Command, ContactKind, Pose2, SimParams, World};
 use serde::Serialize;
@@ -131,21 +131,6 @@ fn disc_clear_of(poly: &[Vec2], c: Vec2, r: f64) -> bool {
         let t = ((c - a).dot(d) / d.dot(d)).clamp(0.0, 1.0);
         c.distance(a + d.scale(t)) >= r - 1e-9
     })
-}
-
-fn disc_within(map: &SemanticMap, areas: &[AreaId], c: Vec2, r: f64) -> bool {
-    let inside = |p: Vec2| {
-        areas
-            .iter()
-            .any(|a| convex_contains(&map.area(*a).polygon, p))
-    };
-    // Centre and eight rim points, slightly inset (touching an edge is not leaving).
-    let r = r * 0.98;
-    inside(c)
-        && (0..8).all(|k| {
-            let a = k as f64 * std::f64::consts::FRAC_PI_4;
-            inside(Vec2::new(c.x + r * a.cos(), c.y + r * a.sin()))
-        })
 }
 
 /// Draws a feasible instance for `cfg.robots` robots with `cfg.seed` and runs it to the end.
@@ -287,7 +272,14 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
                 group_sizes.push(update(&ctx, &mut claims).largest_group() as f64);
                 claim_time_s[i] += started.elapsed().as_secs_f64();
             }
-            if !disc_within(map, claims.held(&ctx, i), p, radius) {
+            if !disc_in_union(
+                claims
+                    .held(&ctx, i)
+                    .iter()
+                    .map(|a| map.area(*a).polygon.as_slice()),
+                p,
+                radius,
+            ) {
                 left_held += 1;
             }
             if arrival[i].is_none()

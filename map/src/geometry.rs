@@ -263,12 +263,65 @@ pub fn segment_on_boundary(poly: &[Vec2], s0: Vec2, s1: Vec2) -> bool {
     })
 }
 
+/// An angle in (-π, π].
+pub fn wrap_angle(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let w = (a + std::f64::consts::PI).rem_euclid(t) - std::f64::consts::PI;
+    if w <= -std::f64::consts::PI { w + t } else { w }
+}
+
+/// Whether a disc of radius `r` at `c` lies in the union of the convex counter-clockwise
+/// `polygons`: its centre and eight points on a slightly inset rim each lie in one of them
+/// (touching an edge is not leaving).
+pub fn disc_in_union<'a>(
+    polygons: impl Iterator<Item = &'a [Vec2]> + Clone,
+    c: Vec2,
+    r: f64,
+) -> bool {
+    let inside = |p: Vec2| polygons.clone().any(|poly| convex_contains(poly, p));
+    let r = r * 0.98;
+    inside(c)
+        && (0..8).all(|k| {
+            let a = k as f64 * std::f64::consts::FRAC_PI_4;
+            inside(Vec2::new(c.x + r * a.cos(), c.y + r * a.sin()))
+        })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn v(x: f64, y: f64) -> Vec2 {
         Vec2::new(x, y)
+    }
+
+    #[test]
+    fn angles_wrap_into_minus_pi_to_pi() {
+        use std::f64::consts::PI;
+        assert!((wrap_angle(3.0 * PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(-PI) - PI).abs() < 1e-12);
+        assert!((wrap_angle(-0.5) + 0.5).abs() < 1e-12);
+        assert!((wrap_angle(2.0 * PI + 0.25) - 0.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_disc_is_in_a_union_only_when_all_of_it_is() {
+        let a = vec![v(0., 0.), v(1., 0.), v(1., 1.), v(0., 1.)];
+        let b = vec![v(1., 0.), v(2., 0.), v(2., 1.), v(1., 1.)];
+        let both = [a.as_slice(), b.as_slice()];
+        assert!(
+            disc_in_union(both.iter().copied(), v(1.0, 0.5), 0.3),
+            "straddling two areas of the union"
+        );
+        assert!(!disc_in_union(
+            [a.as_slice()].iter().copied(),
+            v(1.0, 0.5),
+            0.3
+        ));
+        assert!(
+            !disc_in_union(both.iter().copied(), v(1.0, 0.9), 0.3),
+            "sticking out of the top"
+        );
     }
 
     #[test]

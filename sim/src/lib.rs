@@ -11,7 +11,7 @@
 
 use std::collections::{BTreeSet, VecDeque};
 
-use claimnav_map::geometry::convex_contains;
+use claimnav_map::geometry::disc_in_union;
 use claimnav_map::{BoundaryShape, SemanticMap, Vec2};
 use parry2d_f64::math::{Pose, Vector};
 use parry2d_f64::query;
@@ -378,21 +378,13 @@ impl<'m> World<'m> {
         began
     }
 
-    /// Whether the robot's disc lies in the union of areas (eight points on its rim and the
-    /// centre each inside some area).
+    /// Whether the robot's disc lies in the union of areas.
     fn disc_on_map(&self, c: Vec2) -> bool {
-        let r = self.params.base.radius_m * 0.999;
-        let inside = |p: Vec2| {
-            self.map
-                .areas
-                .iter()
-                .any(|a| convex_contains(&a.polygon, p))
-        };
-        inside(c)
-            && (0..8).all(|k| {
-                let a = k as f64 * std::f64::consts::FRAC_PI_4;
-                inside(Vec2::new(c.x + r * a.cos(), c.y + r * a.sin()))
-            })
+        disc_in_union(
+            self.map.areas.iter().map(|a| a.polygon.as_slice()),
+            c,
+            self.params.base.radius_m,
+        )
     }
 
     /// Every contact that began so far, in time order.
@@ -412,12 +404,7 @@ impl<'m> World<'m> {
     }
 }
 
-/// An angle in (-π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    let w = (a + std::f64::consts::PI).rem_euclid(t) - std::f64::consts::PI;
-    if w <= -std::f64::consts::PI { w + t } else { w }
-}
+pub use claimnav_map::geometry::wrap_angle;
 
 /// A standard normal sample (Box–Muller) from the seeded generator.
 fn gaussian(rng: &mut fastrand::Rng) -> f64 {
