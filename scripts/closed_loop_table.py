@@ -26,6 +26,6 @@ mx = max(d["t_mpc_ms"]["max"] for d in docs)
 t = [d["t_task_s"] for d in docs if d["t_task_s"] is not None]
 tt = f"{min(t):.1f} / {sum(t) / len(t):.1f} / {max(t):.1f}" if t else "-"
 left = sum(d["left_held_areas"] for d in docs)
-cells = [sys.argv[1], docs[0]["robots"], n, f"{pct(lambda d: d['success']):.0f}", f"{pct(lambda d: d['collisions'] > 0):.0f}",
+cells = [sys.argv[1], sys.argv[2], docs[0]["robots"], n, f"{pct(lambda d: d['success']):.0f}", f"{pct(lambda d: d['collisions'] > 0):.0f}",
          f"{pct(lambda d: d['infeasible_solves'] > 0):.0f}", left, f"{med:.2f} / {p99:.2f} / {mx:.2f}", tt]
 print("| " + " | ".join(str(c) for c in cells) + " |")

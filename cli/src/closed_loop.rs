@@ -16,9 +16,20 @@ use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2};
 use claimnav_sim::{Command, ContactKind, Pose2, SimParams, World};
 use serde::Serialize;
 
+/// How robots are coordinated (paper, "Validation").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// The paper's method: a robot drives only into areas the claim policy granted it.
+    Claim,
+    /// No coordination: each robot plans as if alone, every interface of its route active.
+    Never,
+}
+
 /// Parameters of one closed-loop run.
 #[derive(Debug, Clone, Copy)]
 pub struct RunConfig {
+    pub method: Method,
     pub robots: usize,
     pub seed: u64,
     /// A run that has not finished by then is a failure, s of sim time.
@@ -31,6 +42,7 @@ pub struct RunConfig {
 impl RunConfig {
     pub fn new(robots: usize, seed: u64) -> Self {
         Self {
+            method: Method::Claim,
             robots,
             seed,
             max_time_s: 180.0,
@@ -76,6 +88,7 @@ impl Stats {
 #[derive(Debug, Clone, Serialize)]
 pub struct RunResult {
     pub seed: u64,
+    pub method: Method,
     pub robots: usize,
     pub starts: Vec<String>,
     pub goals: Vec<String>,
@@ -89,7 +102,8 @@ pub struct RunResult {
     pub capped_solves: usize,
     /// Sim steps in which some robot's disc was outside the areas it held (must be 0).
     pub left_held_areas: usize,
-    /// Mean over claim updates of the largest coordinating group `|F|`.
+    /// Mean over claim updates of the largest coordinating group `|F|` (method `claim`; for
+    /// `never` the groups at the start only, since claims do not follow the robots).
     pub largest_group_mean: f64,
     /// MPC solve time per robot control step, ms.
     pub t_mpc_ms: Stats,
@@ -195,6 +209,8 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
     let (mut t_mpc, mut t_total) = (Vec::new(), Vec::new());
     let (mut infeasible, mut capped, mut left_held) = (0, 0, 0);
     let mut claim_time_s = vec![0.0; n];
+    // Method `never`: each robot's area index, following its position.
+    let mut k_phys = vec![0usize; n];
 
     for tick in 0..max_ticks {
         if tick % ticks_per_control == 0 {
@@ -215,14 +231,19 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
                 let (Ok(obs), Ok((v, _))) = (world.observe(i), world.velocity(i)) else {
                     continue;
                 };
+                let last = routes[i].0.len() - 1;
+                let (k, held_to) = match cfg.method {
+                    Method::Claim => (claims.k(i), claims.held_to(i)),
+                    Method::Never => (k_phys[i], last),
+                };
                 let holding = Holding {
                     route: &routes[i].0,
                     interfaces: &routes[i].1,
-                    k: claims.k(i),
-                    held_to: claims.held_to(i),
+                    k,
+                    held_to,
                 };
                 let conf = configure(map, holding, obs.position(), goal_pt[i], clearance);
-                let held = claims.held(&ctx, i);
+                let held = &routes[i].0[k..=held_to];
                 let limit = held
                     .iter()
                     .map(|a| map.area(*a).speed_limit_mps)
@@ -256,9 +277,26 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
             let Ok(pose) = world.pose(i) else { continue };
             let p = pose.position();
             trajectories[i].push(p);
+            let route = &routes[i].0;
+            if cfg.method == Method::Never {
+                // No claims: the area index just follows the robot.
+                while k_phys[i] + 1 < route.len()
+                    && disc_clear_of(&map.area(route[k_phys[i]]).polygon, p, radius)
+                    && convex_contains(&map.area(route[k_phys[i] + 1]).polygon, p)
+                {
+                    k_phys[i] += 1;
+                }
+                if arrival[i].is_none()
+                    && k_phys[i] + 1 == route.len()
+                    && p.distance(goal_pt[i]) < 0.15
+                    && world.velocity(i).is_ok_and(|(v, _)| v.abs() < 0.05)
+                {
+                    arrival[i] = Some(world.time_s());
+                }
+                continue;
+            }
             // Cross (and release) while the disc has fully left the current area.
             while claims.can_move(i) {
-                let route = &routes[i].0;
                 let (here, next) = (route[claims.k(i)], route[claims.k(i) + 1]);
                 if !(disc_clear_of(&map.area(here).polygon, p, radius)
                     && convex_contains(&map.area(next).polygon, p))
@@ -314,6 +352,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
     let names = |v: &[AreaId]| v.iter().map(|a| map.area(*a).name.clone()).collect();
     Ok(RunResult {
         seed: cfg.seed,
+        method: cfg.method,
         robots: n,
         starts: names(&inst.starts),
         goals: names(&inst.goals),

@@ -38,6 +38,8 @@ pub enum Command {
 pub enum MethodArg {
     /// The paper's method: area claims, one single-robot MPC per robot.
     Claim,
+    /// No coordination: each robot plans as if alone (the paper's `never` baseline).
+    Never,
 }
 
 #[derive(Debug, Args)]
@@ -413,9 +415,13 @@ fn sim_command(a: SimArgs) -> Result<ExitCode> {
         Some(r) if r > 0 => r,
         _ => bail!("give --robots (at least 1) for {}", path.display()),
     };
-    let MethodArg::Claim = a.method;
+    let method = match a.method {
+        MethodArg::Claim => closed_loop::Method::Claim,
+        MethodArg::Never => closed_loop::Method::Never,
+    };
     let cfg = closed_loop::RunConfig {
         max_time_s: a.max_time_s,
+        method,
         ..closed_loop::RunConfig::new(robots, a.seed)
     };
     let result = closed_loop::run(&map, &cfg).with_context(|| path.display().to_string())?;
@@ -426,12 +432,15 @@ fn sim_command(a: SimArgs) -> Result<ExitCode> {
     if a.json {
         let mut v = serde_json::to_value(&result)?;
         v["map"] = serde_json::Value::String(path.display().to_string());
-        v["method"] = serde_json::Value::String("claim".into());
         emit(&serde_json::to_string_pretty(&v)?)?;
     } else {
         emit(&format!(
-            "{} (claim, {} robots, seed {}): {} — {}/{} robots home{}, {} collisions, {} infeasible solves, T_mpc median {:.2} ms (p99 {:.2})",
+            "{} ({}, {} robots, seed {}): {} — {}/{} robots home{}, {} collisions, {} infeasible solves, T_mpc median {:.2} ms (p99 {:.2})",
             path.display(),
+            match method {
+                closed_loop::Method::Claim => "claim",
+                closed_loop::Method::Never => "never",
+            },
             robots,
             a.seed,
             if result.success { "success" } else { "FAILED" },

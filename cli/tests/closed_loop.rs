@@ -58,3 +58,28 @@ fn a_seed_reproduces_a_run() {
     let c = run(&map, &RunConfig::new(6, 5)).unwrap();
     assert_ne!(a.starts, c.starts, "another seed draws another instance");
 }
+
+/// Without coordination robots run into each other, and the simulator sees it; with claims the
+/// same instance has none.
+#[test]
+fn never_collides_where_claim_does_not() {
+    use claimnav::closed_loop::Method;
+    let map = scenario("s2");
+    let never = run(
+        &map,
+        &RunConfig {
+            method: Method::Never,
+            ..RunConfig::new(6, 1)
+        },
+    )
+    .unwrap();
+    assert!(
+        never.collisions > 0,
+        "uncoordinated robots should collide on s2 seed 1"
+    );
+    assert!(!never.success);
+    let claim = run(&map, &RunConfig::new(6, 1)).unwrap();
+    assert_eq!(claim.starts, never.starts, "same seed, same instance");
+    assert_eq!(claim.collisions, 0);
+    assert!(claim.success);
+}
