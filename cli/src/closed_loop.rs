@@ -105,7 +105,7 @@ pub struct RunResult {
     /// Mean over claim updates of the largest coordinating group `|F|` (method `claim`; for
     /// `never` the groups at the start only, since claims do not follow the robots).
     pub largest_group_mean: f64,
-    /// MPC solve time per robot control step, ms.
+    /// MPC computation time per robot control step (wall clock), ms.
     pub t_mpc_ms: Stats,
     /// Configuration + MPC + the claim updates of the step, per robot control step, ms.
     pub t_total_ms: Stats,
@@ -248,13 +248,16 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
                     .iter()
                     .map(|a| map.area(*a).speed_limit_mps)
                     .fold(f64::INFINITY, f64::min);
+                let mpc_started = Instant::now();
                 let out = mpcs[i].step(&MpcInput {
                     state: [obs.x_m, obs.y_m, obs.heading_rad, v],
                     path: &conf.path,
                     speed_limit_mps: &[limit],
                     walls: &conf.walls,
                 });
-                t_mpc.push(out.solve_time_s * 1e3);
+                // Wall-clock time of the whole MPC step (linearisation, assembly, solves): the
+                // paper's T_mpc. (Clarabel's own `solve_time` reads higher than this.)
+                t_mpc.push(mpc_started.elapsed().as_secs_f64() * 1e3);
                 match out.status {
                     MpcStatus::Solved => {}
                     MpcStatus::Infeasible => infeasible += 1,

@@ -56,6 +56,9 @@ pub struct SimArgs {
     /// Sim-time limit of the run, s.
     #[arg(long, default_value_t = 180.0)]
     pub max_time_s: f64,
+    /// Convex subproblems per MPC step (sequential convex programming iterations).
+    #[arg(long, default_value_t = claimnav_agent::MpcParams::default().iterations)]
+    pub mpc_iterations: usize,
     #[arg(long)]
     pub json: bool,
     /// Draw every robot's trajectory (start square, goal ring, collisions as red crosses).
@@ -419,11 +422,15 @@ fn sim_command(a: SimArgs) -> Result<ExitCode> {
         MethodArg::Claim => closed_loop::Method::Claim,
         MethodArg::Never => closed_loop::Method::Never,
     };
-    let cfg = closed_loop::RunConfig {
+    if a.mpc_iterations == 0 {
+        bail!("--mpc-iterations must be at least 1");
+    }
+    let mut cfg = closed_loop::RunConfig {
         max_time_s: a.max_time_s,
         method,
         ..closed_loop::RunConfig::new(robots, a.seed)
     };
+    cfg.mpc.iterations = a.mpc_iterations;
     let result = closed_loop::run(&map, &cfg).with_context(|| path.display().to_string())?;
     if let Some(out) = &a.svg {
         std::fs::write(out, trajectories_svg(&map, &result))
