@@ -256,18 +256,32 @@ fn settings(time_cap_s: f64) -> DefaultSettings<f64> {
         .unwrap_or_default()
 }
 
-/// Point on `wall` closest to `p`, and whether `p` lies inside it.
-fn closest(wall: &Wall, p: Vec2) -> Option<(Vec2, bool)> {
-    let pt = Vector::new(p.x, p.y);
-    let proj = match wall {
-        Wall::Segment([a, b]) => Segment::new(Vector::new(a.x, a.y), Vector::new(b.x, b.y))
-            .project_point(&Pose::identity(), pt, false),
-        Wall::Polygon(poly) => ConvexPolygon::from_convex_polyline(
-            poly.iter().map(|q| Vector::new(q.x, q.y)).collect(),
-        )?
-        .project_point(&Pose::identity(), pt, false),
-    };
-    Some((Vec2::new(proj.point.x, proj.point.y), proj.is_inside))
+/// A wall as a parry shape, built once per control step.
+enum WallShape {
+    Segment(Segment),
+    Polygon(ConvexPolygon),
+}
+
+impl WallShape {
+    fn new(wall: &Wall) -> Option<Self> {
+        let v = |q: &Vec2| Vector::new(q.x, q.y);
+        Some(match wall {
+            Wall::Segment([a, b]) => Self::Segment(Segment::new(v(a), v(b))),
+            Wall::Polygon(poly) => Self::Polygon(ConvexPolygon::from_convex_polyline(
+                poly.iter().map(v).collect(),
+            )?),
+        })
+    }
+
+    /// Point of the wall closest to `p`, and whether `p` lies inside it.
+    fn closest(&self, p: Vec2) -> (Vec2, bool) {
+        let pt = Vector::new(p.x, p.y);
+        let proj = match self {
+            Self::Segment(s) => s.project_point(&Pose::identity(), pt, false),
+            Self::Polygon(c) => c.project_point(&Pose::identity(), pt, false),
+        };
+        (Vec2::new(proj.point.x, proj.point.y), proj.is_inside)
+    }
 }
 
 /// Arc length of the projection of `p` onto the polyline, and the polyline's length.
@@ -369,7 +383,13 @@ impl Mpc {
     }
 
     /// Linearised problem data around `nominal` (states `0..=N`, inputs `0..N`).
-    fn assemble(&self, input: &MpcInput<'_>, xs: &[[f64; 4]], us: &[[f64; 2]]) -> Problem {
+    fn assemble(
+        &self,
+        input: &MpcInput<'_>,
+        walls: &[WallShape],
+        xs: &[[f64; 4]],
+        us: &[[f64; 2]],
+    ) -> Problem {
         let (pr, l) = (&self.params, &self.layout);
         let dt = pr.dt_s;
         let mut a_trip = Vec::new();
@@ -459,10 +479,9 @@ impl Mpc {
         // Walls: the `m` nearest per stage, as half-planes through the closest point.
         for (k, xk) in xs.iter().enumerate().take(l.n + 1).skip(1) {
             let p = Vec2::new(xk[0], xk[1]);
-            let mut near: Vec<(f64, Vec2, Vec2)> = input
-                .walls
+            let mut near: Vec<(f64, Vec2, Vec2)> = walls
                 .iter()
-                .filter_map(|w| closest(w, p))
+                .map(|w| w.closest(p))
                 .filter_map(|(c, inside)| {
                     let d = if inside { c - p } else { p - c };
                     let len = d.norm();
@@ -636,6 +655,7 @@ impl Mpc {
         if let Some(out) = self.align_first(input) {
             return out;
         }
+        let walls: Vec<WallShape> = input.walls.iter().filter_map(WallShape::new).collect();
         // Nominal: previous inputs shifted by one step, rolled out from the measured state.
         let mut us: Vec<[f64; 2]> = (0..n)
             .map(|k| {
@@ -667,7 +687,7 @@ impl Mpc {
         let mut status = MpcStatus::Solved;
         let mut last_status = SolverStatus::Unsolved;
         for _ in 0..self.params.iterations.max(1) {
-            let prob = self.assemble(input, &xs, &us);
+            let prob = self.assemble(input, &walls, &xs, &us);
             let (st, z, t) = self.solve_qp(&prob);
             total_time += t;
             last_status = st;

@@ -6,6 +6,7 @@
 
 use claimnav_agent::{Mpc, MpcInput, MpcParams, MpcStatus, Wall};
 use claimnav_map::Vec2;
+use claimnav_map::geometry::distance_to_segment;
 
 fn v(x: f64, y: f64) -> Vec2 {
     Vec2::new(x, y)
@@ -22,12 +23,6 @@ fn l_corridor() -> Vec<Wall> {
         seg(v(0.0, 0.0), v(0.0, 0.8)),
         seg(v(2.2, 3.0), v(3.0, 3.0)),
     ]
-}
-
-fn dist_to_segment(p: Vec2, a: Vec2, b: Vec2) -> f64 {
-    let d = b - a;
-    let t = ((p - a).dot(d) / d.dot(d)).clamp(0.0, 1.0);
-    p.distance(a + d.scale(t))
 }
 
 struct Run {
@@ -76,7 +71,7 @@ fn run(params: MpcParams, start: [f64; 4], path: &[Vec2], limits: &[f64], second
         let p = v(x[0], x[1]);
         for w in &walls {
             if let Wall::Segment([a, b]) = w {
-                r.min_clearance_m = r.min_clearance_m.min(dist_to_segment(p, *a, *b));
+                r.min_clearance_m = r.min_clearance_m.min(distance_to_segment(p, *a, *b));
             }
         }
         if r.reached_s.is_none() && p.distance(goal) < 0.1 && x[3] < 0.05 {

@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use claimnav_agent::{Holding, Mpc, MpcInput, MpcParams, MpcStatus, configure};
 use claimnav_coordinator::{ClaimParams, Claims, Ctx, instance, update};
-use claimnav_map::geometry::{convex_contains, disc_in_union};
+use claimnav_map::geometry::{convex_contains, disc_in_union, distance_to_segment};
 use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2};
 use claimnav_sim::{Command, ContactKind, Pose2, SimParams, World};
 use serde::Serialize;
@@ -107,6 +107,9 @@ pub struct RunResult {
     pub largest_group_mean: f64,
     /// MPC computation time per robot control step (wall clock), ms.
     pub t_mpc_ms: Stats,
+    /// Clarabel's own `solve_time` summed over the step's subproblems, ms (reads higher than
+    /// `t_mpc_ms`, the wall clock around the whole step; kept for comparison).
+    pub t_solver_ms: Stats,
     /// Configuration + MPC + the claim updates of the step, per robot control step, ms.
     pub t_total_ms: Stats,
     /// Sim time at which each robot arrived, s.
@@ -139,12 +142,7 @@ fn disc_clear_of(poly: &[Vec2], c: Vec2, r: f64) -> bool {
         return false;
     }
     let n = poly.len();
-    (0..n).all(|i| {
-        let (a, b) = (poly[i], poly[(i + 1) % n]);
-        let d = b - a;
-        let t = ((c - a).dot(d) / d.dot(d)).clamp(0.0, 1.0);
-        c.distance(a + d.scale(t)) >= r - 1e-9
-    })
+    (0..n).all(|i| distance_to_segment(c, poly[i], poly[(i + 1) % n]) >= r - 1e-9)
 }
 
 /// Draws a feasible instance for `cfg.robots` robots with `cfg.seed` and runs it to the end.
@@ -206,7 +204,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
 
     let mut arrival: Vec<Option<f64>> = vec![None; n];
     let mut trajectories: Vec<Vec<Vec2>> = starts.iter().map(|p| vec![p.position()]).collect();
-    let (mut t_mpc, mut t_total) = (Vec::new(), Vec::new());
+    let (mut t_mpc, mut t_solver, mut t_total) = (Vec::new(), Vec::new(), Vec::new());
     let (mut infeasible, mut capped, mut left_held) = (0, 0, 0);
     let mut claim_time_s = vec![0.0; n];
     // Method `never`: each robot's area index, following its position.
@@ -258,6 +256,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
                 // Wall-clock time of the whole MPC step (linearisation, assembly, solves): the
                 // paper's T_mpc. (Clarabel's own `solve_time` reads higher than this.)
                 t_mpc.push(mpc_started.elapsed().as_secs_f64() * 1e3);
+                t_solver.push(out.solve_time_s * 1e3);
                 match out.status {
                     MpcStatus::Solved => {}
                     MpcStatus::Infeasible => infeasible += 1,
@@ -368,6 +367,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
         left_held_areas: left_held,
         largest_group_mean: group_sizes.iter().sum::<f64>() / group_sizes.len() as f64,
         t_mpc_ms: Stats::of(&t_mpc),
+        t_solver_ms: Stats::of(&t_solver),
         t_total_ms: Stats::of(&t_total),
         arrival_s: arrival,
         t_task_s,

@@ -126,23 +126,6 @@ fn verify_json_reports_the_documented_fields() {
 /// two-lane corridor, and the exit code and counterexample say so.
 #[test]
 fn verify_reports_a_counterexample_and_fails_when_the_policy_is_broken() {
-    let out = claimnav(&[
-        "verify",
-        "--map",
-        "tests/maps/two_lane.toml",
-        "--robots",
-        "2",
-        "--exhaustive",
-        "--policy",
-        "paper",
-        "--json",
-    ]);
-    assert_eq!(out.status.code(), Some(1));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert!(v["deadlocks"].as_u64().unwrap() > 0);
-    assert_eq!(v["counterexample"]["kind"], "deadlock");
-    assert_eq!(v["counterexample"]["routes"].as_array().unwrap().len(), 2);
-    // And it can be drawn: both robots' positions and the failure are on the picture.
     let svg = std::env::temp_dir().join(format!("claimnav-cex-{}.svg", std::process::id()));
     let out = claimnav(&[
         "verify",
@@ -153,10 +136,16 @@ fn verify_reports_a_counterexample_and_fails_when_the_policy_is_broken() {
         "--exhaustive",
         "--policy",
         "paper",
+        "--json",
         "--svg",
         svg.to_str().unwrap(),
     ]);
     assert_eq!(out.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["deadlocks"].as_u64().unwrap() > 0);
+    assert_eq!(v["counterexample"]["kind"], "deadlock");
+    assert_eq!(v["counterexample"]["routes"].as_array().unwrap().len(), 2);
+    // And it is drawn: both robots' positions and the failure are on the picture.
     let doc = std::fs::read_to_string(&svg).unwrap();
     std::fs::remove_file(&svg).ok();
     assert!(

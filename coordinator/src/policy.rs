@@ -307,8 +307,9 @@ impl Claims {
         Ok(())
     }
 
-    /// Whether robot `i` holds exactly what the exclusivity rule allows: an independent check of
-    /// requirement 1 over all pairs (used by tests and the verifier, not by the policy).
+    /// Two robots and an area they both hold (counting sub-/super-areas and single-robot zones),
+    /// if any: an independent check of requirement 1 over all pairs, for tests and the verifier
+    /// (the policy itself never grants such a claim).
     pub fn safety_violation(&self, ctx: &Ctx<'_>) -> Option<(usize, usize, AreaId)> {
         let n = self.n_robots();
         let sets: Vec<claimnav_map::AreaSet> = (0..n)

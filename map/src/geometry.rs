@@ -139,6 +139,18 @@ fn segments_cross(p1: Vec2, p2: Vec2, q1: Vec2, q2: Vec2) -> bool {
         || on_segment(q2, p1, p2)
 }
 
+/// Distance from `p` to the closed segment `a`–`b`, metres.
+pub fn distance_to_segment(p: Vec2, a: Vec2, b: Vec2) -> f64 {
+    let d = b - a;
+    let len2 = d.dot(d);
+    let t = if len2 > 0.0 {
+        ((p - a).dot(d) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    p.distance(a + d.scale(t))
+}
+
 /// Whether `p` lies on the closed segment `a`–`b` (within [`EPS_M`]).
 pub fn on_segment(p: Vec2, a: Vec2, b: Vec2) -> bool {
     let ab = b.sub(a);
