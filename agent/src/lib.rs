@@ -10,4 +10,4 @@ pub mod config;
 pub mod mpc;
 
 pub use config::{ControllerConfig, Holding, configure};
-pub use mpc::{Mpc, MpcInput, MpcOutput, MpcParams, MpcStatus, Wall};
+pub use mpc::{GroupMpc, Mpc, MpcInput, MpcOutput, MpcParams, MpcStatus, Wall, disc_wall};

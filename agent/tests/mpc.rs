@@ -161,3 +161,73 @@ fn a_start_inside_the_robot_radius_of_a_wall_is_an_infeasible_outcome_with_a_sto
         "brakes, does not turn: {out:?}"
     );
 }
+
+/// A robot brakes towards the closed exit of its corridor (the exit is a wall), then the next
+/// area is granted and it drives on. Its warm start, shifted from the braking plan, has
+/// passed through the bottom wall of the next area; the half-plane for such a stage must face
+/// back to the free side, else the plan pulls the robot into that wall until it is pinned there
+/// (seen on S4, seed 3, before the fix).
+#[test]
+fn a_warm_start_through_a_wall_does_not_pin_the_robot_to_it() {
+    let seg = |a: (f64, f64), b: (f64, f64)| Wall::Segment([v(a.0, a.1), v(b.0, b.1)]);
+    // The corridor x 1.6..3.6, y 0..0.8, its east end closed.
+    let corridor = vec![
+        seg((1.6, 0.0), (3.6, 0.0)),
+        seg((3.6, 0.0), (3.6, 0.8)),
+        seg((3.6, 0.8), (1.6, 0.8)),
+        seg((1.6, 0.8), (1.6, 0.0)),
+    ];
+    // Granted: the junction x 3.6..5.2, y 0..1.6 and the lane on to x = 7.2.
+    let open = vec![
+        seg((1.6, 0.0), (3.6, 0.0)),
+        seg((3.6, 0.8), (1.6, 0.8)),
+        seg((1.6, 0.8), (1.6, 0.0)),
+        seg((3.6, 0.0), (5.2, 0.0)),
+        seg((5.2, 0.8), (5.2, 1.6)),
+        seg((5.2, 1.6), (3.6, 1.6)),
+        seg((3.6, 1.6), (3.6, 0.8)),
+        seg((5.2, 0.0), (7.2, 0.0)),
+        seg((7.2, 0.0), (7.2, 0.8)),
+        seg((7.2, 0.8), (5.2, 0.8)),
+    ];
+    let mut mpc = Mpc::new(MpcParams::default());
+    let mut x = [3.15, 0.42, -0.1, 0.32];
+    let mut min_y = f64::INFINITY;
+    for step in 0..20 {
+        let closed = step < 3;
+        let mut path = vec![v(x[0], x[1])];
+        if closed {
+            path.push(v(3.36, 0.4));
+        } else {
+            if x[0] < 3.6 {
+                path.push(v(3.6, 0.4));
+            }
+            path.extend([v(5.2, 0.4), v(6.96, 0.4)]);
+        }
+        let out = mpc.step(&MpcInput {
+            state: x,
+            path: &path,
+            speed_limit_mps: &[0.5],
+            walls: if closed { &corridor } else { &open },
+        });
+        assert_eq!(out.status, MpcStatus::Solved, "step {step}");
+        // Exact unicycle over one control period.
+        for _ in 0..10 {
+            x = [
+                x[0] + 0.02 * out.v_mps * x[2].cos(),
+                x[1] + 0.02 * out.v_mps * x[2].sin(),
+                x[2] + 0.02 * out.omega_radps,
+                out.v_mps,
+            ];
+            min_y = min_y.min(x[1]);
+        }
+        if closed {
+            assert!(x[0] <= 3.6 - 0.15, "step {step}: through the closed exit");
+        }
+    }
+    assert!(
+        min_y >= 0.25,
+        "turned towards the bottom wall: y down to {min_y:.3}"
+    );
+    assert!(x[0] > 4.5, "did not drive on: stopped at x = {:.3}", x[0]);
+}

@@ -9,7 +9,13 @@
 
 use std::time::Instant;
 
-use claimnav_agent::{Holding, Mpc, MpcInput, MpcParams, MpcStatus, configure};
+use std::collections::BTreeMap;
+
+use claimnav_agent::{
+    ControllerConfig, GroupMpc, Holding, Mpc, MpcInput, MpcOutput, MpcParams, MpcStatus, configure,
+    disc_wall,
+};
+use claimnav_coordinator::policy::groups_at;
 use claimnav_coordinator::{ClaimParams, Claims, Ctx, instance, update};
 use claimnav_map::geometry::{convex_contains, disc_in_union, distance_to_segment};
 use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2};
@@ -24,6 +30,20 @@ pub enum Method {
     Claim,
     /// No coordination: each robot plans as if alone, every interface of its route active.
     Never,
+    /// The paper's earlier work: no claims; the robots of each coordinating group (grouped at
+    /// their physical areas) are planned together in one MPC with robot–robot collision
+    /// constraints, solved centrally.
+    Joint,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Claim => "claim",
+            Self::Never => "never",
+            Self::Joint => "joint",
+        }
+    }
 }
 
 /// Parameters of one closed-loop run.
@@ -84,6 +104,28 @@ impl Stats {
     }
 }
 
+/// The raw per-step timing samples of a run, ms.
+#[derive(Debug, Clone, Default)]
+pub struct Samples {
+    pub t_mpc_ms: Vec<f64>,
+    pub t_total_ms: Vec<f64>,
+    pub t_mpc_by_group_size_ms: BTreeMap<usize, Vec<f64>>,
+}
+
+/// Where a robot that did not reach its goal was left.
+#[derive(Debug, Clone, Serialize)]
+pub struct Unfinished {
+    pub robot: usize,
+    /// The area it was in (by the claims, or by its position for `never`/`joint`).
+    pub area: String,
+    /// The last area it held (its own area for `never`/`joint`).
+    pub held_to: String,
+    pub goal: String,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_rad: f64,
+}
+
 /// What one run did.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunResult {
@@ -102,20 +144,30 @@ pub struct RunResult {
     pub capped_solves: usize,
     /// Sim steps in which some robot's disc was outside the areas it held (must be 0).
     pub left_held_areas: usize,
-    /// Mean over claim updates of the largest coordinating group `|F|` (method `claim`; for
-    /// `never` the groups at the start only, since claims do not follow the robots).
+    /// Mean over control cycles of the size of the largest coordinating group `|F|`: the claim
+    /// policy's groups (`claim`), the groups solved jointly (`joint`), 1 for `never` (nobody
+    /// coordinates).
     pub largest_group_mean: f64,
-    /// MPC computation time per robot control step (wall clock), ms.
+    /// MPC computation time per control step (wall clock), ms: one sample per robot step
+    /// (`claim`, `never`) or per group solve (`joint`, whose one QP serves the whole group).
     pub t_mpc_ms: Stats,
+    /// `t_mpc_ms` by the number of robots in the QP.
+    pub t_mpc_by_group_size_ms: BTreeMap<usize, Stats>,
     /// Clarabel's own `solve_time` summed over the step's subproblems, ms (reads higher than
     /// `t_mpc_ms`, the wall clock around the whole step; kept for comparison).
     pub t_solver_ms: Stats,
-    /// Configuration + MPC + the claim updates of the step, per robot control step, ms.
+    /// Configuration + MPC + the claim updates of the step, per robot control step, ms (`joint`:
+    /// grouping + the members' configuration + the joint MPC, per group solve).
     pub t_total_ms: Stats,
     /// Sim time at which each robot arrived, s.
     pub arrival_s: Vec<Option<f64>>,
-    /// Sim time until the last robot arrived, s (the run's task time `T_1`).
-    pub t_task_s: Option<f64>,
+    /// Sim time until the last robot arrived, s (`None` unless every robot arrived).
+    pub makespan_s: Option<f64>,
+    /// The robots that did not arrive, and where they were left.
+    pub unfinished: Vec<Unfinished>,
+    /// Every raw timing sample, for aggregating over runs.
+    #[serde(skip)]
+    pub samples: Samples,
     #[serde(skip)]
     pub trajectories: Vec<Vec<Vec2>>,
     #[serde(skip)]
@@ -145,6 +197,61 @@ fn disc_clear_of(poly: &[Vec2], c: Vec2, r: f64) -> bool {
     (0..n).all(|i| distance_to_segment(c, poly[i], poly[(i + 1) % n]) >= r - 1e-9)
 }
 
+/// One robot's MPC input for a control step, owned.
+struct Prepared {
+    state: [f64; 4],
+    conf: ControllerConfig,
+    speed_limit_mps: f64,
+    /// Time to observe and configure, s.
+    prepare_s: f64,
+}
+
+impl Prepared {
+    fn input(&self) -> MpcInput<'_> {
+        MpcInput {
+            state: self.state,
+            path: &self.conf.path,
+            speed_limit_mps: std::slice::from_ref(&self.speed_limit_mps),
+            walls: &self.conf.walls,
+        }
+    }
+}
+
+/// Observes robot `i` and configures its controller for holding `route[k..=held_to]`.
+#[allow(clippy::too_many_arguments)]
+fn prepare(
+    map: &SemanticMap,
+    world: &mut World,
+    i: usize,
+    route: &(Vec<AreaId>, Vec<InterfaceId>),
+    k: usize,
+    held_to: usize,
+    goal: Vec2,
+    clearance: f64,
+) -> Option<Prepared> {
+    let started = Instant::now();
+    let (Ok(obs), Ok((v, _))) = (world.observe(i), world.velocity(i)) else {
+        return None;
+    };
+    let holding = Holding {
+        route: &route.0,
+        interfaces: &route.1,
+        k,
+        held_to,
+    };
+    let conf = configure(map, holding, obs.position(), goal, clearance);
+    let speed_limit_mps = route.0[k..=held_to]
+        .iter()
+        .map(|a| map.area(*a).speed_limit_mps)
+        .fold(f64::INFINITY, f64::min);
+    Some(Prepared {
+        state: [obs.x_m, obs.y_m, obs.heading_rad, v],
+        conf,
+        speed_limit_mps,
+        prepare_s: started.elapsed().as_secs_f64(),
+    })
+}
+
 /// Draws a feasible instance for `cfg.robots` robots with `cfg.seed` and runs it to the end.
 pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
     let stations = instance::candidate_areas(map);
@@ -159,6 +266,10 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
     let inst = (0..ATTEMPTS)
         .find_map(|_| {
             let (s, g) = instance::draw(&stations, cfg.robots, &mut rng)?;
+            // Every robot has somewhere to go: its goal is not its start.
+            if s.iter().zip(&g).any(|(a, b)| a == b) {
+                return None;
+            }
             instance::check(map, &s, &g, cfg.claims.budget_states).ok()
         })
         .ok_or(RunError::NoFeasibleInstance {
@@ -183,7 +294,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
         cfg.claims,
     );
     let mut claims = Claims::new(&ctx);
-    let mut group_sizes = vec![update(&ctx, &mut claims).largest_group() as f64];
+    let mut claim_groups = update(&ctx, &mut claims).groups;
 
     let goal_pt: Vec<Vec2> = inst.goals.iter().map(|g| map.area(*g).centroid).collect();
     let starts: Vec<Pose2> = routes
@@ -197,6 +308,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
         .collect();
     let mut world = World::new(map, &starts, cfg.sim);
     let mut mpcs: Vec<Mpc> = (0..n).map(|_| Mpc::new(cfg.mpc)).collect();
+    let mut group_mpc = GroupMpc::new(cfg.mpc);
     let radius = cfg.sim.base.radius_m;
     let clearance = cfg.mpc.r_soft_m + 0.05;
     let ticks_per_control = (cfg.mpc.dt_s / cfg.sim.dt_s).round().max(1.0) as usize;
@@ -205,16 +317,26 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
     let mut arrival: Vec<Option<f64>> = vec![None; n];
     let mut trajectories: Vec<Vec<Vec2>> = starts.iter().map(|p| vec![p.position()]).collect();
     let (mut t_mpc, mut t_solver, mut t_total) = (Vec::new(), Vec::new(), Vec::new());
+    let mut t_mpc_by_size: BTreeMap<usize, Vec<f64>> = BTreeMap::new();
     let (mut infeasible, mut capped, mut left_held) = (0, 0, 0);
     let mut claim_time_s = vec![0.0; n];
-    // Method `never`: each robot's area index, following its position.
+    let mut group_sizes: Vec<f64> = Vec::new();
+    // Methods `never` and `joint`: each robot's area index, following its position.
     let mut k_phys = vec![0usize; n];
 
     for tick in 0..max_ticks {
         if tick % ticks_per_control == 0 {
-            for i in 0..n {
-                let now = world.time_s();
-                if arrival[i].is_some() {
+            let now = world.time_s();
+            let grouping_started = Instant::now();
+            let groups: Vec<Vec<usize>> = match cfg.method {
+                Method::Claim => claim_groups.clone(),
+                Method::Never => (0..n).map(|i| vec![i]).collect(),
+                Method::Joint => groups_at(&ctx, &k_phys),
+            };
+            let grouping_s = grouping_started.elapsed().as_secs_f64();
+            group_sizes.push(groups.iter().map(Vec::len).max().unwrap_or(1) as f64);
+            for (i, a) in arrival.iter().enumerate() {
+                if a.is_some() {
                     let _ = world.command(
                         i,
                         Command {
@@ -223,55 +345,110 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
                             stamp_s: now,
                         },
                     );
-                    continue;
                 }
+            }
+            for group in &groups {
                 let started = Instant::now();
-                let (Ok(obs), Ok((v, _))) = (world.observe(i), world.velocity(i)) else {
-                    continue;
-                };
-                let last = routes[i].0.len() - 1;
-                let (k, held_to) = match cfg.method {
-                    Method::Claim => (claims.k(i), claims.held_to(i)),
-                    Method::Never => (k_phys[i], last),
-                };
-                let holding = Holding {
-                    route: &routes[i].0,
-                    interfaces: &routes[i].1,
-                    k,
-                    held_to,
-                };
-                let conf = configure(map, holding, obs.position(), goal_pt[i], clearance);
-                let held = &routes[i].0[k..=held_to];
-                let limit = held
+                let movers: Vec<usize> = group
                     .iter()
-                    .map(|a| map.area(*a).speed_limit_mps)
-                    .fold(f64::INFINITY, f64::min);
-                let mpc_started = Instant::now();
-                let out = mpcs[i].step(&MpcInput {
-                    state: [obs.x_m, obs.y_m, obs.heading_rad, v],
-                    path: &conf.path,
-                    speed_limit_mps: &[limit],
-                    walls: &conf.walls,
-                });
+                    .copied()
+                    .filter(|&i| arrival[i].is_none())
+                    .collect();
+                // Robots at their goal stand still: obstacles for the group (joint only).
+                let parked: Vec<_> = match cfg.method {
+                    Method::Joint => group
+                        .iter()
+                        .filter(|&&i| arrival[i].is_some())
+                        .filter_map(|&i| world.pose(i).ok())
+                        .map(|p| disc_wall(p.position(), cfg.mpc.r_hard_m))
+                        .collect(),
+                    _ => Vec::new(),
+                };
+                let prepared: Vec<(usize, Prepared)> = movers
+                    .iter()
+                    .filter_map(|&i| {
+                        let (k, held_to) = match cfg.method {
+                            Method::Claim => (claims.k(i), claims.held_to(i)),
+                            Method::Never | Method::Joint => (k_phys[i], routes[i].0.len() - 1),
+                        };
+                        let mut p = prepare(
+                            map, &mut world, i, &routes[i], k, held_to, goal_pt[i], clearance,
+                        )?;
+                        p.conf.walls.extend(parked.iter().cloned());
+                        Some((i, p))
+                    })
+                    .collect();
+                let joint = cfg.method == Method::Joint && prepared.len() > 1;
+                // (robots in the QP, wall-clock ms) per solve.
+                let (outs, per_qp): (Vec<MpcOutput>, Vec<(usize, f64)>) = if joint {
+                    let inputs: Vec<MpcInput<'_>> =
+                        prepared.iter().map(|(_, p)| p.input()).collect();
+                    let mut members: Vec<&mut Mpc> = mpcs
+                        .iter_mut()
+                        .enumerate()
+                        .filter(|(i, _)| prepared.iter().any(|(j, _)| j == i))
+                        .map(|(_, m)| m)
+                        .collect();
+                    let mpc_started = Instant::now();
+                    let outs = group_mpc.step(&mut members, &inputs);
+                    let dt = mpc_started.elapsed().as_secs_f64() * 1e3;
+                    (outs, vec![(prepared.len(), dt)])
+                } else {
+                    prepared
+                        .iter()
+                        .map(|(i, p)| {
+                            let mpc_started = Instant::now();
+                            let out = mpcs[*i].step(&p.input());
+                            (out, (1, mpc_started.elapsed().as_secs_f64() * 1e3))
+                        })
+                        .unzip()
+                };
                 // Wall-clock time of the whole MPC step (linearisation, assembly, solves): the
                 // paper's T_mpc. (Clarabel's own `solve_time` reads higher than this.)
-                t_mpc.push(mpc_started.elapsed().as_secs_f64() * 1e3);
-                t_solver.push(out.solve_time_s * 1e3);
-                match out.status {
-                    MpcStatus::Solved => {}
-                    MpcStatus::Infeasible => infeasible += 1,
-                    MpcStatus::TimeCapped => capped += 1,
+                // Steps that solved no QP (turning in place) are not MPC samples.
+                let solved_qp: Vec<bool> = if joint {
+                    vec![outs.iter().any(|o| o.subproblems > 0)]
+                } else {
+                    outs.iter().map(|o| o.subproblems > 0).collect()
+                };
+                for (&(size, ms), _) in per_qp.iter().zip(&solved_qp).filter(|(_, q)| **q) {
+                    t_mpc.push(ms);
+                    t_mpc_by_size.entry(size).or_default().push(ms);
                 }
-                let _ = world.command(
-                    i,
-                    Command {
-                        v_mps: out.v_mps,
-                        omega_radps: out.omega_radps,
-                        stamp_s: now,
-                    },
-                );
-                t_total.push((started.elapsed().as_secs_f64() + claim_time_s[i]) * 1e3);
-                claim_time_s[i] = 0.0;
+                let solver_ms = outs
+                    .iter()
+                    .filter(|o| o.subproblems > 0)
+                    .map(|o| o.solve_time_s * 1e3);
+                if joint {
+                    t_solver.extend(solver_ms.take(1));
+                } else {
+                    t_solver.extend(solver_ms);
+                }
+                for ((i, _), out) in prepared.iter().zip(&outs) {
+                    match out.status {
+                        MpcStatus::Solved => {}
+                        MpcStatus::Infeasible => infeasible += 1,
+                        MpcStatus::TimeCapped => capped += 1,
+                    }
+                    let _ = world.command(
+                        *i,
+                        Command {
+                            v_mps: out.v_mps,
+                            omega_radps: out.omega_radps,
+                            stamp_s: now,
+                        },
+                    );
+                }
+                if joint {
+                    t_total.push((started.elapsed().as_secs_f64() + grouping_s) * 1e3);
+                } else {
+                    // Per robot: its observation and configuration, its MPC, and the claim
+                    // updates its crossings caused since its last step.
+                    for ((i, p), &(_, mpc_ms)) in prepared.iter().zip(&per_qp) {
+                        t_total.push((p.prepare_s + claim_time_s[*i]) * 1e3 + mpc_ms);
+                        claim_time_s[*i] = 0.0;
+                    }
+                }
             }
         }
         world.step();
@@ -280,7 +457,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
             let p = pose.position();
             trajectories[i].push(p);
             let route = &routes[i].0;
-            if cfg.method == Method::Never {
+            if cfg.method != Method::Claim {
                 // No claims: the area index just follows the robot.
                 while k_phys[i] + 1 < route.len()
                     && disc_clear_of(&map.area(route[k_phys[i]]).polygon, p, radius)
@@ -309,7 +486,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
                 if claims.cross(&ctx, i).is_err() {
                     break;
                 }
-                group_sizes.push(update(&ctx, &mut claims).largest_group() as f64);
+                claim_groups = update(&ctx, &mut claims).groups;
                 claim_time_s[i] += started.elapsed().as_secs_f64();
             }
             if !disc_in_union(
@@ -346,12 +523,32 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
         })
         .collect();
     let robots_done = arrival.iter().filter(|a| a.is_some()).count();
-    let t_task_s = if robots_done == n {
+    let makespan_s = if robots_done == n {
         arrival.iter().flatten().copied().reduce(f64::max)
     } else {
         None
     };
     let names = |v: &[AreaId]| v.iter().map(|a| map.area(*a).name.clone()).collect();
+    let area_name = |i: usize, k: usize| map.area(routes[i].0[k]).name.clone();
+    let unfinished = (0..n)
+        .filter(|&i| arrival[i].is_none())
+        .filter_map(|i| {
+            let pose = world.pose(i).ok()?;
+            let (k, held_to) = match cfg.method {
+                Method::Claim => (claims.k(i), claims.held_to(i)),
+                Method::Never | Method::Joint => (k_phys[i], k_phys[i]),
+            };
+            Some(Unfinished {
+                robot: i,
+                area: area_name(i, k),
+                held_to: area_name(i, held_to),
+                goal: map.area(inst.goals[i]).name.clone(),
+                x_m: pose.x_m,
+                y_m: pose.y_m,
+                heading_rad: pose.heading_rad,
+            })
+        })
+        .collect();
     Ok(RunResult {
         seed: cfg.seed,
         method: cfg.method,
@@ -365,12 +562,22 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
         infeasible_solves: infeasible,
         capped_solves: capped,
         left_held_areas: left_held,
-        largest_group_mean: group_sizes.iter().sum::<f64>() / group_sizes.len() as f64,
+        largest_group_mean: group_sizes.iter().sum::<f64>() / group_sizes.len().max(1) as f64,
         t_mpc_ms: Stats::of(&t_mpc),
         t_solver_ms: Stats::of(&t_solver),
         t_total_ms: Stats::of(&t_total),
+        t_mpc_by_group_size_ms: t_mpc_by_size
+            .iter()
+            .map(|(k, v)| (*k, Stats::of(v)))
+            .collect(),
         arrival_s: arrival,
-        t_task_s,
+        makespan_s,
+        unfinished,
+        samples: Samples {
+            t_mpc_ms: t_mpc,
+            t_total_ms: t_total,
+            t_mpc_by_group_size_ms: t_mpc_by_size,
+        },
         trajectories,
         contact_points,
     })

@@ -1,6 +1,7 @@
 //! The `claimnav` command line: the commands over the pure cores. Composition lives here (above
 //! `map` and `coordinator`); nothing depends on this crate.
 
+pub mod bench;
 pub mod closed_loop;
 
 use std::io::Write as _;
@@ -32,6 +33,50 @@ pub enum Command {
     Verify(VerifyArgs),
     /// Run one closed-loop simulation in this process: claims, one MPC per robot, the simulator.
     Sim(SimArgs),
+    /// The paper's benchmark: scenarios × runs × methods, Markdown tables beside the paper's.
+    Bench(BenchArgs),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum MethodChoice {
+    Claim,
+    Never,
+    Joint,
+    /// claim, joint and never.
+    All,
+}
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Scenarios (s1, s2, s3, s4, any file stem under `scenarios/`), comma-separated, or `all`
+    /// for s1..s4.
+    #[arg(long, value_delimiter = ',', default_value = "all")]
+    pub scenario: Vec<String>,
+    /// Runs per scenario and method (run r uses seed + r, the same instance for every method).
+    #[arg(long, default_value_t = 50)]
+    pub runs: usize,
+    #[arg(long, value_enum, default_value_t = MethodChoice::All)]
+    pub method: MethodChoice,
+    #[arg(long, default_value_t = 1, env = "CLAIMNAV_SEED")]
+    pub seed: u64,
+    /// Robots per run (default: 3, 6, 9, 12 for s1..s4).
+    #[arg(long)]
+    pub robots: Option<usize>,
+    /// Runs in parallel (default: the machine's cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Sim-time limit of a run, s.
+    #[arg(long, default_value_t = 180.0)]
+    pub max_time_s: f64,
+    /// Convex subproblems per MPC step.
+    #[arg(long, default_value_t = claimnav_agent::MpcParams::default().iterations)]
+    pub mpc_iterations: usize,
+    /// Print JSON (per scenario and method) instead of the Markdown tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write the Markdown tables to this file.
+    #[arg(long)]
+    pub markdown: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -40,6 +85,18 @@ pub enum MethodArg {
     Claim,
     /// No coordination: each robot plans as if alone (the paper's `never` baseline).
     Never,
+    /// The paper's earlier work: one MPC per coordinating group with robot–robot constraints.
+    Joint,
+}
+
+impl From<MethodArg> for closed_loop::Method {
+    fn from(m: MethodArg) -> Self {
+        match m {
+            MethodArg::Claim => Self::Claim,
+            MethodArg::Never => Self::Never,
+            MethodArg::Joint => Self::Joint,
+        }
+    }
 }
 
 #[derive(Debug, Args)]
@@ -155,6 +212,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Map(m) => map_command(m),
         Command::Verify(v) => verify_command(v),
         Command::Sim(a) => sim_command(a),
+        Command::Bench(a) => bench_command(a),
     }
 }
 
@@ -418,10 +476,7 @@ fn sim_command(a: SimArgs) -> Result<ExitCode> {
         Some(r) if r > 0 => r,
         _ => bail!("give --robots (at least 1) for {}", path.display()),
     };
-    let method = match a.method {
-        MethodArg::Claim => closed_loop::Method::Claim,
-        MethodArg::Never => closed_loop::Method::Never,
-    };
+    let method = closed_loop::Method::from(a.method);
     if a.mpc_iterations == 0 {
         bail!("--mpc-iterations must be at least 1");
     }
@@ -437,24 +492,34 @@ fn sim_command(a: SimArgs) -> Result<ExitCode> {
             .with_context(|| format!("writing {}", out.display()))?;
     }
     if a.json {
-        let mut v = serde_json::to_value(&result)?;
-        v["map"] = serde_json::Value::String(path.display().to_string());
+        // The benchmark's metric shape over this one run, then the run's own details.
+        let name = a.source.scenario.clone().unwrap_or_else(|| {
+            path.file_stem()
+                .map_or_else(String::new, |s| s.to_string_lossy().into_owned())
+        });
+        let summary = bench::Summary::of(&name, method, robots, std::slice::from_ref(&result));
+        let mut v = serde_json::to_value(&summary)?;
+        if let (Some(obj), serde_json::Value::Object(details)) =
+            (v.as_object_mut(), serde_json::to_value(&result)?)
+        {
+            for (k, val) in details {
+                obj.entry(k).or_insert(val);
+            }
+            obj.insert("map".into(), path.display().to_string().into());
+        }
         emit(&serde_json::to_string_pretty(&v)?)?;
     } else {
         emit(&format!(
             "{} ({}, {} robots, seed {}): {} — {}/{} robots home{}, {} collisions, {} infeasible solves, T_mpc median {:.2} ms (p99 {:.2})",
             path.display(),
-            match method {
-                closed_loop::Method::Claim => "claim",
-                closed_loop::Method::Never => "never",
-            },
+            method.name(),
             robots,
             a.seed,
             if result.success { "success" } else { "FAILED" },
             result.robots_done,
             robots,
             result
-                .t_task_s
+                .makespan_s
                 .map_or(String::new(), |t| format!(" in {t:.1} s")),
             result.collisions,
             result.infeasible_solves,
@@ -467,6 +532,107 @@ fn sim_command(a: SimArgs) -> Result<ExitCode> {
     } else {
         ExitCode::from(1)
     })
+}
+
+fn bench_command(a: BenchArgs) -> Result<ExitCode> {
+    if a.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    if a.mpc_iterations == 0 {
+        bail!("--mpc-iterations must be at least 1");
+    }
+    let names: Vec<String> = if a.scenario.iter().any(|s| s == "all") {
+        ["s1", "s2", "s3", "s4"].map(String::from).to_vec()
+    } else {
+        a.scenario.clone()
+    };
+    let mut scenarios = Vec::new();
+    for name in names {
+        let (path, map) = resolve_map(&MapSource {
+            scenario: Some(name.clone()),
+            map: None,
+        })?;
+        let robots = match a.robots.or_else(|| scenario_robots(Some(&name))) {
+            Some(r) if r > 0 => r,
+            _ => bail!("give --robots (at least 1) for {}", path.display()),
+        };
+        scenarios.push(bench::Scenario { name, map, robots });
+    }
+    let methods = match a.method {
+        MethodChoice::Claim => vec![closed_loop::Method::Claim],
+        MethodChoice::Never => vec![closed_loop::Method::Never],
+        MethodChoice::Joint => vec![closed_loop::Method::Joint],
+        MethodChoice::All => vec![
+            closed_loop::Method::Claim,
+            closed_loop::Method::Joint,
+            closed_loop::Method::Never,
+        ],
+    };
+    let jobs = a
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let mut template = closed_loop::RunConfig::new(1, a.seed);
+    template.max_time_s = a.max_time_s;
+    template.mpc.iterations = a.mpc_iterations;
+    let cfg = bench::BenchConfig {
+        methods,
+        runs: a.runs,
+        seed: a.seed,
+        jobs,
+        template,
+    };
+    eprintln!(
+        "bench: {} scenarios × {} methods × {} runs, seeds {}..={}, {} jobs",
+        scenarios.len(),
+        cfg.methods.len(),
+        cfg.runs,
+        cfg.seed,
+        cfg.seed + cfg.runs as u64 - 1,
+        jobs
+    );
+    let total = (scenarios.len() * cfg.methods.len() * cfg.runs) as u64;
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} runs, eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let summaries = bench::run_all(&scenarios, &cfg, &|done, _| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+    let md = bench::markdown(&summaries);
+    if let Some(file) = &a.markdown {
+        std::fs::write(file, &md).with_context(|| format!("writing {}", file.display()))?;
+    }
+    if a.json {
+        let results: serde_json::Map<String, serde_json::Value> = summaries
+            .iter()
+            .map(|s| s.scenario.clone())
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .map(|sc| {
+                let per_method: serde_json::Map<String, serde_json::Value> = summaries
+                    .iter()
+                    .filter(|s| s.scenario == sc)
+                    .filter_map(|s| {
+                        Some((s.method.name().to_owned(), serde_json::to_value(s).ok()?))
+                    })
+                    .collect();
+                (sc, per_method.into())
+            })
+            .collect();
+        let v = serde_json::json!({
+            "seed": cfg.seed,
+            "runs": cfg.runs,
+            "jobs": jobs,
+            "results": results,
+        });
+        emit(&serde_json::to_string_pretty(&v)?)?;
+    } else {
+        emit(&md)?;
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// The map with every robot's trajectory.
@@ -524,8 +690,13 @@ pub fn trajectories_svg(map: &SemanticMap, r: &closed_loop::RunResult) -> String
     canvas.text(
         claimnav_map::Vec2::new(0.5 * (lo.x + hi.x), lo.y - 0.2),
         &format!(
-            "claim, {} robots, seed {}: {}/{} home, {} collisions",
-            r.robots, r.seed, r.robots_done, r.robots, r.collisions
+            "{}, {} robots, seed {}: {}/{} home, {} collisions",
+            r.method.name(),
+            r.robots,
+            r.seed,
+            r.robots_done,
+            r.robots,
+            r.collisions
         ),
         12.0,
         "#333",

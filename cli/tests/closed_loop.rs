@@ -32,7 +32,7 @@ fn s1_runs_complete_without_collisions_inside_held_areas() {
             "seed {seed}: a robot left its held areas"
         );
         assert_eq!(r.wall_contacts, 0, "seed {seed}");
-        assert!(r.t_task_s.unwrap() > 5.0);
+        assert!(r.makespan_s.unwrap() > 5.0);
     }
 }
 

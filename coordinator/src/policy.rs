@@ -464,6 +464,25 @@ pub fn groups(ctx: &Ctx<'_>, c: &Claims) -> Vec<Vec<usize>> {
     by_root.into_iter().filter(|g| !g.is_empty()).collect()
 }
 
+/// The coordinating groups of robots standing at route indices `positions`, without claims:
+/// the grouping the `joint` baseline (one MPC per group) uses, where robots move by their own
+/// plan and the area index just follows each robot.
+pub fn groups_at(ctx: &Ctx<'_>, positions: &[usize]) -> Vec<Vec<usize>> {
+    let k: Vec<usize> = positions
+        .iter()
+        .enumerate()
+        .map(|(i, &k)| k.min(ctx.table.last(i)))
+        .collect();
+    let c = Claims {
+        cov: Coverage::build(ctx.map, &ctx.table, &k),
+        held_to: k.clone(),
+        owner: vec![None; ctx.map.areas.len()],
+        dirty: vec![false; k.len()],
+        k,
+    };
+    groups(ctx, &c)
+}
+
 /// Algorithm 1 over all groups; call after every crossing (and once at the start).
 pub fn update(ctx: &Ctx<'_>, c: &mut Claims) -> UpdateReport {
     let mut report = UpdateReport {

@@ -122,6 +122,20 @@ impl std::fmt::Display for PolygonDefect {
     }
 }
 
+/// Whether the move `p → q` passes through the segment `a–b`: `p` strictly on one side of its
+/// line, `q` on the other side or on it, at a point of the segment. Parity of such crossings
+/// tells on which side of a wall a trajectory is.
+pub fn move_crosses_segment(p: Vec2, q: Vec2, a: Vec2, b: Vec2) -> bool {
+    let d = b - a;
+    let (sp, sq) = (d.cross(p - a), d.cross(q - a));
+    if !((sp > 0.0 && sq <= 0.0) || (sp < 0.0 && sq >= 0.0)) {
+        return false;
+    }
+    let x = p + (q - p).scale(sp / (sp - sq));
+    let u = (x - a).dot(d) / d.dot(d).max(1e-18);
+    (0.0..=1.0).contains(&u)
+}
+
 fn segments_cross(p1: Vec2, p2: Vec2, q1: Vec2, q2: Vec2) -> bool {
     let d1 = q2.sub(q1).cross(p1.sub(q1));
     let d2 = q2.sub(q1).cross(p2.sub(q1));
@@ -343,6 +357,23 @@ mod tests {
         let mut cw = sq.clone();
         cw.reverse();
         assert_eq!(check_convex(&cw), Ok(()));
+    }
+
+    #[test]
+    fn a_move_crosses_a_segment_only_through_it() {
+        let (a, b) = (Vec2::new(0.0, 0.0), Vec2::new(2.0, 0.0));
+        let cross = |p: (f64, f64), q: (f64, f64)| {
+            move_crosses_segment(Vec2::new(p.0, p.1), Vec2::new(q.0, q.1), a, b)
+        };
+        assert!(cross((1.0, 1.0), (1.0, -1.0)));
+        assert!(cross((1.0, -1.0), (1.5, 0.5)), "either direction");
+        assert!(cross((1.0, 1.0), (1.0, 0.0)), "onto the segment");
+        assert!(
+            !cross((1.0, 0.0), (1.0, -1.0)),
+            "from on it: counted once, by the move onto it"
+        );
+        assert!(!cross((3.0, 1.0), (3.0, -1.0)), "past its end");
+        assert!(!cross((1.0, 1.0), (1.0, 0.5)), "same side");
     }
 
     #[test]
