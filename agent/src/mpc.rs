@@ -54,7 +54,8 @@ pub struct MpcParams {
     /// headings stay this close to the trajectory it was linearised around (m, and rad per m):
     /// relinearising there would give nearly the same problem.
     pub scp_tol_m: f64,
-    /// Solver wall-clock cap, s.
+    /// Cap on the solver time of a whole control step (all its subproblems), s: a step that
+    /// reaches it before any subproblem is solved is [`MpcStatus::TimeCapped`].
     pub time_cap_s: f64,
     /// A (nearly) stopped robot whose heading is further than this from the path direction turns
     /// in place first, rad. Turning a disc in place touches nothing; it gets the robot out of the
@@ -286,7 +287,6 @@ struct Qp {
     p: CscMatrix<f64>,
     solver: Option<DefaultSolver<f64>>,
     a_pattern: Option<Pattern>,
-    time_cap_s: f64,
 }
 
 impl Qp {
@@ -302,16 +302,19 @@ impl Qp {
             p: cost_matrix(params, &layout),
             solver: None,
             a_pattern: None,
-            time_cap_s: params.time_cap_s,
         }
     }
 
-    fn solve(&mut self, prob: &Problem) -> (SolverStatus, Vec<f64>, f64) {
+    /// Solves with the solver's time limit set to `time_limit_s`.
+    fn solve(&mut self, prob: &Problem, time_limit_s: f64) -> (SolverStatus, Vec<f64>, f64) {
         let n_rows = prob.b.len();
         let reuse = match (&mut self.solver, &self.a_pattern) {
             (Some(solver), Some(pat)) => {
                 let vals = pat.values(&prob.a_trip);
-                solver.update_A(&vals).is_ok()
+                let mut limited = solver.settings().clone();
+                limited.time_limit = time_limit_s;
+                solver.update_settings(limited).is_ok()
+                    && solver.update_A(&vals).is_ok()
                     && solver.update_b(&prob.b).is_ok()
                     && solver.update_q(&prob.q).is_ok()
             }
@@ -326,7 +329,7 @@ impl Qp {
                 &a,
                 &prob.b,
                 &self.layout.cones(),
-                settings(self.time_cap_s),
+                settings(time_limit_s),
             )
             .ok();
             self.a_pattern = Some(pat);
@@ -984,6 +987,15 @@ fn solve(
     let mut last_status = SolverStatus::Unsolved;
     let mut subproblems = 0;
     for _ in 0..pr.iterations.max(1) {
+        // The time cap bounds the whole step: a later subproblem gets what is left, and one
+        // that runs out leaves the previous subproblem's solution in force.
+        let remaining_s = pr.time_cap_s - total_time;
+        if remaining_s <= 0.0 {
+            if subproblems == 0 {
+                status = MpcStatus::TimeCapped;
+            }
+            break;
+        }
         subproblems += 1;
         let mut prob = Problem {
             a_trip: Vec::new(),
@@ -1004,7 +1016,7 @@ fn solve(
             );
         }
         assemble_pairs(pr, &l, &xs, &mut prob);
-        let (st, z, t) = qp.solve(&prob);
+        let (st, z, t) = qp.solve(&prob, remaining_s);
         total_time += t;
         last_status = st;
         match st {
@@ -1036,7 +1048,9 @@ fn solve(
                 }
             }
             SolverStatus::MaxTime => {
-                status = MpcStatus::TimeCapped;
+                if subproblems == 1 {
+                    status = MpcStatus::TimeCapped;
+                }
                 break;
             }
             _ => {
