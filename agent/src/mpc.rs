@@ -817,8 +817,9 @@ fn assemble_pairs(pr: &MpcParams, l: &Layout, xs: &[Vec<[f64; 4]>], prob: &mut P
     let mut row = b.len();
     for ra in 0..l.robots {
         for rb in ra + 1..l.robots {
-            for k in 1..=l.n {
-                let d = Vec2::new(xs[ra][k][0] - xs[rb][k][0], xs[ra][k][1] - xs[rb][k][1]);
+            let stages = xs[ra].iter().zip(&xs[rb]).enumerate().take(l.n + 1).skip(1);
+            for (k, (pa, pb)) in stages {
+                let d = Vec2::new(pa[0] - pb[0], pa[1] - pb[1]);
                 let len = d.norm();
                 let n = if len > 1e-9 {
                     d.scale(1.0 / len)

@@ -231,3 +231,80 @@ fn a_warm_start_through_a_wall_does_not_pin_the_robot_to_it() {
     );
     assert!(x[0] > 4.5, "did not drive on: stopped at x = {:.3}", x[0]);
 }
+
+/// Two robots swap ends of an open 4 m × 2 m hall, nearly head-on. Planned jointly (the `joint`
+/// baseline's controller), they keep their discs apart and pass each other; planned alone,
+/// the same start runs them into each other.
+#[test]
+fn a_joint_group_keeps_robots_apart_where_lone_plans_collide() {
+    use claimnav_agent::GroupMpc;
+    let seg = |a: (f64, f64), b: (f64, f64)| Wall::Segment([v(a.0, a.1), v(b.0, b.1)]);
+    let hall = vec![
+        seg((0.0, 0.0), (4.0, 0.0)),
+        seg((4.0, 0.0), (4.0, 2.0)),
+        seg((4.0, 2.0), (0.0, 2.0)),
+        seg((0.0, 2.0), (0.0, 0.0)),
+    ];
+    let goals = [v(3.5, 0.97), v(0.5, 1.03)];
+    let simulate = |joint: bool| -> (f64, [[f64; 4]; 2]) {
+        let params = MpcParams::default();
+        let mut mpcs = [Mpc::new(params), Mpc::new(params)];
+        let mut group = GroupMpc::new(params);
+        let mut x = [
+            [0.5, 0.97, 0.0, 0.0],
+            [3.5, 1.03, std::f64::consts::PI, 0.0],
+        ];
+        let mut min_gap = f64::INFINITY;
+        for _ in 0..150 {
+            let paths: Vec<Vec<Vec2>> = (0..2)
+                .map(|r| vec![v(x[r][0], x[r][1]), goals[r]])
+                .collect();
+            let inputs: Vec<MpcInput<'_>> = (0..2)
+                .map(|r| MpcInput {
+                    state: x[r],
+                    path: &paths[r],
+                    speed_limit_mps: &[0.5],
+                    walls: &hall,
+                })
+                .collect();
+            let outs = if joint {
+                let [a, b] = &mut mpcs;
+                group.step(&mut [a, b], &inputs)
+            } else {
+                mpcs.iter_mut()
+                    .zip(&inputs)
+                    .map(|(m, i)| m.step(i))
+                    .collect()
+            };
+            for _ in 0..10 {
+                for r in 0..2 {
+                    let (vc, wc) = (outs[r].v_mps, outs[r].omega_radps);
+                    let s = x[r];
+                    x[r] = [
+                        s[0] + 0.02 * vc * s[2].cos(),
+                        s[1] + 0.02 * vc * s[2].sin(),
+                        s[2] + 0.02 * wc,
+                        vc,
+                    ];
+                }
+                min_gap = min_gap.min((x[0][0] - x[1][0]).hypot(x[0][1] - x[1][1]));
+            }
+        }
+        (min_gap, x)
+    };
+    let r = MpcParams::default().r_hard_m;
+    let (gap, x) = simulate(true);
+    assert!(
+        gap >= 2.0 * r - 0.01,
+        "joint: discs {gap:.3} m apart at the closest"
+    );
+    for (i, g) in goals.iter().enumerate() {
+        let d = (x[i][0] - g.x).hypot(x[i][1] - g.y);
+        assert!(d < 0.2, "joint: robot {i} ended {d:.2} m from its goal");
+    }
+    let (gap_alone, _) = simulate(false);
+    assert!(
+        gap_alone < 2.0 * r,
+        "alone: discs never met ({gap_alone:.3} m)"
+    );
+}

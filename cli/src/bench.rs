@@ -47,6 +47,9 @@ pub struct Summary {
     pub collision_pct: f64,
     /// Runs in which a robot touched a wall or left the map, %.
     pub wall_contact_pct: f64,
+    /// Sim steps, summed over runs, in which a robot's disc was outside the areas it held
+    /// (`claim` only; must be 0).
+    pub left_held_area_steps: usize,
     /// Mean over runs of the run's mean largest coordinating group `|F|`.
     pub largest_group_mean: f64,
     /// Per control step over all runs (`joint`: per group solve), ms.
@@ -98,6 +101,7 @@ impl Summary {
             ),
             collision_pct: pct(count(&|r| r.collisions > 0), runs.len()),
             wall_contact_pct: pct(count(&|r| r.wall_contacts > 0), runs.len()),
+            left_held_area_steps: runs.iter().map(|r| r.left_held_areas).sum(),
             largest_group_mean: if runs.is_empty() {
                 0.0
             } else {
@@ -132,6 +136,9 @@ pub struct BenchConfig {
     pub template: RunConfig,
 }
 
+/// (scenario, method, run) indices.
+type Job = (usize, usize, usize);
+
 /// Runs every (scenario, method, run), spread over `jobs` threads; `progress` is called after
 /// each finished run with (done, total). Results in (scenario, method) order.
 pub fn run_all(
@@ -140,15 +147,14 @@ pub fn run_all(
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Vec<Summary>, RunError> {
     // Jobs interleave the methods so that parallel threads mix heavy and light runs.
-    let jobs: Vec<(usize, usize, usize)> = (0..scenarios.len())
+    let jobs: Vec<Job> = (0..scenarios.len())
         .flat_map(|s| {
             (0..cfg.runs).flat_map(move |r| (0..cfg.methods.len()).map(move |m| (s, m, r)))
         })
         .collect();
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let results: Mutex<BTreeMap<(usize, usize, usize), Result<RunResult, RunError>>> =
-        Mutex::new(BTreeMap::new());
+    let results: Mutex<BTreeMap<Job, Result<RunResult, RunError>>> = Mutex::new(BTreeMap::new());
     std::thread::scope(|scope| {
         for _ in 0..cfg.jobs.clamp(1, jobs.len().max(1)) {
             scope.spawn(|| {

@@ -215,3 +215,113 @@ fn the_map_format_doc_example_is_valid_and_its_outputs_are_current() {
         );
     }
 }
+
+/// `sim --json`: one run's metrics in the benchmark's shape, on a map file that is not one of the
+/// scenarios; `--svg` draws every robot's trajectory.
+#[test]
+fn sim_json_reports_one_run_in_the_benchmark_shape() {
+    let svg = std::env::temp_dir().join(format!("claimnav-sim-{}.svg", std::process::id()));
+    let out = claimnav(&[
+        "sim",
+        "--map",
+        "tests/maps/t_junction.toml",
+        "--robots",
+        "2",
+        "--seed",
+        "3",
+        "--json",
+        "--svg",
+        svg.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["runs"], 1);
+    assert_eq!(v["method"], "claim");
+    assert_eq!(v["success_pct"], 100.0);
+    assert_eq!(v["collision_pct"], 0.0);
+    assert_eq!(v["infeasible_pct"], 0.0);
+    for k in ["min", "avg", "median", "p99", "max"] {
+        assert!(v["t_mpc_ms"][k].is_number(), "t_mpc_ms.{k}");
+        assert!(v["t_total_ms"][k].is_number(), "t_total_ms.{k}");
+    }
+    for k in ["min", "avg", "max"] {
+        assert!(v["t_task_s"][k].as_f64().unwrap() > 0.0, "t_task_s.{k}");
+    }
+    assert!(v["largest_group_mean"].as_f64().unwrap() >= 1.0);
+    let drawn = std::fs::read_to_string(&svg).unwrap();
+    assert!(
+        drawn.matches("<polyline").count() >= 2,
+        "a trajectory per robot"
+    );
+    let _ = std::fs::remove_file(&svg);
+}
+
+/// `bench --json`: per scenario and method the paper's metrics; the Markdown tables put the
+/// paper's figures beside ours.
+#[test]
+fn bench_reports_every_scenario_and_method() {
+    let md = std::env::temp_dir().join(format!("claimnav-bench-{}.md", std::process::id()));
+    let out = claimnav(&[
+        "bench",
+        "--scenario",
+        "s1",
+        "--runs",
+        "2",
+        "--method",
+        "all",
+        "--seed",
+        "5",
+        "--json",
+        "--markdown",
+        md.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["seed"], 5);
+    for m in ["claim", "joint", "never"] {
+        let r = &v["results"]["s1"][m];
+        assert_eq!(r["runs"], 2, "{m}");
+        assert_eq!(r["robots"], 3, "{m}");
+        for k in [
+            "success_pct",
+            "infeasible_pct",
+            "collision_pct",
+            "largest_group_mean",
+        ] {
+            assert!(r[k].is_number(), "{m}.{k}");
+        }
+        for k in ["min", "avg", "median", "p99", "max"] {
+            assert!(r["t_mpc_ms"][k].is_number(), "{m}.t_mpc_ms.{k}");
+            assert!(r["t_total_ms"][k].is_number(), "{m}.t_total_ms.{k}");
+        }
+    }
+    let claim = &v["results"]["s1"]["claim"];
+    assert_eq!(claim["success_pct"], 100.0);
+    assert_eq!(claim["collision_pct"], 0.0);
+    assert!(claim["t_task_s"]["avg"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["results"]["s1"]["never"]["largest_group_mean"], 1.0);
+    let tables = std::fs::read_to_string(&md).unwrap();
+    assert!(
+        tables.contains("| claim (ours) | claim (paper) |"),
+        "{tables}"
+    );
+    assert!(
+        tables.contains("| s1 | [100, 0, 0] | [100, 0, 0] |"),
+        "{tables}"
+    );
+    let _ = std::fs::remove_file(&md);
+}
+
+#[test]
+fn bench_refuses_bad_arguments_with_a_clear_error() {
+    let out = claimnav(&["bench", "--scenario", "s9", "--runs", "1"]);
+    assert!(!out.status.success());
+    assert!(text(&out.stderr).contains("s9"), "{}", text(&out.stderr));
+    let out = claimnav(&["bench", "--scenario", "s1", "--runs", "0"]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("--runs"),
+        "{}",
+        text(&out.stderr)
+    );
+}

@@ -83,3 +83,27 @@ fn never_collides_where_claim_does_not() {
     assert_eq!(claim.collisions, 0);
     assert!(claim.success);
 }
+
+/// The `joint` baseline: the instance where `never` collides (above) is solved by one MPC per
+/// coordinating group with robot–robot constraints; groups of more than one robot really form
+/// and are solved jointly.
+#[test]
+fn joint_groups_plan_together_without_collisions() {
+    use claimnav::closed_loop::Method;
+    let r = run(
+        &scenario("s2"),
+        &RunConfig {
+            method: Method::Joint,
+            ..RunConfig::new(6, 1)
+        },
+    )
+    .unwrap();
+    assert_eq!(r.collisions, 0);
+    assert!(r.success, "{}/{} home", r.robots_done, r.robots);
+    assert!(r.largest_group_mean > 1.0, "{}", r.largest_group_mean);
+    assert!(
+        r.t_mpc_by_group_size_ms.keys().any(|&size| size > 1),
+        "no joint QP was solved: {:?}",
+        r.t_mpc_by_group_size_ms.keys().collect::<Vec<_>>()
+    );
+}
