@@ -7,10 +7,39 @@
 //! otherwise just short of the exit of the last held area, where the robot waits for its next
 //! claim.
 
-use claimnav_map::geometry::convex_contains;
+use claimnav_map::geometry::{convex_contains, distance_to_segment};
 use claimnav_map::{AreaId, BoundaryShape, InterfaceId, SemanticMap, Vec2};
 
 use crate::mpc::Wall;
+
+/// Whether a robot with its centre at `c` and radius `r` has crossed from area `here` into
+/// `next`: its centre is in `next` and its disc entirely clear of `here`. Only then is `here`
+/// released, so at every moment the disc lies in areas the robot holds.
+pub fn has_crossed(map: &SemanticMap, here: AreaId, next: AreaId, c: Vec2, r: f64) -> bool {
+    let poly = &map.area(here).polygon;
+    let n = poly.len();
+    !convex_contains(poly, c)
+        && (0..n).all(|i| distance_to_segment(c, poly[i], poly[(i + 1) % n]) >= r - 1e-9)
+        && convex_contains(&map.area(next).polygon, c)
+}
+
+/// The route index a robot at `c` has reached from index `k`, crossing at most up to `limit`
+/// (the last area it holds).
+pub fn advance_index(
+    map: &SemanticMap,
+    route: &[AreaId],
+    mut k: usize,
+    limit: usize,
+    c: Vec2,
+    r: f64,
+) -> usize {
+    while k < limit.min(route.len().saturating_sub(1))
+        && has_crossed(map, route[k], route[k + 1], c, r)
+    {
+        k += 1;
+    }
+    k
+}
 
 /// What the MPC needs for one control step, derived from the robot's claims.
 #[derive(Debug, Clone, PartialEq)]
@@ -215,5 +244,51 @@ segment = [[2, 0], [2, 0.8]]
                 Vec2::new(2.5, 0.4)
             ]
         );
+    }
+}
+
+/// One control step's MPC input, owned: the measured state and the configuration for holding
+/// `route[k..=held_to]`, at the lowest speed limit of the held areas.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepInput {
+    pub state: [f64; 4],
+    pub conf: ControllerConfig,
+    pub speed_limit_mps: f64,
+}
+
+impl StepInput {
+    /// Configures the step of a robot in `state` (`[x_m, y_m, heading_rad, v_mps]`).
+    pub fn new(
+        map: &SemanticMap,
+        holding: Holding<'_>,
+        state: [f64; 4],
+        goal: Vec2,
+        clearance_m: f64,
+    ) -> Self {
+        let conf = configure(
+            map,
+            holding,
+            Vec2::new(state[0], state[1]),
+            goal,
+            clearance_m,
+        );
+        let speed_limit_mps = holding.route[holding.k..=holding.held_to]
+            .iter()
+            .map(|a| map.area(*a).speed_limit_mps)
+            .fold(f64::INFINITY, f64::min);
+        Self {
+            state,
+            conf,
+            speed_limit_mps,
+        }
+    }
+
+    pub fn input(&self) -> crate::mpc::MpcInput<'_> {
+        crate::mpc::MpcInput {
+            state: self.state,
+            path: &self.conf.path,
+            speed_limit_mps: std::slice::from_ref(&self.speed_limit_mps),
+            walls: &self.conf.walls,
+        }
     }
 }

@@ -11,13 +11,13 @@ use std::time::Instant;
 
 use std::collections::BTreeMap;
 
+use claimnav_agent::config::{StepInput, advance_index, has_crossed};
 use claimnav_agent::{
-    ControllerConfig, GroupMpc, Holding, Mpc, MpcInput, MpcOutput, MpcParams, MpcStatus, configure,
-    disc_wall,
+    GroupMpc, Holding, Mpc, MpcInput, MpcOutput, MpcParams, MpcStatus, disc_wall,
 };
 use claimnav_coordinator::policy::groups_at;
 use claimnav_coordinator::{ClaimParams, Claims, Ctx, instance, update};
-use claimnav_map::geometry::{convex_contains, disc_in_union, distance_to_segment};
+use claimnav_map::geometry::disc_in_union;
 use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2};
 use claimnav_sim::{Command, ContactKind, Pose2, SimParams, World};
 use serde::Serialize;
@@ -175,45 +175,17 @@ pub struct RunResult {
 }
 
 /// Why a run could not start.
-#[derive(Debug, thiserror::Error)]
-pub enum RunError {
-    #[error(
-        "the map has {stations} stations for {robots} robots: each needs its own start and goal"
-    )]
-    TooFewStations { stations: usize, robots: usize },
-    #[error("no feasible instance of {robots} robots drawn in {attempts} attempts (seed {seed})")]
-    NoFeasibleInstance {
-        robots: usize,
-        attempts: usize,
-        seed: u64,
-    },
-}
+pub type RunError = instance::DrawError;
 
-fn disc_clear_of(poly: &[Vec2], c: Vec2, r: f64) -> bool {
-    if convex_contains(poly, c) {
-        return false;
-    }
-    let n = poly.len();
-    (0..n).all(|i| distance_to_segment(c, poly[i], poly[(i + 1) % n]) >= r - 1e-9)
-}
-
-/// One robot's MPC input for a control step, owned.
+/// One robot's MPC input for a control step, and the time it took to observe and configure.
 struct Prepared {
-    state: [f64; 4],
-    conf: ControllerConfig,
-    speed_limit_mps: f64,
-    /// Time to observe and configure, s.
+    step: StepInput,
     prepare_s: f64,
 }
 
 impl Prepared {
     fn input(&self) -> MpcInput<'_> {
-        MpcInput {
-            state: self.state,
-            path: &self.conf.path,
-            speed_limit_mps: std::slice::from_ref(&self.speed_limit_mps),
-            walls: &self.conf.walls,
-        }
+        self.step.input()
     }
 }
 
@@ -239,55 +211,25 @@ fn prepare(
         k,
         held_to,
     };
-    let conf = configure(map, holding, obs.position(), goal, clearance);
-    let speed_limit_mps = route.0[k..=held_to]
-        .iter()
-        .map(|a| map.area(*a).speed_limit_mps)
-        .fold(f64::INFINITY, f64::min);
+    let step = StepInput::new(
+        map,
+        holding,
+        [obs.x_m, obs.y_m, obs.heading_rad, v],
+        goal,
+        clearance,
+    );
     Some(Prepared {
-        state: [obs.x_m, obs.y_m, obs.heading_rad, v],
-        conf,
-        speed_limit_mps,
+        step,
         prepare_s: started.elapsed().as_secs_f64(),
     })
 }
 
 /// Draws a feasible instance for `cfg.robots` robots with `cfg.seed` and runs it to the end.
 pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
-    let stations = instance::candidate_areas(map);
-    if stations.len() < cfg.robots {
-        return Err(RunError::TooFewStations {
-            stations: stations.len(),
-            robots: cfg.robots,
-        });
-    }
-    let mut rng = fastrand::Rng::with_seed(cfg.seed);
-    const ATTEMPTS: usize = 1000;
-    let inst = (0..ATTEMPTS)
-        .find_map(|_| {
-            let (s, g) = instance::draw(&stations, cfg.robots, &mut rng)?;
-            // Every robot has somewhere to go: its goal is not its start.
-            if s.iter().zip(&g).any(|(a, b)| a == b) {
-                return None;
-            }
-            instance::check(map, &s, &g, cfg.claims.budget_states).ok()
-        })
-        .ok_or(RunError::NoFeasibleInstance {
-            robots: cfg.robots,
-            attempts: ATTEMPTS,
-            seed: cfg.seed,
-        })?;
+    let drawn = instance::draw_feasible(map, cfg.robots, cfg.seed, cfg.claims.budget_states)?;
+    let inst = &drawn.instance;
     let n = cfg.robots;
-    let routes: Vec<(Vec<AreaId>, Vec<InterfaceId>)> = inst
-        .starts
-        .iter()
-        .zip(&inst.goals)
-        .map(|(s, g)| {
-            map.route(*s, *g)
-                .map(|r| (r.areas, r.interfaces))
-                .unwrap_or_else(|_| (vec![*s], vec![]))
-        })
-        .collect();
+    let routes = &drawn.routes;
     let ctx = Ctx::new(
         map,
         routes.iter().map(|r| r.0.clone()).collect(),
@@ -296,15 +238,15 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
     let mut claims = Claims::new(&ctx);
     let mut claim_groups = update(&ctx, &mut claims).groups;
 
-    let goal_pt: Vec<Vec2> = inst.goals.iter().map(|g| map.area(*g).centroid).collect();
-    let starts: Vec<Pose2> = routes
+    let goal_pt: Vec<Vec2> = drawn
+        .goal_points
         .iter()
-        .map(|(areas, ifaces)| {
-            let c = map.area(areas[0]).centroid;
-            let toward = ifaces.first().map_or(c, |i| map.interface(*i).midpoint());
-            let d = toward - c;
-            Pose2::new(c.x, c.y, if d.norm() > 1e-9 { d.y.atan2(d.x) } else { 0.0 })
-        })
+        .map(|g| Vec2::new(g[0], g[1]))
+        .collect();
+    let starts: Vec<Pose2> = drawn
+        .start_poses
+        .iter()
+        .map(|p| Pose2::new(p[0], p[1], p[2]))
         .collect();
     let mut world = World::new(map, &starts, cfg.sim);
     let mut mpcs: Vec<Mpc> = (0..n).map(|_| Mpc::new(cfg.mpc)).collect();
@@ -374,7 +316,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
                         let mut p = prepare(
                             map, &mut world, i, &routes[i], k, held_to, goal_pt[i], clearance,
                         )?;
-                        p.conf.walls.extend(parked.iter().cloned());
+                        p.step.conf.walls.extend(parked.iter().cloned());
                         Some((i, p))
                     })
                     .collect();
@@ -459,12 +401,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
             let route = &routes[i].0;
             if cfg.method != Method::Claim {
                 // No claims: the area index just follows the robot.
-                while k_phys[i] + 1 < route.len()
-                    && disc_clear_of(&map.area(route[k_phys[i]]).polygon, p, radius)
-                    && convex_contains(&map.area(route[k_phys[i] + 1]).polygon, p)
-                {
-                    k_phys[i] += 1;
-                }
+                k_phys[i] = advance_index(map, route, k_phys[i], route.len() - 1, p, radius);
                 if arrival[i].is_none()
                     && k_phys[i] + 1 == route.len()
                     && p.distance(goal_pt[i]) < 0.15
@@ -477,9 +414,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
             // Cross (and release) while the disc has fully left the current area.
             while claims.can_move(i) {
                 let (here, next) = (route[claims.k(i)], route[claims.k(i) + 1]);
-                if !(disc_clear_of(&map.area(here).polygon, p, radius)
-                    && convex_contains(&map.area(next).polygon, p))
-                {
+                if !has_crossed(map, here, next, p, radius) {
                     break;
                 }
                 let started = Instant::now();

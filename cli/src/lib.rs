@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod closed_loop;
+pub mod launch;
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -35,6 +36,82 @@ pub enum Command {
     Sim(SimArgs),
     /// The paper's benchmark: scenarios × runs × methods, Markdown tables beside the paper's.
     Bench(BenchArgs),
+    /// The main job: a fleet as separate processes on this host (coordinator, sim, one agent
+    /// per robot, over Zenoh); stops every process it started.
+    Run(RunArgs),
+    /// The coordinator process: serves the map and tasks, grants claims.
+    Coordinator(CoordinatorArgs),
+    /// One robot's agent process: its MPC, configured from its grants.
+    Agent(AgentArgs),
+}
+
+/// Zenoh endpoints and the fleet's name, for the process subcommands.
+#[derive(Debug, Args)]
+pub struct NetArgs {
+    /// Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default: a free loopback port).
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447.
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// The fleet's name: the key-space prefix of one run's processes.
+    #[arg(long, default_value = "default", env = "CLAIMNAV_FLEET")]
+    pub fleet: String,
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub source: MapSource,
+    /// Robots (default: 3, 6, 9, 12 for s1..s4).
+    #[arg(long)]
+    pub robots: Option<usize>,
+    /// claim or never (joint is a central planner: `claimnav sim --method joint`).
+    #[arg(long, value_enum, default_value_t = MethodArg::Claim)]
+    pub method: MethodArg,
+    #[arg(long, default_value_t = 1, env = "CLAIMNAV_SEED")]
+    pub seed: u64,
+    #[arg(long, default_value_t = 180.0)]
+    pub max_time_s: f64,
+    #[arg(long, default_value_t = claimnav_agent::MpcParams::default().iterations)]
+    pub mpc_iterations: usize,
+    /// Pace the sim at wall-clock 5 Hz instead of lockstep (not reproducible).
+    #[arg(long)]
+    pub realtime: bool,
+    #[arg(long)]
+    pub json: bool,
+    #[arg(long)]
+    pub svg: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct CoordinatorArgs {
+    #[command(flatten)]
+    pub source: MapSource,
+    #[arg(long)]
+    pub robots: Option<usize>,
+    #[arg(long, value_enum, default_value_t = MethodArg::Claim)]
+    pub method: MethodArg,
+    #[arg(long, default_value_t = 1, env = "CLAIMNAV_SEED")]
+    pub seed: u64,
+    #[arg(long, default_value_t = 180.0)]
+    pub max_time_s: f64,
+    #[command(flatten)]
+    pub net: NetArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct AgentArgs {
+    /// The robot this agent drives (0-based).
+    #[arg(long)]
+    pub id: u32,
+    #[arg(long, default_value_t = claimnav_agent::MpcParams::default().iterations)]
+    pub mpc_iterations: usize,
+    /// How long to wait for the coordinator or a grant, s.
+    #[arg(long, default_value_t = 30.0)]
+    pub patience_s: f64,
+    #[command(flatten)]
+    pub net: NetArgs,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -101,8 +178,23 @@ impl From<MethodArg> for closed_loop::Method {
 
 #[derive(Debug, Args)]
 pub struct SimArgs {
-    #[command(flatten)]
-    pub source: MapSource,
+    /// A scenario under `scenarios/` (in process; the sim process gets its map from the
+    /// coordinator).
+    #[arg(long, conflicts_with = "map", required_unless_present_any = ["map", "connect", "listen"])]
+    pub scenario: Option<String>,
+    /// A map file.
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// Run as the sim process of a distributed run, reached over these Zenoh endpoints.
+    #[arg(long)]
+    pub connect: Vec<String>,
+    #[arg(long)]
+    pub listen: Vec<String>,
+    #[arg(long, default_value = "default", env = "CLAIMNAV_FLEET")]
+    pub fleet: String,
+    /// Sim process: pace at wall-clock 5 Hz instead of lockstep.
+    #[arg(long)]
+    pub realtime: bool,
     /// Robots (default: 3, 6, 9, 12 for s1..s4).
     #[arg(long)]
     pub robots: Option<usize>,
@@ -213,6 +305,9 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Verify(v) => verify_command(v),
         Command::Sim(a) => sim_command(a),
         Command::Bench(a) => bench_command(a),
+        Command::Run(a) => run_command(a),
+        Command::Coordinator(a) => coordinator_command(a),
+        Command::Agent(a) => agent_command(a),
     }
 }
 
@@ -468,11 +563,15 @@ fn scenario_robots(name: Option<&str>) -> Option<usize> {
 }
 
 fn sim_command(a: SimArgs) -> Result<ExitCode> {
-    let (path, map) = resolve_map(&a.source)?;
-    let robots = match a
-        .robots
-        .or_else(|| scenario_robots(a.source.scenario.as_deref()))
-    {
+    if !a.connect.is_empty() || !a.listen.is_empty() {
+        return sim_process(a);
+    }
+    let source = MapSource {
+        scenario: a.scenario.clone(),
+        map: a.map.clone(),
+    };
+    let (path, map) = resolve_map(&source)?;
+    let robots = match a.robots.or_else(|| scenario_robots(a.scenario.as_deref())) {
         Some(r) if r > 0 => r,
         _ => bail!("give --robots (at least 1) for {}", path.display()),
     };
@@ -487,37 +586,60 @@ fn sim_command(a: SimArgs) -> Result<ExitCode> {
     };
     cfg.mpc.iterations = a.mpc_iterations;
     let result = closed_loop::run(&map, &cfg).with_context(|| path.display().to_string())?;
-    if let Some(out) = &a.svg {
-        std::fs::write(out, trajectories_svg(&map, &result))
+    let name = a.scenario.clone().unwrap_or_else(|| stem(&path));
+    report_run(&map, &path, &name, &result, a.svg.as_deref(), a.json, None)
+}
+
+fn stem(path: &Path) -> String {
+    path.file_stem()
+        .map_or_else(String::new, |s| s.to_string_lossy().into_owned())
+}
+
+/// Prints one run (the benchmark's metric shape, then the run's details, then `extra` under
+/// `transport`), draws it, and turns its outcome into the exit code.
+fn report_run(
+    map: &SemanticMap,
+    path: &Path,
+    name: &str,
+    result: &closed_loop::RunResult,
+    svg: Option<&Path>,
+    json: bool,
+    transport: Option<serde_json::Value>,
+) -> Result<ExitCode> {
+    if let Some(out) = svg {
+        std::fs::write(out, trajectories_svg(map, result))
             .with_context(|| format!("writing {}", out.display()))?;
     }
-    if a.json {
-        // The benchmark's metric shape over this one run, then the run's own details.
-        let name = a.source.scenario.clone().unwrap_or_else(|| {
-            path.file_stem()
-                .map_or_else(String::new, |s| s.to_string_lossy().into_owned())
-        });
-        let summary = bench::Summary::of(&name, method, robots, std::slice::from_ref(&result));
+    if json {
+        let summary = bench::Summary::of(
+            name,
+            result.method,
+            result.robots,
+            std::slice::from_ref(result),
+        );
         let mut v = serde_json::to_value(&summary)?;
         if let (Some(obj), serde_json::Value::Object(details)) =
-            (v.as_object_mut(), serde_json::to_value(&result)?)
+            (v.as_object_mut(), serde_json::to_value(result)?)
         {
             for (k, val) in details {
                 obj.entry(k).or_insert(val);
             }
             obj.insert("map".into(), path.display().to_string().into());
+            if let Some(t) = transport {
+                obj.insert("transport".into(), t);
+            }
         }
         emit(&serde_json::to_string_pretty(&v)?)?;
     } else {
         emit(&format!(
             "{} ({}, {} robots, seed {}): {} — {}/{} robots home{}, {} collisions, {} infeasible solves, T_mpc median {:.2} ms (p99 {:.2})",
             path.display(),
-            method.name(),
-            robots,
-            a.seed,
+            result.method.name(),
+            result.robots,
+            result.seed,
             if result.success { "success" } else { "FAILED" },
             result.robots_done,
-            robots,
+            result.robots,
             result
                 .makespan_s
                 .map_or(String::new(), |t| format!(" in {t:.1} s")),
@@ -526,12 +648,167 @@ fn sim_command(a: SimArgs) -> Result<ExitCode> {
             result.t_mpc_ms.median,
             result.t_mpc_ms.p99
         ))?;
+        if let Some(t) = transport {
+            emit(&format!(
+                "  {} processes, {} messages ({} bytes), pose→command p50 {:.2} ms / p99 {:.2} ms, agent CPU {:.2} s avg, {:.1} s wall",
+                t["processes"],
+                t["messages"],
+                t["bytes"],
+                t["pose_to_command_ms"]["p50"].as_f64().unwrap_or(f64::NAN),
+                t["pose_to_command_ms"]["p99"].as_f64().unwrap_or(f64::NAN),
+                t["agent_cpu_s"]["avg"].as_f64().unwrap_or(f64::NAN),
+                t["wall_time_s"].as_f64().unwrap_or(f64::NAN),
+            ))?;
+        }
     }
     Ok(if result.success {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
     })
+}
+
+fn wire_method(m: MethodArg) -> Result<claimnav_protocol::msg::Method> {
+    Ok(match m {
+        MethodArg::Claim => claimnav_protocol::msg::Method::Claim,
+        MethodArg::Never => claimnav_protocol::msg::Method::Never,
+        MethodArg::Joint => bail!(
+            "joint plans each group centrally, not one process per robot: run it in process with `claimnav sim --method joint`"
+        ),
+    })
+}
+
+fn run_command(a: RunArgs) -> Result<ExitCode> {
+    let (path, map) = resolve_map(&a.source)?;
+    let robots = match a
+        .robots
+        .or_else(|| scenario_robots(a.source.scenario.as_deref()))
+    {
+        Some(r) if r > 0 => r,
+        _ => bail!("give --robots (at least 1) for {}", path.display()),
+    };
+    if a.mpc_iterations == 0 {
+        bail!("--mpc-iterations must be at least 1");
+    }
+    // Fail here, not in a child, on an instance that cannot be drawn.
+    claimnav_coordinator::instance::draw_feasible(
+        &map,
+        robots,
+        a.seed,
+        ClaimParams::default().budget_states,
+    )
+    .with_context(|| path.display().to_string())?;
+    let l = launch::Launch {
+        map_path: path.clone(),
+        robots,
+        seed: a.seed,
+        method: wire_method(a.method)?,
+        max_time_s: a.max_time_s,
+        mpc_iterations: a.mpc_iterations,
+        realtime: a.realtime,
+    };
+    let children = std::sync::Arc::new(launch::Children::default());
+    let on_signal = children.clone();
+    std::thread::spawn(move || {
+        let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+        else {
+            return;
+        };
+        if rt.block_on(tokio::signal::ctrl_c()).is_ok() {
+            on_signal.kill_all();
+            eprintln!("interrupted: every process stopped");
+            std::process::exit(130);
+        }
+    });
+    let outcome = launch::launch(&l, &children)?;
+    let result = launch::to_run_result(&map, &outcome);
+    let name = a.source.scenario.clone().unwrap_or_else(|| stem(&path));
+    report_run(
+        &map,
+        &path,
+        &name,
+        &result,
+        a.svg.as_deref(),
+        a.json,
+        Some(launch::transport_json(&outcome)),
+    )
+}
+
+fn coordinator_command(a: CoordinatorArgs) -> Result<ExitCode> {
+    let (path, _) = resolve_map(&a.source)?;
+    let robots = match a
+        .robots
+        .or_else(|| scenario_robots(a.source.scenario.as_deref()))
+    {
+        Some(r) if r > 0 => r,
+        _ => bail!("give --robots (at least 1) for {}", path.display()),
+    };
+    let cfg = claimnav_runtime::coordinator::CoordinatorConfig {
+        transport: launch::transport(&a.net.listen, &a.net.connect),
+        fleet: a.net.fleet.clone(),
+        map_toml: std::fs::read_to_string(&path).with_context(|| path.display().to_string())?,
+        map_source: path.display().to_string(),
+        robots,
+        seed: a.seed,
+        method: wire_method(a.method)?,
+        max_time_s: a.max_time_s,
+        dt_control_s: claimnav_agent::MpcParams::default().dt_s,
+        claims: ClaimParams::default(),
+    };
+    let rt = claimnav_runtime::transport::runtime(2)?;
+    let report = rt.block_on(claimnav_runtime::coordinator::run(cfg))?;
+    eprintln!(
+        "coordinator: {} claim updates, largest group {:.2} on average, {} reports refused",
+        report.updates, report.largest_group_mean, report.refused_reports
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn agent_command(a: AgentArgs) -> Result<ExitCode> {
+    if a.mpc_iterations == 0 {
+        bail!("--mpc-iterations must be at least 1");
+    }
+    let mpc = claimnav_agent::MpcParams {
+        iterations: a.mpc_iterations,
+        ..Default::default()
+    };
+    let cfg = claimnav_runtime::agent::AgentConfig {
+        transport: launch::transport(&a.net.listen, &a.net.connect),
+        fleet: a.net.fleet.clone(),
+        robot: a.id,
+        mpc,
+        patience: std::time::Duration::from_secs_f64(a.patience_s.max(0.1)),
+    };
+    let rt = claimnav_runtime::transport::runtime(1)?;
+    rt.block_on(claimnav_runtime::agent::run(cfg))?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn sim_process(a: SimArgs) -> Result<ExitCode> {
+    let cfg = claimnav_runtime::sim::SimConfig {
+        transport: launch::transport(&a.listen, &a.connect),
+        fleet: a.fleet.clone(),
+        sim: claimnav_sim::SimParams {
+            seed: a.seed,
+            ..claimnav_sim::SimParams::default()
+        },
+        realtime: a.realtime,
+        patience: std::time::Duration::from_secs(60),
+    };
+    let rt = claimnav_runtime::transport::runtime(2)?;
+    let outcome = rt.block_on(claimnav_runtime::sim::run(cfg))?;
+    if a.json {
+        emit(&serde_json::to_string(&outcome)?)?;
+    } else {
+        let done = outcome.arrival_s.iter().filter(|x| x.is_some()).count();
+        emit(&format!(
+            "sim: {done}/{} robots home at {:.1} s, {} robot contacts, {} steps",
+            outcome.robots, outcome.t_end_s, outcome.robot_contacts, outcome.steps
+        ))?;
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 fn bench_command(a: BenchArgs) -> Result<ExitCode> {

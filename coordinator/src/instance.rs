@@ -4,7 +4,7 @@
 //! The benchmarks draw their instances through [`draw`] + [`check`], so every run they report
 //! satisfies the same documented rule.
 
-use claimnav_map::{AreaId, SemanticMap};
+use claimnav_map::{AreaId, InterfaceId, SemanticMap};
 use serde::Serialize;
 
 use crate::feasibility::{self, Feasibility};
@@ -143,6 +143,99 @@ pub fn draw(
     let starts = pick();
     let goals = pick();
     Some((starts, goals))
+}
+
+/// Why no instance could be drawn.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DrawError {
+    #[error(
+        "the map has {stations} stations for {robots} robots: each needs its own start and goal"
+    )]
+    TooFewStations { stations: usize, robots: usize },
+    #[error("no feasible instance of {robots} robots drawn in {attempts} attempts (seed {seed})")]
+    NoFeasibleInstance {
+        robots: usize,
+        attempts: usize,
+        seed: u64,
+    },
+}
+
+/// A drawn instance ready to run: the checked instance, each robot's route with its
+/// interfaces, start pose (`[x_m, y_m, heading_rad]`: the start area's centroid, facing the
+/// first interface) and goal point (the goal area's centroid).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Drawn {
+    pub instance: Instance,
+    pub routes: Vec<(Vec<AreaId>, Vec<InterfaceId>)>,
+    pub start_poses: Vec<[f64; 3]>,
+    pub goal_points: Vec<[f64; 2]>,
+}
+
+/// Draws random distinct start and goal stations for `robots` with `seed` until the instance
+/// passes [`check`] (and no robot's goal is its own start). Same seed, same instance: the
+/// in-process runner and the coordinator process draw through this one function.
+pub fn draw_feasible(
+    map: &SemanticMap,
+    robots: usize,
+    seed: u64,
+    budget_states: usize,
+) -> Result<Drawn, DrawError> {
+    let stations = candidate_areas(map);
+    if stations.len() < robots {
+        return Err(DrawError::TooFewStations {
+            stations: stations.len(),
+            robots,
+        });
+    }
+    let mut rng = fastrand::Rng::with_seed(seed);
+    const ATTEMPTS: usize = 1000;
+    let instance = (0..ATTEMPTS)
+        .find_map(|_| {
+            let (s, g) = draw(&stations, robots, &mut rng)?;
+            // Every robot has somewhere to go: its goal is not its start.
+            if s.iter().zip(&g).any(|(a, b)| a == b) {
+                return None;
+            }
+            check(map, &s, &g, budget_states).ok()
+        })
+        .ok_or(DrawError::NoFeasibleInstance {
+            robots,
+            attempts: ATTEMPTS,
+            seed,
+        })?;
+    let routes: Vec<(Vec<AreaId>, Vec<InterfaceId>)> = instance
+        .starts
+        .iter()
+        .zip(&instance.goals)
+        .map(|(s, g)| {
+            map.route(*s, *g)
+                .map(|r| (r.areas, r.interfaces))
+                .unwrap_or_else(|_| (vec![*s], vec![]))
+        })
+        .collect();
+    let start_poses = routes
+        .iter()
+        .map(|(areas, ifaces)| {
+            let c = map.area(areas[0]).centroid;
+            let toward = ifaces.first().map_or(c, |i| map.interface(*i).midpoint());
+            let d = toward - c;
+            [c.x, c.y, if d.norm() > 1e-9 { d.y.atan2(d.x) } else { 0.0 }]
+        })
+        .collect();
+    let goal_points = instance
+        .goals
+        .iter()
+        .map(|g| {
+            let c = map.area(*g).centroid;
+            [c.x, c.y]
+        })
+        .collect();
+    Ok(Drawn {
+        instance,
+        routes,
+        start_poses,
+        goal_points,
+    })
 }
 
 /// Areas robots may start from and be sent to: the stations, or every area that allows waiting

@@ -1,0 +1,351 @@
+//! The distributed runtime from the command line: the process subcommands (`coordinator`,
+//! `agent`, `sim --connect`) and `claimnav run`, which starts one coordinator, one sim and one
+//! agent process per robot on this host, waits for the run, and stops every process it started.
+
+use std::io::Read as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command as Proc, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, anyhow, bail};
+use claimnav_map::{SemanticMap, Vec2};
+use claimnav_protocol::msg::Method as WireMethod;
+use claimnav_runtime::Transport;
+use claimnav_runtime::sim::SimOutcome;
+
+use crate::closed_loop::{Method, RunResult, Samples, Stats, Unfinished};
+
+/// The processes a launcher started: killed and reaped on every way out.
+#[derive(Debug, Default)]
+pub struct Children(Mutex<Vec<(String, Child)>>);
+
+impl Children {
+    fn push(&self, name: String, child: Child) {
+        if let Ok(mut v) = self.0.lock() {
+            v.push((name, child));
+        }
+    }
+
+    /// Kills every child still running and waits for all of them.
+    pub fn kill_all(&self) {
+        if let Ok(mut v) = self.0.lock() {
+            for (_, c) in v.iter_mut() {
+                let _ = c.kill();
+            }
+            for (_, c) in v.iter_mut() {
+                let _ = c.wait();
+            }
+            v.clear();
+        }
+    }
+
+    /// Waits up to `grace` for every child to exit by itself, then kills the rest. Returns
+    /// the names of those that had to be killed or exited with failure.
+    fn finish(&self, grace: Duration) -> Vec<String> {
+        let deadline = Instant::now() + grace;
+        let mut bad = Vec::new();
+        if let Ok(mut v) = self.0.lock() {
+            for (name, c) in v.iter_mut() {
+                loop {
+                    match c.try_wait() {
+                        Ok(Some(status)) => {
+                            if !status.success() {
+                                bad.push(format!("{name} ({status})"));
+                            }
+                            break;
+                        }
+                        Ok(None) if Instant::now() < deadline => {
+                            std::thread::sleep(Duration::from_millis(20));
+                        }
+                        _ => {
+                            let _ = c.kill();
+                            let _ = c.wait();
+                            bad.push(format!("{name} (killed after {grace:?})"));
+                            break;
+                        }
+                    }
+                }
+            }
+            v.clear();
+        }
+        bad
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        self.kill_all();
+    }
+}
+
+/// A free TCP port on the loopback (bound, read, released).
+fn free_port() -> Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?;
+    Ok(l.local_addr()?.port())
+}
+
+/// What `claimnav run` starts.
+#[derive(Debug, Clone)]
+pub struct Launch {
+    pub map_path: PathBuf,
+    pub robots: usize,
+    pub seed: u64,
+    pub method: WireMethod,
+    pub max_time_s: f64,
+    pub mpc_iterations: usize,
+    pub realtime: bool,
+}
+
+fn log_tail(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(8)..].join("\n")
+}
+
+/// Starts the run's processes, waits for the sim's outcome, stops everything.
+pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<SimOutcome> {
+    let exe = std::env::current_exe().context("locating the claimnav binary")?;
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    let fleet = format!("run{}", std::process::id());
+    let logs = std::env::temp_dir().join(format!("claimnav-{fleet}"));
+    std::fs::create_dir_all(&logs).with_context(|| logs.display().to_string())?;
+    let method = match l.method {
+        WireMethod::Claim => "claim",
+        WireMethod::Never => "never",
+    };
+    let spawn = |name: String, args: Vec<String>, stdout: Stdio| -> Result<Child> {
+        let log = std::fs::File::create(logs.join(format!("{name}.log")))?;
+        Proc::new(&exe)
+            .args(&args)
+            .stdin(Stdio::null())
+            .stdout(stdout)
+            .stderr(log)
+            .spawn()
+            .with_context(|| format!("starting {name}"))
+    };
+    let s = |x: &str| x.to_owned();
+    let coordinator = spawn(
+        s("coordinator"),
+        vec![
+            s("coordinator"),
+            s("--map"),
+            l.map_path.display().to_string(),
+            s("--robots"),
+            l.robots.to_string(),
+            s("--seed"),
+            l.seed.to_string(),
+            s("--method"),
+            s(method),
+            s("--max-time-s"),
+            l.max_time_s.to_string(),
+            s("--listen"),
+            endpoint.clone(),
+            s("--fleet"),
+            fleet.clone(),
+        ],
+        Stdio::null(),
+    )?;
+    children.push(s("coordinator"), coordinator);
+    for i in 0..l.robots {
+        let agent = spawn(
+            format!("agent-{i}"),
+            vec![
+                s("agent"),
+                s("--id"),
+                i.to_string(),
+                s("--connect"),
+                endpoint.clone(),
+                s("--fleet"),
+                fleet.clone(),
+                s("--mpc-iterations"),
+                l.mpc_iterations.to_string(),
+            ],
+            Stdio::null(),
+        )?;
+        children.push(format!("agent-{i}"), agent);
+    }
+    let mut sim_args = vec![
+        s("sim"),
+        s("--connect"),
+        endpoint.clone(),
+        s("--fleet"),
+        fleet.clone(),
+        s("--seed"),
+        l.seed.to_string(),
+        s("--json"),
+    ];
+    if l.realtime {
+        sim_args.push(s("--realtime"));
+    }
+    let mut sim = spawn(s("sim"), sim_args, Stdio::piped())?;
+    // Read the sim's output while it runs (a full pipe would block it).
+    let mut out = sim.stdout.take().ok_or_else(|| anyhow!("no sim stdout"))?;
+    let reader = std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = out.read_to_string(&mut text);
+        text
+    });
+    children.push(s("sim"), sim);
+    // Sim time runs faster than the wall in lockstep, slower never by more than this.
+    let budget = Duration::from_secs_f64(l.max_time_s * 3.0 + 120.0);
+    let started = Instant::now();
+    let sim_status = loop {
+        let status = children.0.lock().ok().and_then(|mut v| {
+            v.iter_mut()
+                .find(|(n, _)| n == "sim")
+                .and_then(|(_, c)| c.try_wait().ok().flatten())
+        });
+        if let Some(st) = status {
+            break st;
+        }
+        if started.elapsed() > budget {
+            children.kill_all();
+            bail!(
+                "the run did not end within {budget:?}; logs in {}",
+                logs.display()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let text = reader.join().unwrap_or_default();
+    let bad = children.finish(Duration::from_secs(10));
+    if !sim_status.success() {
+        bail!(
+            "the sim failed ({sim_status}):\n{}\nlogs in {}",
+            log_tail(&logs.join("sim.log")),
+            logs.display()
+        );
+    }
+    if !bad.is_empty() {
+        eprintln!(
+            "warning: processes that did not end cleanly: {}; logs in {}",
+            bad.join(", "),
+            logs.display()
+        );
+    } else {
+        let _ = std::fs::remove_dir_all(&logs);
+    }
+    serde_json::from_str(&text).context("reading the sim's outcome")
+}
+
+/// The distributed run in the in-process runner's terms, so both report through one code path.
+pub fn to_run_result(map: &SemanticMap, o: &SimOutcome) -> RunResult {
+    let agents: Vec<_> = o.agents.iter().flatten().collect();
+    let t_mpc: Vec<f64> = agents
+        .iter()
+        .flat_map(|a| a.t_mpc_ms.iter().copied())
+        .collect();
+    let t_total: Vec<f64> = agents
+        .iter()
+        .flat_map(|a| a.t_total_ms.iter().copied())
+        .collect();
+    let robots_done = o.arrival_s.iter().filter(|a| a.is_some()).count();
+    let makespan_s = (robots_done == o.robots)
+        .then(|| o.arrival_s.iter().flatten().copied().reduce(f64::max))
+        .flatten();
+    let trajectories: Vec<Vec<Vec2>> = o
+        .trajectories
+        .iter()
+        .map(|t| t.iter().map(|p| Vec2::new(p[0], p[1])).collect())
+        .collect();
+    let unfinished = (0..o.robots)
+        .filter(|&i| o.arrival_s[i].is_none())
+        .filter_map(|i| {
+            let p = *trajectories.get(i)?.last()?;
+            let area = map
+                .areas
+                .iter()
+                .filter(|a| claimnav_map::geometry::convex_contains(&a.polygon, p))
+                .map(|a| a.name.clone())
+                .next_back()
+                .unwrap_or_default();
+            Some(Unfinished {
+                robot: i,
+                held_to: area.clone(),
+                area,
+                goal: o.goals.get(i).cloned().unwrap_or_default(),
+                x_m: p.x,
+                y_m: p.y,
+                heading_rad: f64::NAN,
+            })
+        })
+        .collect();
+    let mut by_size = std::collections::BTreeMap::new();
+    by_size.insert(1, t_mpc.clone());
+    RunResult {
+        seed: o.seed,
+        method: match o.method {
+            WireMethod::Claim => Method::Claim,
+            WireMethod::Never => Method::Never,
+        },
+        robots: o.robots,
+        starts: o.starts.clone(),
+        goals: o.goals.clone(),
+        success: robots_done == o.robots && o.robot_contacts == 0,
+        robots_done,
+        collisions: o.robot_contacts,
+        wall_contacts: o.wall_contacts,
+        infeasible_solves: agents.iter().map(|a| a.infeasible_solves as usize).sum(),
+        capped_solves: agents.iter().map(|a| a.capped_solves as usize).sum(),
+        left_held_areas: if o.method == WireMethod::Claim {
+            agents.iter().map(|a| a.left_held_steps as usize).sum()
+        } else {
+            0
+        },
+        largest_group_mean: o.coordinator.as_ref().map_or(1.0, |c| c.largest_group_mean),
+        t_mpc_ms: Stats::of(&t_mpc),
+        t_solver_ms: Stats::default(),
+        t_total_ms: Stats::of(&t_total),
+        t_mpc_by_group_size_ms: by_size.iter().map(|(k, v)| (*k, Stats::of(v))).collect(),
+        arrival_s: o.arrival_s.clone(),
+        makespan_s,
+        unfinished,
+        samples: Samples {
+            t_mpc_ms: t_mpc,
+            t_total_ms: t_total,
+            t_mpc_by_group_size_ms: by_size,
+        },
+        trajectories,
+        contact_points: o
+            .contact_points
+            .iter()
+            .map(|p| Vec2::new(p[0], p[1]))
+            .collect(),
+    }
+}
+
+/// Transport figures of a distributed run.
+pub fn transport_json(o: &SimOutcome) -> serde_json::Value {
+    let agents: Vec<_> = o.agents.iter().flatten().collect();
+    let messages = o.sim_messages_sent
+        + o.coordinator.as_ref().map_or(0, |c| c.messages_sent)
+        + agents.iter().map(|a| a.messages_sent).sum::<u64>();
+    let bytes = o.sim_bytes_sent
+        + o.coordinator.as_ref().map_or(0, |c| c.bytes_sent)
+        + agents.iter().map(|a| a.bytes_sent).sum::<u64>();
+    let cpu: Vec<f64> = agents.iter().filter_map(|a| a.cpu_s).collect();
+    let lat = Stats::of(&o.latency_ms);
+    serde_json::json!({
+        "processes": 2 + o.robots,
+        "messages": messages,
+        "bytes": bytes,
+        "pose_to_command_ms": { "p50": lat.median, "p99": lat.p99, "max": lat.max },
+        "agent_cpu_s": Stats::of(&cpu),
+        "agent_cpu_pct_of_wall": Stats::of(&cpu.iter().map(|c| 100.0 * c / o.wall_time_s.max(1e-9)).collect::<Vec<_>>()),
+        "coordinator_cpu_s": o.coordinator.as_ref().and_then(|c| c.cpu_s),
+        "sim_cpu_s": o.sim_cpu_s,
+        "reports_missing": o.agents.iter().filter(|a| a.is_none()).count() + usize::from(o.coordinator.is_none()),
+        "late_commands": o.late_commands,
+        "wall_time_s": o.wall_time_s,
+        "sim_time_s": o.t_end_s,
+    })
+}
+
+/// The transport shared by the process subcommands.
+pub fn transport(listen: &[String], connect: &[String]) -> Transport {
+    Transport {
+        listen: listen.to_vec(),
+        connect: connect.to_vec(),
+    }
+}

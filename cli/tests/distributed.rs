@@ -1,0 +1,181 @@
+//! The distributed runtime end to end: `claimnav run` starts a coordinator, a sim and one agent
+//! process per robot over Zenoh on the loopback; the outcome matches the in-process runner;
+//! every process it started is gone when it returns, also when it is interrupted.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test code
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn claimnav(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_claimnav"))
+        .args(args)
+        .current_dir(repo())
+        .output()
+        .expect("claimnav runs")
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "{e}: stdout {:?}, stderr {}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        )
+    })
+}
+
+/// Processes (other than `parent`) whose command line names the fleet `run<parent>`.
+fn processes_of(parent: u32) -> Vec<String> {
+    let fleet = format!("run{parent}");
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        if pid == parent {
+            continue;
+        }
+        let Ok(cmd) = std::fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmd
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        if args.contains(&fleet) {
+            found.push(args.join(" "));
+        }
+    }
+    found
+}
+
+/// S1 and S2 as separate processes: every robot home, no collision, no robot ever outside the
+/// areas it holds, and the same outcome as the in-process runner for the same seeds.
+#[test]
+fn s1_and_s2_over_processes_match_the_in_process_runner() {
+    for (scenario, robots) in [("s1", 3), ("s2", 6)] {
+        for seed in ["1", "2"] {
+            let dist = json(&claimnav(&[
+                "run",
+                "--scenario",
+                scenario,
+                "--seed",
+                seed,
+                "--json",
+            ]));
+            let local = json(&claimnav(&[
+                "sim",
+                "--scenario",
+                scenario,
+                "--seed",
+                seed,
+                "--json",
+            ]));
+            let at = format!("{scenario} seed {seed}");
+            assert_eq!(dist["success_pct"], 100.0, "{at}: {dist}");
+            assert_eq!(dist["collision_pct"], 0.0, "{at}");
+            assert_eq!(dist["left_held_areas"], 0, "{at}");
+            assert_eq!(dist["robots_done"], robots, "{at}");
+            assert_eq!(dist["starts"], local["starts"], "{at}: same instance");
+            assert_eq!(dist["goals"], local["goals"], "{at}: same instance");
+            assert_eq!(dist["success"], local["success"], "{at}: same outcome");
+            assert_eq!(dist["collisions"], local["collisions"], "{at}");
+            let t = &dist["transport"];
+            assert_eq!(t["processes"], robots + 2, "{at}");
+            assert_eq!(t["reports_missing"], 0, "{at}: every process reported");
+            assert!(t["messages"].as_u64().unwrap() > 0, "{at}");
+            assert!(
+                t["pose_to_command_ms"]["p50"].as_f64().unwrap() > 0.0,
+                "{at}"
+            );
+        }
+    }
+}
+
+/// While a run goes, each robot is its own process with `agent` on its command line; when it
+/// returns, none of the processes it started is left.
+#[test]
+fn every_robot_is_a_process_and_none_is_left_after_the_run() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_claimnav"))
+        .args(["run", "--scenario", "s2", "--seed", "3", "--json"])
+        .current_dir(repo())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let mut most_agents = 0;
+    let started = Instant::now();
+    let status = loop {
+        let agents = processes_of(pid)
+            .iter()
+            .filter(|c| c.contains(" agent "))
+            .count();
+        most_agents = most_agents.max(agents);
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        assert!(started.elapsed() < Duration::from_secs(300), "run hangs");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success());
+    assert_eq!(most_agents, 6, "one agent process per robot");
+    assert_eq!(processes_of(pid), Vec::<String>::new(), "left behind");
+}
+
+/// Ctrl-C (SIGINT) to `claimnav run` mid-run stops every process it started.
+#[test]
+fn an_interrupted_run_stops_every_process() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_claimnav"))
+        .args(["run", "--scenario", "s4", "--seed", "1", "--realtime"])
+        .current_dir(repo())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let started = Instant::now();
+    while processes_of(pid).len() < 14 {
+        assert!(started.elapsed() < Duration::from_secs(60), "never started");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let kill = Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "interrupted");
+    assert_eq!(processes_of(pid), Vec::<String>::new(), "left behind");
+}
+
+/// An agent with nobody to talk to gives up with a clear error, not a hang or a panic.
+#[test]
+fn an_agent_without_a_coordinator_fails_clearly() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let out = claimnav(&[
+        "agent",
+        "--id",
+        "0",
+        "--connect",
+        &format!("tcp/127.0.0.1:{port}"),
+        "--fleet",
+        "lonely",
+        "--patience-s",
+        "1",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no coordinator answered"), "{err}");
+}

@@ -1,0 +1,186 @@
+//! Every message between claimnav's processes. Units in names, SI units, radians.
+//!
+//! The zone-access words follow VDA 5050 v3 where they fit: an agent's [`Progress`] is its
+//! standing *request* (and its report of what it has left), a [`Grant`] the *granted* areas;
+//! a robot whose next area is not granted yet is *queued*. Claimnav never *revokes* a grant:
+//! an area is released only by its holder leaving it.
+
+use serde::{Deserialize, Serialize};
+
+/// Who a process is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Role {
+    Coordinator,
+    Agent,
+    Sim,
+}
+
+/// Sent by every process until the sim has seen it: the protocol version it speaks.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Hello {
+    pub version: u16,
+    pub role: Role,
+    /// The robot id of an agent.
+    pub robot: Option<u32>,
+}
+
+/// How robots are coordinated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Method {
+    /// Area claims from the coordinator gate every robot.
+    Claim,
+    /// No coordination: each agent holds its whole route from the start.
+    Never,
+}
+
+/// One robot's task: its route (area and interface indices into the map's element order), its
+/// start pose and its goal point.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Task {
+    pub robot: u32,
+    pub route: Vec<u32>,
+    /// `interfaces[t]` joins `route[t]` and `route[t + 1]`.
+    pub interfaces: Vec<u32>,
+    /// `[x_m, y_m, heading_rad]`.
+    pub start: [f64; 3],
+    /// `[x_m, y_m]`.
+    pub goal: [f64; 2],
+}
+
+/// What every process needs to take part in a run: served by the coordinator (a queryable),
+/// so an agent needs only an endpoint and its id.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Setup {
+    pub version: u16,
+    /// The coordinator's epoch (its start time, ms): grants of an older epoch are stale.
+    pub epoch: u64,
+    /// The map file's text, exactly as loaded by the coordinator.
+    pub map_toml: String,
+    /// Where the coordinator read it (for messages).
+    pub map_source: String,
+    pub seed: u64,
+    pub method: Method,
+    pub tasks: Vec<Task>,
+    /// Control period, s.
+    pub dt_control_s: f64,
+    /// A run not finished by then ends, s of sim time.
+    pub max_time_s: f64,
+}
+
+/// The sim's measurement of one robot at a control step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Pose {
+    pub step: u64,
+    pub t_s: f64,
+    pub robot: u32,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_rad: f64,
+    pub v_mps: f64,
+}
+
+/// How an agent's MPC step ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SolveOutcome {
+    Solved,
+    /// Turned in place: no QP solved.
+    Aligned,
+    Infeasible,
+    TimeCapped,
+    /// At its goal: no MPC run.
+    Parked,
+}
+
+/// An agent's command for a control step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    pub step: u64,
+    pub robot: u32,
+    pub v_mps: f64,
+    pub omega_radps: f64,
+    /// The robot has reached its goal and stays.
+    pub arrived: bool,
+    pub outcome: SolveOutcome,
+    /// Wall-clock time of the MPC step, ms.
+    pub mpc_ms: f64,
+    /// Observation, configuration and MPC, ms (without waiting for a grant).
+    pub total_ms: f64,
+}
+
+/// An agent's report to the coordinator, sent every control step: where it is (`k`, the index
+/// in its route of the area it is in, having left every earlier one), and whether it has
+/// arrived. Resent until a grant acknowledges `seq`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Progress {
+    pub step: u64,
+    pub robot: u32,
+    /// Increases with every new report of this agent.
+    pub seq: u64,
+    pub k: u32,
+    pub arrived: bool,
+}
+
+/// The coordinator's grant to one robot: it may drive in `route[k..=held_to]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Grant {
+    pub epoch: u64,
+    /// Increases with every grant the coordinator sends this robot in an epoch.
+    pub seq: u64,
+    /// The control step this grant answers.
+    pub step: u64,
+    pub robot: u32,
+    pub k: u32,
+    pub held_to: u32,
+    /// The highest progress `seq` of this robot the coordinator has applied.
+    pub progress_seen: u64,
+}
+
+impl Grant {
+    /// Whether `self` is newer than `other` (a later epoch, or a later seq in the same one).
+    pub fn newer_than(&self, other: &Grant) -> bool {
+        (self.epoch, self.seq) > (other.epoch, other.seq)
+    }
+}
+
+/// Computation figures of one agent, sent when the run ends.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentReport {
+    pub robot: u32,
+    /// Wall-clock MPC time of each step that solved a QP, ms.
+    pub t_mpc_ms: Vec<f64>,
+    /// Observation, configuration and MPC of each step, ms.
+    pub t_total_ms: Vec<f64>,
+    pub infeasible_solves: u32,
+    pub capped_solves: u32,
+    /// Control steps at which the robot's disc was not inside the areas it held (must be 0).
+    pub left_held_steps: u32,
+    /// CPU time the agent process used, s (`None` where the OS does not tell).
+    pub cpu_s: Option<f64>,
+    /// Messages the agent sent, and their payload bytes.
+    pub messages_sent: u64,
+    pub bytes_sent: u64,
+}
+
+/// Published by the sim when the run is over; every process then reports and exits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Finished {
+    pub step: u64,
+    pub t_s: f64,
+    pub all_arrived: bool,
+}
+
+/// The coordinator's figures, sent when the run ends.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CoordinatorReport {
+    /// Mean over control steps of the largest coordinating group.
+    pub largest_group_mean: f64,
+    /// Claim updates run (one per crossing).
+    pub updates: u64,
+    /// Wall-clock time of each control step's crossings and updates, ms.
+    pub step_ms: Vec<f64>,
+    /// Progress reports that claimed an area beyond the robot's grant (refused).
+    pub refused_reports: u64,
+    pub cpu_s: Option<f64>,
+    pub messages_sent: u64,
+    pub bytes_sent: u64,
+}

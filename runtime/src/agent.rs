@@ -1,0 +1,267 @@
+//! One robot's agent process: fetches the setup, then for every pose the sim publishes it
+//! reports its progress to the coordinator, waits for the step's grant, configures its MPC
+//! from the granted areas only ([`claimnav_agent::config`]) and sends its command.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Result, bail};
+use claimnav_agent::config::{StepInput, advance_index};
+use claimnav_agent::{Holding, Mpc, MpcParams, MpcStatus};
+use claimnav_map::geometry::disc_in_union;
+use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2};
+use claimnav_protocol::PROTOCOL_VERSION;
+use claimnav_protocol::keys::RobotTopic;
+use claimnav_protocol::msg::{
+    AgentReport, Command, Finished, Grant, Hello, Pose, Progress, Role, SolveOutcome,
+};
+
+use crate::transport::{Bus, Transport, cpu_time_s, decode_sample};
+
+#[derive(Debug, Clone)]
+pub struct AgentConfig {
+    pub transport: Transport,
+    pub fleet: String,
+    pub robot: u32,
+    pub mpc: MpcParams,
+    /// How long to wait for the coordinator's setup, and for a grant, before giving up.
+    pub patience: Duration,
+}
+
+/// Robot radius used for crossing detection (the sim's base radius), m.
+const RADIUS_M: f64 = 0.15;
+
+/// Runs the agent until the sim announces the end of the run (or Ctrl-C).
+pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
+    let bus = Bus::open(&cfg.transport, &cfg.fleet).await?;
+    let keys = bus.keys.clone();
+    let id = cfg.robot;
+    let pose_sub = bus
+        .session
+        .declare_subscriber(keys.robot(id, RobotTopic::Pose))
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to poses: {e}"))?;
+    let grant_sub = bus
+        .session
+        .declare_subscriber(keys.robot(id, RobotTopic::Grant))
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to grants: {e}"))?;
+    let finished_sub = bus
+        .session
+        .declare_subscriber(keys.finished())
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.finished()))?;
+    let _alive = bus
+        .session
+        .liveliness()
+        .declare_token(keys.alive(Role::Agent, Some(id)))
+        .await
+        .map_err(|e| anyhow::anyhow!("liveliness: {e}"))?;
+    let setup = bus.fetch_setup(cfg.patience).await?;
+    let Some(task) = setup.tasks.get(id as usize).cloned() else {
+        bail!(
+            "no task for robot {id}: the run has {} robots",
+            setup.tasks.len()
+        );
+    };
+    let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
+    let route: Vec<AreaId> = task.route.iter().map(|&a| AreaId(a)).collect();
+    let interfaces: Vec<InterfaceId> = task.interfaces.iter().map(|&f| InterfaceId(f)).collect();
+    if route.is_empty()
+        || route.iter().any(|a| a.index() >= map.areas.len())
+        || interfaces.iter().any(|f| f.index() >= map.interfaces.len())
+        || interfaces.len() + 1 != route.len()
+    {
+        bail!("robot {id}: the task's route does not fit the map");
+    }
+    let last = route.len() - 1;
+    let goal = Vec2::new(task.goal[0], task.goal[1]);
+    let clearance = cfg.mpc.r_soft_m + 0.05;
+    let mut mpc = Mpc::new(cfg.mpc);
+
+    let hello = Hello {
+        version: PROTOCOL_VERSION,
+        role: Role::Agent,
+        robot: Some(id),
+    };
+    let mut hello_tick = tokio::time::interval(Duration::from_millis(250));
+    let mut started = false;
+    let mut k = 0usize;
+    let mut arrived = false;
+    let mut seq = 0u64;
+    let mut grant: Option<Grant> = None;
+    let mut cached: Option<Command> = None;
+    let mut report = AgentReport {
+        robot: id,
+        t_mpc_ms: vec![],
+        t_total_ms: vec![],
+        infeasible_solves: 0,
+        capped_solves: 0,
+        left_held_steps: 0,
+        cpu_s: None,
+        messages_sent: 0,
+        bytes_sent: 0,
+    };
+
+    'run: loop {
+        let pose: Pose = tokio::select! {
+            _ = hello_tick.tick(), if !started => {
+                bus.put(&keys.hello(Role::Agent, Some(id)), &hello).await?;
+                continue;
+            }
+            s = pose_sub.recv_async() => {
+                let Ok(s) = s else { break };
+                match decode_sample::<Pose>(&s) {
+                    Ok(p) if p.robot == id => p,
+                    Ok(_) => continue,
+                    Err(e) => { eprintln!("agent {id}: dropped: {e:#}"); continue; }
+                }
+            }
+            f = finished_sub.recv_async() => {
+                match f.map(|s| decode_sample::<Finished>(&s)) {
+                    Ok(Ok(_)) | Err(_) => break,
+                    Ok(Err(e)) => { eprintln!("agent {id}: dropped: {e:#}"); continue; }
+                }
+            }
+            _ = tokio::signal::ctrl_c() => break,
+        };
+        started = true;
+        // A pose the sim sent again (our command was lost): repeat the command.
+        if let Some(c) = cached {
+            if pose.step == c.step {
+                bus.put(&keys.robot(id, RobotTopic::Cmd), &c).await?;
+                continue;
+            }
+            if pose.step < c.step {
+                continue;
+            }
+        }
+        let began = Instant::now();
+        let held_to = grant.map_or(0, |g| g.held_to as usize).max(k);
+        let here = Vec2::new(pose.x_m, pose.y_m);
+        k = advance_index(&map, &route, k, held_to, here, RADIUS_M);
+        arrived |= k == last && here.distance(goal) < 0.15 && pose.v_mps.abs() < 0.05;
+        seq += 1;
+        let progress = Progress {
+            step: pose.step,
+            robot: id,
+            seq,
+            k: k as u32,
+            arrived,
+        };
+        bus.put(&keys.robot(id, RobotTopic::Progress), &progress)
+            .await?;
+        let prepare_s = began.elapsed().as_secs_f64();
+        // Wait for this step's grant, repeating the report while it does not come.
+        let deadline = tokio::time::Instant::now() + cfg.patience;
+        while grant.is_none_or(|g| g.step < pose.step) {
+            tokio::select! {
+                s = grant_sub.recv_async() => {
+                    let Ok(s) = s else { break 'run };
+                    match decode_sample::<Grant>(&s) {
+                        Ok(g) if g.robot == id && g.epoch >= setup.epoch => {
+                            if grant.is_none_or(|old| g.newer_than(&old)) {
+                                grant = Some(g);
+                            }
+                        }
+                        Ok(_) => {}
+                        Err(e) => eprintln!("agent {id}: dropped: {e:#}"),
+                    }
+                }
+                _ = tokio::time::sleep(Duration::from_millis(300)) => {
+                    if tokio::time::Instant::now() >= deadline {
+                        bail!("agent {id}: no grant for step {} within {:?}", pose.step, cfg.patience);
+                    }
+                    bus.put(&keys.robot(id, RobotTopic::Progress), &progress).await?;
+                }
+                f = finished_sub.recv_async() => {
+                    if f.is_err() || f.is_ok_and(|s| decode_sample::<Finished>(&s).is_ok()) {
+                        break 'run;
+                    }
+                }
+                _ = tokio::signal::ctrl_c() => break 'run,
+            }
+        }
+        let Some(g) = grant else { continue };
+        // The safety rule, checked where it matters: the disc lies in what this robot holds.
+        let held = &route[k.min(last)..=(g.held_to as usize).clamp(k, last)];
+        if !disc_in_union(
+            held.iter().map(|a| map.area(*a).polygon.as_slice()),
+            here,
+            RADIUS_M,
+        ) {
+            report.left_held_steps += 1;
+        }
+        let compute_started = Instant::now();
+        let command = if arrived {
+            Command {
+                step: pose.step,
+                robot: id,
+                v_mps: 0.0,
+                omega_radps: 0.0,
+                arrived: true,
+                outcome: SolveOutcome::Parked,
+                mpc_ms: 0.0,
+                total_ms: 0.0,
+            }
+        } else {
+            // Only granted areas: from where the robot is to the end of its grant.
+            let holding = Holding {
+                route: &route,
+                interfaces: &interfaces,
+                k,
+                held_to: (g.held_to as usize).clamp(k, last),
+            };
+            let step = StepInput::new(
+                &map,
+                holding,
+                [pose.x_m, pose.y_m, pose.heading_rad, pose.v_mps],
+                goal,
+                clearance,
+            );
+            let mpc_started = Instant::now();
+            let out = mpc.step(&step.input());
+            let mpc_ms = mpc_started.elapsed().as_secs_f64() * 1e3;
+            let outcome = match out.status {
+                MpcStatus::Solved if out.subproblems == 0 => SolveOutcome::Aligned,
+                MpcStatus::Solved => SolveOutcome::Solved,
+                MpcStatus::Infeasible => SolveOutcome::Infeasible,
+                MpcStatus::TimeCapped => SolveOutcome::TimeCapped,
+            };
+            match outcome {
+                SolveOutcome::Infeasible => report.infeasible_solves += 1,
+                SolveOutcome::TimeCapped => report.capped_solves += 1,
+                _ => {}
+            }
+            if out.subproblems > 0 {
+                report.t_mpc_ms.push(mpc_ms);
+            }
+            Command {
+                step: pose.step,
+                robot: id,
+                v_mps: out.v_mps,
+                omega_radps: out.omega_radps,
+                arrived: false,
+                outcome,
+                mpc_ms,
+                total_ms: 0.0,
+            }
+        };
+        let total_ms = (prepare_s + compute_started.elapsed().as_secs_f64()) * 1e3;
+        report.t_total_ms.push(total_ms);
+        let command = Command {
+            total_ms,
+            ..command
+        };
+        bus.put(&keys.robot(id, RobotTopic::Cmd), &command).await?;
+        cached = Some(command);
+    }
+    report.cpu_s = cpu_time_s();
+    let (m, b) = bus.sent();
+    report.messages_sent = m + 1;
+    report.bytes_sent = b;
+    bus.put(&keys.robot(id, RobotTopic::Report), &report)
+        .await?;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    bus.close().await;
+    Ok(report)
+}

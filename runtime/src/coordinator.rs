@@ -1,0 +1,234 @@
+//! The coordinator process: serves the run's setup (map, tasks), collects every agent's
+//! progress for a control step, applies the step's crossings in robot order through the claim
+//! policy ([`claimnav_coordinator::policy::update`]) and answers each robot with a grant.
+//!
+//! Safety over the network: a grant is never revoked, so whatever a robot holds stays held
+//! until the robot itself reports it has left; a report of an area beyond the robot's grant is
+//! refused (and counted), never applied.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use claimnav_coordinator::{ClaimParams, Claims, Ctx, instance, update};
+use claimnav_map::SemanticMap;
+use claimnav_protocol::PROTOCOL_VERSION;
+use claimnav_protocol::codec::encode;
+use claimnav_protocol::keys::RobotTopic;
+use claimnav_protocol::msg::{
+    CoordinatorReport, Finished, Grant, Method, Progress, Role, Setup, Task,
+};
+
+use crate::transport::{Bus, Transport, cpu_time_s, decode_sample};
+
+/// What the coordinator serves.
+#[derive(Debug, Clone)]
+pub struct CoordinatorConfig {
+    pub transport: Transport,
+    pub fleet: String,
+    /// The map file's text and where it came from.
+    pub map_toml: String,
+    pub map_source: String,
+    pub robots: usize,
+    pub seed: u64,
+    pub method: Method,
+    pub max_time_s: f64,
+    pub dt_control_s: f64,
+    pub claims: ClaimParams,
+}
+
+/// Builds the run's setup: the map, and the instance drawn exactly as the in-process runner
+/// draws it ([`instance::draw_feasible`]).
+pub fn build_setup(cfg: &CoordinatorConfig, epoch: u64) -> Result<(SemanticMap, Setup)> {
+    let map = SemanticMap::from_toml_str(&cfg.map_toml, &cfg.map_source)?;
+    let drawn = instance::draw_feasible(&map, cfg.robots, cfg.seed, cfg.claims.budget_states)
+        .with_context(|| cfg.map_source.clone())?;
+    let tasks = drawn
+        .routes
+        .iter()
+        .enumerate()
+        .map(|(i, (areas, ifaces))| Task {
+            robot: i as u32,
+            route: areas.iter().map(|a| a.0).collect(),
+            interfaces: ifaces.iter().map(|f| f.0).collect(),
+            start: drawn.start_poses[i],
+            goal: drawn.goal_points[i],
+        })
+        .collect();
+    let setup = Setup {
+        version: PROTOCOL_VERSION,
+        epoch,
+        map_toml: cfg.map_toml.clone(),
+        map_source: cfg.map_source.clone(),
+        seed: cfg.seed,
+        method: cfg.method,
+        tasks,
+        dt_control_s: cfg.dt_control_s,
+        max_time_s: cfg.max_time_s,
+    };
+    Ok((map, setup))
+}
+
+/// Runs the coordinator until the sim announces the end of the run (or Ctrl-C).
+pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
+    let epoch = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(1, |d| d.as_millis() as u64);
+    let (map, setup) = build_setup(&cfg, epoch)?;
+    let n = setup.tasks.len();
+    let bus = Bus::open(&cfg.transport, &cfg.fleet).await?;
+    let keys = bus.keys.clone();
+    let setup_bytes = encode(&setup);
+    let queryable = bus
+        .session
+        .declare_queryable(keys.setup())
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring {}: {e}", keys.setup()))?;
+    let progress_sub = bus
+        .session
+        .declare_subscriber(keys.robot_all(RobotTopic::Progress))
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to progress: {e}"))?;
+    let finished_sub = bus
+        .session
+        .declare_subscriber(keys.finished())
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.finished()))?;
+    let _alive = bus
+        .session
+        .liveliness()
+        .declare_token(keys.alive(Role::Coordinator, None))
+        .await
+        .map_err(|e| anyhow::anyhow!("liveliness: {e}"))?;
+
+    let routes: Vec<Vec<claimnav_map::AreaId>> = setup
+        .tasks
+        .iter()
+        .map(|t| t.route.iter().map(|&a| claimnav_map::AreaId(a)).collect())
+        .collect();
+    let last: Vec<usize> = routes.iter().map(|r| r.len() - 1).collect();
+    let ctx = Ctx::new(&map, routes, cfg.claims);
+    let mut claims = Claims::new(&ctx);
+    let mut groups = update(&ctx, &mut claims).groups;
+    // Method `never`: the area index each robot reports.
+    let mut k_never = vec![0usize; n];
+    let mut grant_seq = vec![0u64; n];
+    let mut last_grant: Vec<Option<Grant>> = vec![None; n];
+    let mut pending: BTreeMap<u64, BTreeMap<u32, Progress>> = BTreeMap::new();
+    let mut next_step = 0u64;
+    let (mut group_sizes, mut step_ms) = (Vec::new(), Vec::new());
+    let (mut updates, mut refused) = (0u64, 0u64);
+    let hello = claimnav_protocol::msg::Hello {
+        version: PROTOCOL_VERSION,
+        role: Role::Coordinator,
+        robot: None,
+    };
+    let mut hello_tick = tokio::time::interval(Duration::from_millis(250));
+
+    loop {
+        tokio::select! {
+            _ = hello_tick.tick(), if next_step == 0 => {
+                bus.put(&keys.hello(Role::Coordinator, None), &hello).await?;
+            }
+            q = queryable.recv_async() => {
+                let Ok(q) = q else { break };
+                if let Err(e) = q.reply(keys.setup(), setup_bytes.clone()).await {
+                    eprintln!("coordinator: replying to a setup query: {e}");
+                }
+            }
+            s = progress_sub.recv_async() => {
+                let Ok(s) = s else { break };
+                let p: Progress = match decode_sample(&s) {
+                    Ok(p) => p,
+                    Err(e) => { eprintln!("coordinator: dropped: {e:#}"); continue; }
+                };
+                let from_key = keys.parse_robot(s.key_expr().as_str()).map(|(id, _)| id);
+                if from_key != Some(p.robot) || p.robot as usize >= n {
+                    eprintln!("coordinator: dropped progress of robot {} on {}", p.robot, s.key_expr());
+                    continue;
+                }
+                if p.step < next_step {
+                    // The agent did not get our answer: send it again.
+                    if let Some(g) = last_grant[p.robot as usize].filter(|g| g.step == p.step) {
+                        bus.put(&keys.robot(p.robot, RobotTopic::Grant), &g).await?;
+                    }
+                    continue;
+                }
+                pending.entry(p.step).or_default().insert(p.robot, p);
+                while pending.get(&next_step).is_some_and(|m| m.len() == n) {
+                    let Some(reports) = pending.remove(&next_step) else { break };
+                    let started = Instant::now();
+                    for (&robot, p) in &reports {
+                        let i = robot as usize;
+                        let target = (p.k as usize).min(last[i]);
+                        match setup.method {
+                            Method::Claim => {
+                                if target > claims.held_to(i) {
+                                    refused += 1;
+                                    eprintln!("coordinator: robot {i} reports area index {target} beyond its grant (held to {}): refused", claims.held_to(i));
+                                }
+                                while claims.k(i) < target.min(claims.held_to(i)) {
+                                    if claims.cross(&ctx, i).is_err() { break; }
+                                    groups = update(&ctx, &mut claims).groups;
+                                    updates += 1;
+                                }
+                            }
+                            Method::Never => k_never[i] = k_never[i].max(target),
+                        }
+                    }
+                    step_ms.push(started.elapsed().as_secs_f64() * 1e3);
+                    group_sizes.push(match setup.method {
+                        Method::Claim => groups.iter().map(Vec::len).max().unwrap_or(1) as f64,
+                        Method::Never => 1.0,
+                    });
+                    for (&robot, p) in &reports {
+                        let i = robot as usize;
+                        grant_seq[i] += 1;
+                        let (k, held_to) = match setup.method {
+                            Method::Claim => (claims.k(i), claims.held_to(i)),
+                            Method::Never => (k_never[i], last[i]),
+                        };
+                        let g = Grant {
+                            epoch,
+                            seq: grant_seq[i],
+                            step: next_step,
+                            robot,
+                            k: k as u32,
+                            held_to: held_to as u32,
+                            progress_seen: p.seq,
+                        };
+                        last_grant[i] = Some(g);
+                        bus.put(&keys.robot(robot, RobotTopic::Grant), &g).await?;
+                    }
+                    next_step += 1;
+                }
+            }
+            f = finished_sub.recv_async() => {
+                match f.map(|s| decode_sample::<Finished>(&s)) {
+                    Ok(Ok(_)) | Err(_) => break,
+                    Ok(Err(e)) => eprintln!("coordinator: dropped: {e:#}"),
+                }
+            }
+            _ = tokio::signal::ctrl_c() => break,
+        }
+    }
+    let (messages_sent, bytes_sent) = bus.sent();
+    let report = CoordinatorReport {
+        largest_group_mean: if group_sizes.is_empty() {
+            1.0
+        } else {
+            group_sizes.iter().sum::<f64>() / group_sizes.len() as f64
+        },
+        updates,
+        step_ms,
+        refused_reports: refused,
+        cpu_s: cpu_time_s(),
+        messages_sent: messages_sent + 1,
+        bytes_sent,
+    };
+    bus.put(&keys.coordinator_report(), &report).await?;
+    // Give the report time to leave before the session closes.
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    bus.close().await;
+    Ok(report)
+}

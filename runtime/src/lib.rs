@@ -1,0 +1,18 @@
+//! claimnav-runtime — the process shells: the coordinator, one agent per robot and the sim, each
+//! a thin loop that moves [`claimnav_protocol`] messages over Zenoh around its pure core
+//! (`claimnav-coordinator`, `claimnav-agent`, `claimnav-sim`). Each shell uses only its own core.
+//!
+//! A run is lockstep on the sim clock: at each control step the sim publishes every robot's
+//! pose; each agent reports its progress (the area it is in, whether it has arrived) to the
+//! coordinator; the coordinator applies the step's crossings in robot order, runs the claim
+//! update and answers every robot with a grant; each agent configures its MPC from its grant,
+//! solves and sends its command; the sim integrates one control period. Every message is
+//! resent until it is answered (a lost pose, progress or grant delays the step, never breaks
+//! it), and stale or duplicated messages are recognised by their step and sequence numbers.
+
+pub mod agent;
+pub mod coordinator;
+pub mod sim;
+pub mod transport;
+
+pub use transport::Transport;

@@ -1,0 +1,322 @@
+//! The sim process: owns the simulated world ([`claimnav_sim::World`]); publishes every robot's
+//! pose at each control step, waits for every agent's command for that step (lockstep, the
+//! default) or for the end of the control period (`realtime`), integrates, and at the end
+//! collects every process's report.
+
+use std::collections::BTreeSet;
+use std::time::{Duration, Instant};
+
+use anyhow::{Result, bail};
+use claimnav_map::SemanticMap;
+use claimnav_protocol::PROTOCOL_VERSION;
+use claimnav_protocol::keys::RobotTopic;
+use claimnav_protocol::msg::{
+    AgentReport, Command, CoordinatorReport, Finished, Hello, Method, Pose, Role, SolveOutcome,
+};
+use claimnav_sim::{ContactKind, Pose2, SimParams, World};
+use serde::{Deserialize, Serialize};
+
+use crate::transport::{Bus, Transport, cpu_time_s, decode_sample};
+
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    pub transport: Transport,
+    pub fleet: String,
+    pub sim: SimParams,
+    /// Run at wall-clock pace: a command that misses its control period is not waited for.
+    pub realtime: bool,
+    /// How long to wait for the coordinator and every agent, and for a missing command.
+    pub patience: Duration,
+}
+
+/// What the run did, as the sim saw it, with every process's report.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SimOutcome {
+    pub seed: u64,
+    pub map_source: String,
+    pub method: Method,
+    pub robots: usize,
+    pub starts: Vec<String>,
+    pub goals: Vec<String>,
+    /// Sim time each robot reported arrival, s.
+    pub arrival_s: Vec<Option<f64>>,
+    pub robot_contacts: usize,
+    pub wall_contacts: usize,
+    pub steps: u64,
+    pub t_end_s: f64,
+    pub wall_time_s: f64,
+    /// Every robot's path, one point per control period.
+    pub trajectories: Vec<Vec<[f64; 2]>>,
+    pub contact_points: Vec<[f64; 2]>,
+    /// Pose published → command received, per robot step, ms (wall clock).
+    pub latency_ms: Vec<f64>,
+    /// Commands that missed their control period (`realtime` only).
+    pub late_commands: u64,
+    pub agents: Vec<Option<AgentReport>>,
+    pub coordinator: Option<CoordinatorReport>,
+    pub sim_messages_sent: u64,
+    pub sim_bytes_sent: u64,
+    pub sim_cpu_s: Option<f64>,
+}
+
+/// Runs the sim until every robot has arrived or the setup's time limit.
+pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
+    let wall = Instant::now();
+    let bus = Bus::open(&cfg.transport, &cfg.fleet).await?;
+    let keys = bus.keys.clone();
+    let cmd_sub = bus
+        .session
+        .declare_subscriber(keys.robot_all(RobotTopic::Cmd))
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to commands: {e}"))?;
+    let report_sub = bus
+        .session
+        .declare_subscriber(keys.robot_all(RobotTopic::Report))
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to reports: {e}"))?;
+    let coord_sub = bus
+        .session
+        .declare_subscriber(keys.coordinator_report())
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to the coordinator report: {e}"))?;
+    let hello_sub = bus
+        .session
+        .declare_subscriber(keys.hello_all())
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribing to hellos: {e}"))?;
+    let _alive = bus
+        .session
+        .liveliness()
+        .declare_token(keys.alive(Role::Sim, None))
+        .await
+        .map_err(|e| anyhow::anyhow!("liveliness: {e}"))?;
+    let setup = bus.fetch_setup(cfg.patience).await?;
+    let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
+    let n = setup.tasks.len();
+    let starts: Vec<Pose2> = setup
+        .tasks
+        .iter()
+        .map(|t| Pose2::new(t.start[0], t.start[1], t.start[2]))
+        .collect();
+    let area_name = |a: Option<&u32>| {
+        a.and_then(|&a| map.areas.get(a as usize))
+            .map_or_else(String::new, |x| x.name.clone())
+    };
+    let start_names = setup
+        .tasks
+        .iter()
+        .map(|t| area_name(t.route.first()))
+        .collect();
+    let goal_names = setup
+        .tasks
+        .iter()
+        .map(|t| area_name(t.route.last()))
+        .collect();
+
+    // Everyone is there and speaks our protocol.
+    let mut agents_seen = BTreeSet::new();
+    let mut coordinator_seen = false;
+    let deadline = tokio::time::Instant::now() + cfg.patience;
+    while !(coordinator_seen && agents_seen.len() == n) {
+        let s = tokio::select! {
+            s = hello_sub.recv_async() => s,
+            _ = tokio::time::sleep_until(deadline) => {
+                let missing: Vec<usize> = (0..n).filter(|i| !agents_seen.contains(&(*i as u32))).collect();
+                bail!("after {:?}: coordinator {}, agents missing: {missing:?}", cfg.patience, if coordinator_seen { "seen" } else { "missing" });
+            }
+        };
+        let Ok(s) = s else {
+            bail!("the session closed")
+        };
+        match decode_sample::<Hello>(&s) {
+            Ok(h) if h.version != PROTOCOL_VERSION => bail!(
+                "{:?} {:?} speaks protocol {}, this sim {PROTOCOL_VERSION}",
+                h.role,
+                h.robot,
+                h.version
+            ),
+            Ok(Hello {
+                role: Role::Coordinator,
+                ..
+            }) => coordinator_seen = true,
+            Ok(Hello {
+                role: Role::Agent,
+                robot: Some(i),
+                ..
+            }) if (i as usize) < n => {
+                agents_seen.insert(i);
+            }
+            Ok(_) => {}
+            Err(e) => eprintln!("sim: dropped: {e:#}"),
+        }
+    }
+
+    let mut world = World::new(&map, &starts, cfg.sim);
+    let ticks = (setup.dt_control_s / cfg.sim.dt_s).round().max(1.0) as usize;
+    let mut arrival: Vec<Option<f64>> = vec![None; n];
+    let mut trajectories: Vec<Vec<[f64; 2]>> =
+        starts.iter().map(|p| vec![[p.x_m, p.y_m]]).collect();
+    let mut latency_ms = Vec::new();
+    let mut late = 0u64;
+    let mut step = 0u64;
+    let period = Duration::from_secs_f64(setup.dt_control_s);
+    let mut next_period = tokio::time::Instant::now() + period;
+    loop {
+        let t = world.time_s();
+        let mut poses = Vec::with_capacity(n);
+        for i in 0..n {
+            let (obs, v) = (world.observe(i)?, world.velocity(i)?.0);
+            poses.push(Pose {
+                step,
+                t_s: t,
+                robot: i as u32,
+                x_m: obs.x_m,
+                y_m: obs.y_m,
+                heading_rad: obs.heading_rad,
+                v_mps: v,
+            });
+        }
+        let published = Instant::now();
+        for p in &poses {
+            bus.put(&keys.robot(p.robot, RobotTopic::Pose), p).await?;
+        }
+        let mut got: Vec<Option<Command>> = vec![None; n];
+        let give_up = tokio::time::Instant::now() + cfg.patience;
+        let mut resend = tokio::time::Instant::now() + Duration::from_secs(1);
+        while got.iter().any(Option::is_none) {
+            let wake = if cfg.realtime {
+                next_period
+            } else {
+                resend.min(give_up)
+            };
+            tokio::select! {
+                s = cmd_sub.recv_async() => {
+                    let Ok(s) = s else { bail!("the session closed") };
+                    match decode_sample::<Command>(&s) {
+                        Ok(c) if (c.robot as usize) < n && c.step == step => {
+                            let i = c.robot as usize;
+                            if got[i].is_none() {
+                                latency_ms.push(published.elapsed().as_secs_f64() * 1e3);
+                                got[i] = Some(c);
+                            }
+                        }
+                        Ok(_) => {}
+                        Err(e) => eprintln!("sim: dropped: {e:#}"),
+                    }
+                }
+                _ = tokio::time::sleep_until(wake) => {
+                    if cfg.realtime {
+                        late += got.iter().filter(|c| c.is_none()).count() as u64;
+                        break;
+                    }
+                    if tokio::time::Instant::now() >= give_up {
+                        let silent: Vec<usize> = (0..n).filter(|&i| got[i].is_none()).collect();
+                        bail!("step {step}: no command from agents {silent:?} within {:?}", cfg.patience);
+                    }
+                    for (i, p) in poses.iter().enumerate() {
+                        if got[i].is_none() {
+                            bus.put(&keys.robot(p.robot, RobotTopic::Pose), p).await?;
+                        }
+                    }
+                    resend = tokio::time::Instant::now() + Duration::from_secs(1);
+                }
+            }
+        }
+        for (i, c) in got.iter().enumerate() {
+            let Some(c) = c else { continue };
+            if c.arrived && arrival[i].is_none() {
+                arrival[i] = Some(t);
+            }
+            let _ = world.command(
+                i,
+                claimnav_sim::Command {
+                    v_mps: c.v_mps,
+                    omega_radps: c.omega_radps,
+                    stamp_s: t,
+                },
+            );
+            debug_assert!(c.outcome != SolveOutcome::Parked || c.arrived);
+        }
+        if arrival.iter().all(Option::is_some) || t >= setup.max_time_s {
+            break;
+        }
+        for _ in 0..ticks {
+            world.step();
+        }
+        for (i, traj) in trajectories.iter_mut().enumerate() {
+            if let Ok(p) = world.pose(i) {
+                traj.push([p.x_m, p.y_m]);
+            }
+        }
+        step += 1;
+        if cfg.realtime {
+            tokio::time::sleep_until(next_period).await;
+            next_period += period;
+        }
+    }
+    let finished = Finished {
+        step,
+        t_s: world.time_s(),
+        all_arrived: arrival.iter().all(Option::is_some),
+    };
+    bus.put(&keys.finished(), &finished).await?;
+    // Collect every report (each process sends one when it hears `finished`).
+    let mut agents: Vec<Option<AgentReport>> = vec![None; n];
+    let mut coordinator = None;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+    let mut again = tokio::time::interval(Duration::from_millis(500));
+    while agents.iter().any(Option::is_none) || coordinator.is_none() {
+        tokio::select! {
+            s = report_sub.recv_async() => {
+                if let Ok(Ok(r)) = s.map(|s| decode_sample::<AgentReport>(&s))
+                    && let Some(slot) = agents.get_mut(r.robot as usize)
+                {
+                    *slot = Some(r);
+                }
+            }
+            s = coord_sub.recv_async() => {
+                if let Ok(Ok(r)) = s.map(|s| decode_sample::<CoordinatorReport>(&s)) {
+                    coordinator = Some(r);
+                }
+            }
+            _ = again.tick() => bus.put(&keys.finished(), &finished).await?,
+            _ = tokio::time::sleep_until(deadline) => break,
+        }
+    }
+    let m = world.metrics();
+    let contact_points = world
+        .contacts()
+        .iter()
+        .filter(|c| matches!(c.kind, ContactKind::Robot { .. }))
+        .filter_map(|c| {
+            let k = (c.time_s / setup.dt_control_s).round() as usize;
+            trajectories.get(c.robot)?.get(k).copied()
+        })
+        .collect();
+    let (sent, bytes) = bus.sent();
+    let outcome = SimOutcome {
+        seed: setup.seed,
+        map_source: setup.map_source.clone(),
+        method: setup.method,
+        robots: n,
+        starts: start_names,
+        goals: goal_names,
+        arrival_s: arrival,
+        robot_contacts: m.robot_robot_contacts,
+        wall_contacts: m.robot_wall_contacts + m.off_map_contacts,
+        steps: step,
+        t_end_s: world.time_s(),
+        wall_time_s: wall.elapsed().as_secs_f64(),
+        trajectories,
+        contact_points,
+        latency_ms,
+        late_commands: late,
+        agents,
+        coordinator,
+        sim_messages_sent: sent,
+        sim_bytes_sent: bytes,
+        sim_cpu_s: cpu_time_s(),
+    };
+    bus.close().await;
+    Ok(outcome)
+}

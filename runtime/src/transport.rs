@@ -1,0 +1,152 @@
+//! Opening a Zenoh session with explicit endpoints, and the one place messages are put.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, Result, anyhow, bail};
+use claimnav_protocol::codec::{decode, encode};
+use claimnav_protocol::keys::Keys;
+use claimnav_protocol::msg::Setup;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use zenoh::Session;
+use zenoh::qos::CongestionControl;
+
+/// Where a process listens and what it connects to (Zenoh endpoints such as
+/// `tcp/127.0.0.1:7447`). Multicast scouting is always off: peers find each other through
+/// the endpoints given and the gossip of those they reach.
+#[derive(Debug, Clone, Default)]
+pub struct Transport {
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+}
+
+fn json_list(v: &[String]) -> String {
+    let items: Vec<String> = v.iter().map(|e| format!("{e:?}")).collect();
+    format!("[{}]", items.join(","))
+}
+
+/// Opens a peer-mode session.
+pub async fn open(t: &Transport) -> Result<Session> {
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
+        c.insert_json5(k, v)
+            .map_err(|e| anyhow!("zenoh config {k} = {v}: {e}"))
+    };
+    set(&mut c, "mode", "\"peer\"")?;
+    set(&mut c, "scouting/multicast/enabled", "false")?;
+    // Without an explicit listen endpoint a peer listens on every interface: keep it on the
+    // loopback unless told otherwise.
+    let listen = if t.listen.is_empty() {
+        vec!["tcp/127.0.0.1:0".to_owned()]
+    } else {
+        t.listen.clone()
+    };
+    set(&mut c, "listen/endpoints", &json_list(&listen))?;
+    set(&mut c, "connect/endpoints", &json_list(&t.connect))?;
+    zenoh::open(c).await.map_err(|e| {
+        anyhow!(
+            "opening the Zenoh session (listen {listen:?}, connect {:?}): {e}",
+            t.connect
+        )
+    })
+}
+
+/// A session with the fleet's keys and counters of what this process sent.
+#[derive(Debug)]
+pub struct Bus {
+    pub session: Session,
+    pub keys: Keys,
+    sent_messages: AtomicU64,
+    sent_bytes: AtomicU64,
+}
+
+impl Bus {
+    pub async fn open(t: &Transport, fleet: &str) -> Result<Self> {
+        let keys = Keys::new(fleet)?;
+        Ok(Self {
+            session: open(t).await?,
+            keys,
+            sent_messages: AtomicU64::new(0),
+            sent_bytes: AtomicU64::new(0),
+        })
+    }
+
+    /// Puts one message (reliable, blocking on congestion rather than dropping).
+    pub async fn put<T: Serialize>(&self, key: &str, msg: &T) -> Result<()> {
+        let bytes = encode(msg);
+        self.sent_messages.fetch_add(1, Ordering::Relaxed);
+        self.sent_bytes
+            .fetch_add(bytes.len() as u64, Ordering::Relaxed);
+        self.session
+            .put(key, bytes)
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(|e| anyhow!("put {key}: {e}"))
+    }
+
+    pub fn sent(&self) -> (u64, u64) {
+        (
+            self.sent_messages.load(Ordering::Relaxed),
+            self.sent_bytes.load(Ordering::Relaxed),
+        )
+    }
+
+    /// Asks the coordinator for the run's setup until it answers, for at most `wait`.
+    pub async fn fetch_setup(&self, wait: Duration) -> Result<Setup> {
+        let deadline = tokio::time::Instant::now() + wait;
+        let key = self.keys.setup();
+        loop {
+            let replies = self
+                .session
+                .get(&key)
+                .timeout(Duration::from_millis(500))
+                .await
+                .map_err(|e| anyhow!("query {key}: {e}"))?;
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.result() {
+                    let setup: Setup = decode(&sample.payload().to_bytes())
+                        .with_context(|| format!("the setup served on {key}"))?;
+                    if setup.version != claimnav_protocol::PROTOCOL_VERSION {
+                        bail!(
+                            "the coordinator speaks protocol {}, this process {}",
+                            setup.version,
+                            claimnav_protocol::PROTOCOL_VERSION
+                        );
+                    }
+                    return Ok(setup);
+                }
+            }
+            if tokio::time::Instant::now() >= deadline {
+                bail!("no coordinator answered on {key} within {wait:?}");
+            }
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    }
+
+    /// Closes the session, for at most two seconds (a close can block for long under loss).
+    pub async fn close(self) {
+        let _ = tokio::time::timeout(Duration::from_secs(2), self.session.close()).await;
+    }
+}
+
+/// Decodes a sample's payload, or says why not (the caller logs and drops it: a malformed
+/// message from a peer never stops a process).
+pub fn decode_sample<T: DeserializeOwned>(sample: &zenoh::sample::Sample) -> Result<T> {
+    decode(&sample.payload().to_bytes()).with_context(|| format!("on {}", sample.key_expr()))
+}
+
+/// CPU time this process has used, s (Linux: `/proc/self/schedstat`).
+pub fn cpu_time_s() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/self/schedstat").ok()?;
+    let ns: f64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
+/// A multi-thread runtime (Zenoh panics on a current-thread one) with `workers` threads.
+pub fn runtime(workers: usize) -> Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(workers.max(1))
+        .enable_all()
+        .build()?)
+}
