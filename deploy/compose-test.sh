@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Builds the image, runs S1 with docker-compose (one container per process), checks that every
+# robot arrived with no collision, and tears everything down. Exits non-zero on any failure.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+project=claimnav-test
+compose=(docker-compose -f deploy/docker-compose.yml -p "$project")
+cleanup() { "${compose[@]}" down -v --remove-orphans >/dev/null 2>&1 || true; }
+trap cleanup EXIT
+deploy/build-image.sh
+cleanup
+"${compose[@]}" up -d
+sim=$("${compose[@]}" ps -q sim)
+code=$(timeout 300 docker wait "$sim") || { echo "compose-test: the sim did not finish in 300 s"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
+out=$(docker logs "$sim" 2>/dev/null)
+if [ "$code" != 0 ]; then
+  echo "compose-test: the sim exited with $code"; "${compose[@]}" logs --no-color | tail -40; exit 1
+fi
+# Every other container ends by itself once the sim announces the end.
+for service in coordinator agent-0 agent-1 agent-2; do
+  id=$("${compose[@]}" ps -q "$service")
+  c=$(timeout 30 docker wait "$id") || { echo "compose-test: $service did not stop"; exit 1; }
+  [ "$c" = 0 ] || { echo "compose-test: $service exited with $c"; docker logs "$id" | tail -20; exit 1; }
+done
+printf '%s\n' "$out" | python3 deploy/check_outcome.py
