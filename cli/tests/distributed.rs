@@ -179,3 +179,96 @@ fn an_agent_without_a_coordinator_fails_clearly() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no coordinator answered"), "{err}");
 }
+
+/// Children killed on drop, so a failing test leaves no process behind.
+struct Procs(Vec<std::process::Child>);
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn spawn(args: &[&str], stdout: Stdio) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_claimnav"))
+        .args(args)
+        .current_dir(repo())
+        .stdout(stdout)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+/// The coordinator dies mid-run (SIGKILL) and a new one starts on the same endpoint: it first
+/// rebuilds what every robot holds from their reports, then grants again. The run completes,
+/// nobody collides, and no robot is ever outside the areas it holds.
+#[test]
+fn a_restarted_coordinator_rebuilds_the_holdings_and_the_run_completes() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let fleet = format!("restart{}", std::process::id());
+    let coordinator = [
+        "coordinator",
+        "--scenario",
+        "s1",
+        "--seed",
+        "2",
+        "--listen",
+        &listen,
+        "--fleet",
+        &fleet,
+    ];
+    let mut procs = Procs(vec![spawn(&coordinator, Stdio::null())]);
+    for id in ["0", "1", "2"] {
+        procs.0.push(spawn(
+            &["agent", "--id", id, "--connect", &listen, "--fleet", &fleet],
+            Stdio::null(),
+        ));
+    }
+    let mut sim = spawn(
+        &[
+            "sim",
+            "--connect",
+            &listen,
+            "--fleet",
+            &fleet,
+            "--realtime",
+            "--json",
+        ],
+        Stdio::piped(),
+    );
+    std::thread::sleep(Duration::from_secs(6));
+    procs.0[0].kill().unwrap();
+    procs.0[0].wait().unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    procs.0.push(spawn(&coordinator, Stdio::null()));
+    let started = Instant::now();
+    while sim.try_wait().unwrap().is_none() {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "the run hangs"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let out = sim.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let o: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let arrived = o["arrival_s"].as_array().unwrap();
+    assert!(arrived.iter().all(|a| a.is_number()), "{}", o["arrival_s"]);
+    assert_eq!(o["robot_contacts"], 0);
+    assert!(
+        o["late_commands"].as_u64().unwrap() > 0,
+        "the outage was not felt: was the coordinator killed mid-run?"
+    );
+    for a in o["agents"].as_array().unwrap() {
+        assert_eq!(a["left_held_steps"], 0, "{a}");
+    }
+    assert!(o["coordinator"].is_object(), "the new coordinator reported");
+}

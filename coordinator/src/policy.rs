@@ -152,6 +152,21 @@ pub struct Claims {
     dirty: Vec<bool>,
 }
 
+/// Why reported holdings could not be restored.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RestoreError {
+    #[error("{got} robots reported, the instance has {expected}")]
+    Count { expected: usize, got: usize },
+    #[error("robot {robot} reports area index {k} holding to {held_to}: not on its route")]
+    OffRoute {
+        robot: usize,
+        k: usize,
+        held_to: usize,
+    },
+    #[error("robots {a} and {b} both report holding \"{area}\"")]
+    Overlap { a: usize, b: usize, area: String },
+}
+
 /// Why a crossing was refused.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum CrossError {
@@ -198,6 +213,54 @@ impl Claims {
             c.take(ctx, i, ctx.table.route(i)[0]);
         }
         c
+    }
+
+    /// Rebuilds the claim state from what every robot reports it is in (`k[i]`) and holds
+    /// (`route[k[i]..=held_to[i]]`): how a restarted coordinator starts, before it grants
+    /// anything. Refused, naming the robots and the area, when two reported holdings overlap
+    /// (sub-/super-areas and single-robot zones included) or a report does not fit its route.
+    pub fn restore(ctx: &Ctx<'_>, k: &[usize], held_to: &[usize]) -> Result<Self, RestoreError> {
+        let n = ctx.table.len();
+        if k.len() != n || held_to.len() != n {
+            return Err(RestoreError::Count {
+                expected: n,
+                got: k.len().min(held_to.len()),
+            });
+        }
+        for i in 0..n {
+            if k[i] > held_to[i] || held_to[i] > ctx.table.last(i) {
+                return Err(RestoreError::OffRoute {
+                    robot: i,
+                    k: k[i],
+                    held_to: held_to[i],
+                });
+            }
+        }
+        let mut c = Self {
+            k: k.to_vec(),
+            held_to: held_to.to_vec(),
+            owner: vec![None; ctx.map.areas.len()],
+            cov: Coverage::build(ctx.map, &ctx.table, k),
+            dirty: vec![true; n],
+        };
+        for i in 0..n {
+            for &a in &ctx.table.route(i)[k[i]..=held_to[i]] {
+                if let Some(j) = ctx
+                    .map
+                    .exclusive_set(a)
+                    .iter()
+                    .find_map(|b| c.owner[b.index()].filter(|&o| o as usize != i))
+                {
+                    return Err(RestoreError::Overlap {
+                        a: j as usize,
+                        b: i,
+                        area: ctx.map.area(a).name.clone(),
+                    });
+                }
+                c.take(ctx, i, a);
+            }
+        }
+        Ok(c)
     }
 
     pub fn k(&self, i: usize) -> usize {
@@ -677,5 +740,37 @@ mod tests {
         );
         update(&ctx, &mut c);
         assert!(c.held_to(0) >= before, "claims are never revoked");
+    }
+
+    /// A restarted coordinator rebuilds the holdings robots report, exactly; and refuses
+    /// holdings that overlap or do not fit the routes.
+    #[test]
+    fn restore_rebuilds_reported_holdings_and_refuses_overlaps() {
+        let m = map();
+        let ctx = ctx_for(&m, &[("N0", "A03"), ("A33", "P3")]);
+        let mut live = Claims::new(&ctx);
+        update(&ctx, &mut live);
+        live.cross(&ctx, 0).unwrap();
+        update(&ctx, &mut live);
+        let (k, held): (Vec<usize>, Vec<usize>) =
+            (0..2).map(|i| (live.k(i), live.held_to(i))).unzip();
+        let restored = Claims::restore(&ctx, &k, &held).unwrap();
+        assert_eq!(restored.key(), live.key());
+        assert_eq!(restored.owner, live.owner, "the same areas are held");
+        // Robot 1 claiming robot 0's current area.
+        let ctx2 = ctx_for(&m, &[("N0", "A03"), ("N0", "A03")]);
+        let err = Claims::restore(&ctx2, &[0, 0], &[0, 0]).unwrap_err();
+        assert!(
+            matches!(err, RestoreError::Overlap { a: 0, b: 1, .. }),
+            "{err}"
+        );
+        assert!(matches!(
+            Claims::restore(&ctx, &[2, 0], &[1, 0]),
+            Err(RestoreError::OffRoute { robot: 0, .. })
+        ));
+        assert!(matches!(
+            Claims::restore(&ctx, &[0], &[0]),
+            Err(RestoreError::Count { .. })
+        ));
     }
 }

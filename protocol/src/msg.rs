@@ -108,15 +108,18 @@ pub struct Command {
 }
 
 /// An agent's report to the coordinator, sent every control step: where it is (`k`, the index
-/// in its route of the area it is in, having left every earlier one), and whether it has
-/// arrived. Resent until a grant acknowledges `seq`.
+/// in its route of the area it is in, having left every earlier one), what it holds (up to
+/// `held_to`, from the newest grant it has), and whether it has arrived. Resent until the
+/// step's grant comes, and repeated while the agent waits for its next pose, so that a
+/// restarted coordinator learns what every robot holds before it grants anything.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Progress {
     pub step: u64,
     pub robot: u32,
-    /// Increases with every new report of this agent.
+    /// Increases with every report of this agent.
     pub seq: u64,
     pub k: u32,
+    pub held_to: u32,
     pub arrived: bool,
 }
 

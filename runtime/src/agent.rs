@@ -84,6 +84,8 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
         robot: Some(id),
     };
     let mut hello_tick = tokio::time::interval(Duration::from_millis(250));
+    let mut heartbeat = tokio::time::interval(Duration::from_millis(500));
+    let mut last_progress: Option<Progress> = None;
     let mut started = false;
     let mut k = 0usize;
     let mut arrived = false;
@@ -106,6 +108,17 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
         let pose: Pose = tokio::select! {
             _ = hello_tick.tick(), if !started => {
                 bus.put(&keys.hello(Role::Agent, Some(id)), &hello).await?;
+                continue;
+            }
+            _ = heartbeat.tick(), if last_progress.is_some() => {
+                // Between poses: repeat where we are and what we hold (a restarted
+                // coordinator rebuilds its state from these before granting anything).
+                if let Some(p) = last_progress.as_mut() {
+                    seq += 1;
+                    p.seq = seq;
+                    p.held_to = grant.map_or(0, |g| g.held_to).max(p.k);
+                    bus.put(&keys.robot(id, RobotTopic::Progress), &*p).await?;
+                }
                 continue;
             }
             s = pose_sub.recv_async() => {
@@ -141,11 +154,12 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
         k = advance_index(&map, &route, k, held_to, here, RADIUS_M);
         arrived |= k == last && here.distance(goal) < 0.15 && pose.v_mps.abs() < 0.05;
         seq += 1;
-        let progress = Progress {
+        let mut progress = Progress {
             step: pose.step,
             robot: id,
             seq,
             k: k as u32,
+            held_to: held_to as u32,
             arrived,
         };
         bus.put(&keys.robot(id, RobotTopic::Progress), &progress)
@@ -171,6 +185,9 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
                     if tokio::time::Instant::now() >= deadline {
                         bail!("agent {id}: no grant for step {} within {:?}", pose.step, cfg.patience);
                     }
+                    seq += 1;
+                    progress.seq = seq;
+                    progress.held_to = grant.map_or(0, |g| g.held_to).max(progress.k);
                     bus.put(&keys.robot(id, RobotTopic::Progress), &progress).await?;
                 }
                 f = finished_sub.recv_async() => {
@@ -181,6 +198,8 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
                 _ = tokio::signal::ctrl_c() => break 'run,
             }
         }
+        last_progress = Some(progress);
+        heartbeat.reset();
         let Some(g) = grant else { continue };
         // The safety rule, checked where it matters: the disc lies in what this robot holds.
         let held = &route[k.min(last)..=(g.held_to as usize).clamp(k, last)];

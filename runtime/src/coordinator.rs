@@ -108,8 +108,11 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         .collect();
     let last: Vec<usize> = routes.iter().map(|r| r.len() - 1).collect();
     let ctx = Ctx::new(&map, routes, cfg.claims);
-    let mut claims = Claims::new(&ctx);
-    let mut groups = update(&ctx, &mut claims).groups;
+    // No claim state until every robot has said where it is and what it holds: a fresh run
+    // starts from the start areas, a restarted coordinator from what the robots hold now.
+    let mut claims: Option<Claims> = None;
+    let mut latest: Vec<Option<Progress>> = vec![None; n];
+    let mut groups: Vec<Vec<usize>> = Vec::new();
     // Method `never`: the area index each robot reports.
     let mut k_never = vec![0usize; n];
     let mut grant_seq = vec![0u64; n];
@@ -147,6 +150,34 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     eprintln!("coordinator: dropped progress of robot {} on {}", p.robot, s.key_expr());
                     continue;
                 }
+                let i = p.robot as usize;
+                if latest[i].is_none_or(|old| p.seq > old.seq) {
+                    latest[i] = Some(p);
+                }
+                if claims.is_none() {
+                    let Some(reports) = latest.iter().copied().collect::<Option<Vec<Progress>>>() else {
+                        continue;
+                    };
+                    let k: Vec<usize> = reports.iter().map(|r| (r.k as usize).min(last[r.robot as usize])).collect();
+                    let held: Vec<usize> = match setup.method {
+                        Method::Claim => reports.iter().zip(&k).map(|(r, &k)| (r.held_to as usize).clamp(k, last[r.robot as usize])).collect(),
+                        Method::Never => k.clone(),
+                    };
+                    let mut restored = Claims::restore(&ctx, &k, &held)
+                        .map_err(|e| anyhow::anyhow!("the robots' reported holdings cannot be restored: {e}; granting nothing"))?;
+                    if held.iter().zip(&k).any(|(h, k)| h > k) || k.iter().any(|&k| k > 0) {
+                        eprintln!("coordinator: restored what {n} robots hold (epoch {epoch})");
+                    }
+                    groups = update(&ctx, &mut restored).groups;
+                    k_never = k.clone();
+                    claims = Some(restored);
+                    next_step = reports.iter().map(|r| r.step).min().unwrap_or(0);
+                    pending.retain(|&step, _| step >= next_step);
+                    for r in &reports {
+                        pending.entry(r.step).or_default().insert(r.robot, *r);
+                    }
+                }
+                let Some(claims) = claims.as_mut() else { continue };
                 if p.step < next_step {
                     // The agent did not get our answer: send it again.
                     if let Some(g) = last_grant[p.robot as usize].filter(|g| g.step == p.step) {
@@ -154,7 +185,9 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     }
                     continue;
                 }
-                pending.entry(p.step).or_default().insert(p.robot, p);
+                if p.step >= next_step {
+                    pending.entry(p.step).or_default().insert(p.robot, p);
+                }
                 while pending.get(&next_step).is_some_and(|m| m.len() == n) {
                     let Some(reports) = pending.remove(&next_step) else { break };
                     let started = Instant::now();
@@ -169,7 +202,7 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                                 }
                                 while claims.k(i) < target.min(claims.held_to(i)) {
                                     if claims.cross(&ctx, i).is_err() { break; }
-                                    groups = update(&ctx, &mut claims).groups;
+                                    groups = update(&ctx, claims).groups;
                                     updates += 1;
                                 }
                             }
