@@ -95,6 +95,7 @@ pub struct Launch {
     pub max_time_s: f64,
     pub mpc_iterations: usize,
     pub realtime: bool,
+    pub faults: Option<claimnav_runtime::faults::FaultSpec>,
 }
 
 fn log_tail(path: &Path) -> String {
@@ -114,7 +115,20 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<SimOutcome> {
         WireMethod::Claim => "claim",
         WireMethod::Never => "never",
     };
-    let spawn = |name: String, args: Vec<String>, stdout: Stdio| -> Result<Child> {
+    // Each process its own fault seed, derived from the run's.
+    let faults_for = |index: u64| -> Vec<String> {
+        l.faults.as_ref().map_or_else(Vec::new, |f| {
+            let mut f = f.clone();
+            f.seed = f.seed.wrapping_mul(1_000_003).wrapping_add(index);
+            vec!["--faults".to_owned(), f.to_string()]
+        })
+    };
+    let spawn = |name: String, mut args: Vec<String>, stdout: Stdio| -> Result<Child> {
+        let index = match name.strip_prefix("agent-") {
+            Some(i) => 2 + i.parse::<u64>().unwrap_or(0),
+            None => u64::from(name == "sim"),
+        };
+        args.extend(faults_for(index));
         let log = std::fs::File::create(logs.join(format!("{name}.log")))?;
         Proc::new(&exe)
             .args(&args)
@@ -337,15 +351,23 @@ pub fn transport_json(o: &SimOutcome) -> serde_json::Value {
         "sim_cpu_s": o.sim_cpu_s,
         "reports_missing": o.agents.iter().filter(|a| a.is_none()).count() + usize::from(o.coordinator.is_none()),
         "late_commands": o.late_commands,
+        "faults_dropped": o.sim_faults_dropped
+            + o.coordinator.as_ref().map_or(0, |c| c.faults_dropped)
+            + agents.iter().map(|a| a.faults_dropped).sum::<u64>(),
         "wall_time_s": o.wall_time_s,
         "sim_time_s": o.t_end_s,
     })
 }
 
 /// The transport shared by the process subcommands.
-pub fn transport(listen: &[String], connect: &[String]) -> Transport {
+pub fn transport(
+    listen: &[String],
+    connect: &[String],
+    faults: Option<claimnav_runtime::faults::FaultSpec>,
+) -> Transport {
     Transport {
         listen: listen.to_vec(),
         connect: connect.to_vec(),
+        faults,
     }
 }

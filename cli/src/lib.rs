@@ -57,6 +57,9 @@ pub struct NetArgs {
     /// The fleet's name: the key-space prefix of one run's processes.
     #[arg(long, default_value = "default", env = "CLAIMNAV_FLEET")]
     pub fleet: String,
+    /// Inject faults into what this process sends (see `claimnav run --help`).
+    #[arg(long)]
+    pub faults: Option<claimnav_runtime::faults::FaultSpec>,
 }
 
 #[derive(Debug, Args)]
@@ -78,6 +81,11 @@ pub struct RunArgs {
     /// Pace the sim at wall-clock 5 Hz instead of lockstep (not reproducible).
     #[arg(long)]
     pub realtime: bool,
+    /// Inject faults into every process's messages, seeded: comma-separated `drop=P`, `dup=P`,
+    /// `delay=P:MSms`, `reorder=P`, `keys=CLASS+…` (pose, cmd, progress, grant, report, hello,
+    /// finished; default every key), `seed=N`. Example: `drop=0.2,dup=0.05`.
+    #[arg(long)]
+    pub faults: Option<claimnav_runtime::faults::FaultSpec>,
     #[arg(long)]
     pub json: bool,
     #[arg(long)]
@@ -195,6 +203,9 @@ pub struct SimArgs {
     /// Sim process: pace at wall-clock 5 Hz instead of lockstep.
     #[arg(long)]
     pub realtime: bool,
+    /// Sim process: inject faults into what it sends (see `claimnav run --help`).
+    #[arg(long)]
+    pub faults: Option<claimnav_runtime::faults::FaultSpec>,
     /// Robots (default: 3, 6, 9, 12 for s1..s4).
     #[arg(long)]
     pub robots: Option<usize>,
@@ -706,6 +717,7 @@ fn run_command(a: RunArgs) -> Result<ExitCode> {
         max_time_s: a.max_time_s,
         mpc_iterations: a.mpc_iterations,
         realtime: a.realtime,
+        faults: a.faults.clone(),
     };
     let children = std::sync::Arc::new(launch::Children::default());
     let on_signal = children.clone();
@@ -746,7 +758,7 @@ fn coordinator_command(a: CoordinatorArgs) -> Result<ExitCode> {
         _ => bail!("give --robots (at least 1) for {}", path.display()),
     };
     let cfg = claimnav_runtime::coordinator::CoordinatorConfig {
-        transport: launch::transport(&a.net.listen, &a.net.connect),
+        transport: launch::transport(&a.net.listen, &a.net.connect, a.net.faults.clone()),
         fleet: a.net.fleet.clone(),
         map_toml: std::fs::read_to_string(&path).with_context(|| path.display().to_string())?,
         map_source: path.display().to_string(),
@@ -775,7 +787,7 @@ fn agent_command(a: AgentArgs) -> Result<ExitCode> {
         ..Default::default()
     };
     let cfg = claimnav_runtime::agent::AgentConfig {
-        transport: launch::transport(&a.net.listen, &a.net.connect),
+        transport: launch::transport(&a.net.listen, &a.net.connect, a.net.faults.clone()),
         fleet: a.net.fleet.clone(),
         robot: a.id,
         mpc,
@@ -788,7 +800,7 @@ fn agent_command(a: AgentArgs) -> Result<ExitCode> {
 
 fn sim_process(a: SimArgs) -> Result<ExitCode> {
     let cfg = claimnav_runtime::sim::SimConfig {
-        transport: launch::transport(&a.listen, &a.connect),
+        transport: launch::transport(&a.listen, &a.connect, a.faults.clone()),
         fleet: a.fleet.clone(),
         sim: claimnav_sim::SimParams {
             seed: a.seed,

@@ -272,3 +272,38 @@ fn a_restarted_coordinator_rebuilds_the_holdings_and_the_run_completes() {
     }
     assert!(o["coordinator"].is_object(), "the new coordinator reported");
 }
+
+/// A fifth of every message on every key is dropped (and some duplicated and reordered): the
+/// lockstep protocol resends until answered, so the run is the fault-free run, step for step.
+#[test]
+fn a_run_survives_dropped_duplicated_and_reordered_messages() {
+    let clean = json(&claimnav(&[
+        "run",
+        "--scenario",
+        "s1",
+        "--seed",
+        "4",
+        "--json",
+    ]));
+    let faulty = json(&claimnav(&[
+        "run",
+        "--scenario",
+        "s1",
+        "--seed",
+        "4",
+        "--faults",
+        "drop=0.2,dup=0.05,reorder=0.1,seed=7",
+        "--json",
+    ]));
+    assert_eq!(faulty["success_pct"], 100.0, "{faulty}");
+    assert_eq!(faulty["collisions"], 0);
+    assert_eq!(faulty["left_held_areas"], 0);
+    assert!(faulty["transport"]["faults_dropped"].as_u64().unwrap() > 50);
+    assert_eq!(
+        faulty["arrival_s"], clean["arrival_s"],
+        "same run, step for step"
+    );
+    let bad = claimnav(&["run", "--scenario", "s1", "--faults", "drop=1.5"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("drop=1.5"));
+}

@@ -162,6 +162,8 @@ pub struct AgentReport {
     /// Messages the agent sent, and their payload bytes.
     pub messages_sent: u64,
     pub bytes_sent: u64,
+    /// Messages its fault injector dropped (0 without `--faults`).
+    pub faults_dropped: u64,
 }
 
 /// Published by the sim when the run is over; every process then reports and exits.
@@ -186,4 +188,5 @@ pub struct CoordinatorReport {
     pub cpu_s: Option<f64>,
     pub messages_sent: u64,
     pub bytes_sent: u64,
+    pub faults_dropped: u64,
 }

@@ -102,6 +102,7 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
         cpu_s: None,
         messages_sent: 0,
         bytes_sent: 0,
+        faults_dropped: 0,
     };
 
     'run: loop {
@@ -181,7 +182,7 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
                         Err(e) => eprintln!("agent {id}: dropped: {e:#}"),
                     }
                 }
-                _ = tokio::time::sleep(Duration::from_millis(300)) => {
+                _ = tokio::time::sleep(Duration::from_millis(20)) => {
                     if tokio::time::Instant::now() >= deadline {
                         bail!("agent {id}: no grant for step {} within {:?}", pose.step, cfg.patience);
                     }
@@ -278,9 +279,13 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
     let (m, b) = bus.sent();
     report.messages_sent = m + 1;
     report.bytes_sent = b;
-    bus.put(&keys.robot(id, RobotTopic::Report), &report)
-        .await?;
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    report.faults_dropped = bus.injected().0;
+    // Three times: a report is sent once per run and nothing asks for it again.
+    for _ in 0..3 {
+        bus.put(&keys.robot(id, RobotTopic::Report), &report)
+            .await?;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     bus.close().await;
     Ok(report)
 }

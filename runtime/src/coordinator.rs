@@ -258,10 +258,12 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         cpu_s: cpu_time_s(),
         messages_sent: messages_sent + 1,
         bytes_sent,
+        faults_dropped: bus.injected().0,
     };
-    bus.put(&keys.coordinator_report(), &report).await?;
-    // Give the report time to leave before the session closes.
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    for _ in 0..3 {
+        bus.put(&keys.coordinator_report(), &report).await?;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     bus.close().await;
     Ok(report)
 }

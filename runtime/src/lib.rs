@@ -12,6 +12,7 @@
 
 pub mod agent;
 pub mod coordinator;
+pub mod faults;
 pub mod sim;
 pub mod transport;
 

@@ -29,6 +29,9 @@ pub struct SimConfig {
     pub patience: Duration,
 }
 
+/// A pose whose command has not come is published again after this long.
+const RESEND: Duration = Duration::from_millis(30);
+
 /// What the run did, as the sim saw it, with every process's report.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SimOutcome {
@@ -57,6 +60,8 @@ pub struct SimOutcome {
     pub sim_messages_sent: u64,
     pub sim_bytes_sent: u64,
     pub sim_cpu_s: Option<f64>,
+    /// Messages the sim's fault injector dropped.
+    pub sim_faults_dropped: u64,
 }
 
 /// Runs the sim until every robot has arrived or the setup's time limit.
@@ -182,7 +187,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         }
         let mut got: Vec<Option<Command>> = vec![None; n];
         let give_up = tokio::time::Instant::now() + cfg.patience;
-        let mut resend = tokio::time::Instant::now() + Duration::from_secs(1);
+        let mut resend = tokio::time::Instant::now() + RESEND;
         while got.iter().any(Option::is_none) {
             let wake = if cfg.realtime {
                 next_period
@@ -218,7 +223,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
                             bus.put(&keys.robot(p.robot, RobotTopic::Pose), p).await?;
                         }
                     }
-                    resend = tokio::time::Instant::now() + Duration::from_secs(1);
+                    resend = tokio::time::Instant::now() + RESEND;
                 }
             }
         }
@@ -316,6 +321,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         sim_messages_sent: sent,
         sim_bytes_sent: bytes,
         sim_cpu_s: cpu_time_s(),
+        sim_faults_dropped: bus.injected().0,
     };
     bus.close().await;
     Ok(outcome)

@@ -19,6 +19,8 @@ use zenoh::qos::CongestionControl;
 pub struct Transport {
     pub listen: Vec<String>,
     pub connect: Vec<String>,
+    /// Faults to inject into what this process sends (tests and the reliability matrix).
+    pub faults: Option<crate::faults::FaultSpec>,
 }
 
 fn json_list(v: &[String]) -> String {
@@ -59,6 +61,7 @@ pub struct Bus {
     pub keys: Keys,
     sent_messages: AtomicU64,
     sent_bytes: AtomicU64,
+    faults: Option<std::sync::Mutex<crate::faults::Injector>>,
 }
 
 impl Bus {
@@ -69,7 +72,19 @@ impl Bus {
             keys,
             sent_messages: AtomicU64::new(0),
             sent_bytes: AtomicU64::new(0),
+            faults: t
+                .faults
+                .clone()
+                .map(|f| std::sync::Mutex::new(crate::faults::Injector::new(f))),
         })
+    }
+
+    /// Messages this process's fault injector dropped, duplicated and delayed.
+    pub fn injected(&self) -> (u64, u64, u64) {
+        self.faults
+            .as_ref()
+            .and_then(|f| f.lock().ok().map(|i| (i.dropped, i.duplicated, i.delayed)))
+            .unwrap_or_default()
     }
 
     /// Puts one message (reliable, blocking on congestion rather than dropping).
@@ -78,6 +93,41 @@ impl Bus {
         self.sent_messages.fetch_add(1, Ordering::Relaxed);
         self.sent_bytes
             .fetch_add(bytes.len() as u64, Ordering::Relaxed);
+        let decision = self
+            .faults
+            .as_ref()
+            .and_then(|f| f.lock().ok().map(|mut i| i.decide(key)));
+        let Some(d) = decision else {
+            return self.raw_put(key, bytes).await;
+        };
+        if d.drop {
+            return Ok(());
+        }
+        match d.hold {
+            None => {
+                for _ in 0..d.copies {
+                    self.raw_put(key, bytes.clone()).await?;
+                }
+                Ok(())
+            }
+            Some(hold) => {
+                // Sent later by a task of its own: later messages overtake it.
+                let (session, key) = (self.session.clone(), key.to_owned());
+                tokio::spawn(async move {
+                    tokio::time::sleep(hold).await;
+                    for _ in 0..d.copies {
+                        let _ = session
+                            .put(&key, bytes.clone())
+                            .congestion_control(CongestionControl::Block)
+                            .await;
+                    }
+                });
+                Ok(())
+            }
+        }
+    }
+
+    async fn raw_put(&self, key: &str, bytes: Vec<u8>) -> Result<()> {
         self.session
             .put(key, bytes)
             .congestion_control(CongestionControl::Block)
