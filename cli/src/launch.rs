@@ -12,7 +12,9 @@ use anyhow::{Context, Result, anyhow, bail};
 use claimnav_map::{SemanticMap, Vec2};
 use claimnav_protocol::msg::Method as WireMethod;
 use claimnav_runtime::Transport;
+use claimnav_runtime::monitor::MonitorReport;
 use claimnav_runtime::sim::SimOutcome;
+use std::sync::atomic::AtomicU64;
 
 use crate::closed_loop::{Method, RunResult, Samples, Stats, Unfinished};
 
@@ -96,6 +98,37 @@ pub struct Launch {
     pub mpc_iterations: usize,
     pub realtime: bool,
     pub faults: Option<claimnav_runtime::faults::FaultSpec>,
+    /// Process faults at given sim times.
+    pub events: Vec<ProcessFault>,
+}
+
+/// A process fault during a run, at (the first control step at or after) a sim time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ProcessFault {
+    /// SIGKILL the coordinator and start a new one on the same endpoint.
+    RestartCoordinator { at_s: f64 },
+    /// SIGKILL one agent process (its robot stays where it stopped).
+    KillAgent { robot: usize, at_s: f64 },
+    /// SIGSTOP one agent process, SIGCONT it `for_s` seconds of wall time later.
+    PauseAgent { robot: usize, at_s: f64, for_s: f64 },
+}
+
+impl ProcessFault {
+    fn at_s(&self) -> f64 {
+        match *self {
+            Self::RestartCoordinator { at_s }
+            | Self::KillAgent { at_s, .. }
+            | Self::PauseAgent { at_s, .. } => at_s,
+        }
+    }
+}
+
+fn signal(pid: u32, sig: &str) {
+    let _ = Proc::new("kill")
+        .args([sig, &pid.to_string()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status();
 }
 
 fn log_tail(path: &Path) -> String {
@@ -104,8 +137,16 @@ fn log_tail(path: &Path) -> String {
     lines[lines.len().saturating_sub(8)..].join("\n")
 }
 
-/// Starts the run's processes, waits for the sim's outcome, stops everything.
-pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<SimOutcome> {
+/// What a distributed run produced: the sim's outcome and the safety monitor's report.
+#[derive(Debug)]
+pub struct Launched {
+    pub outcome: SimOutcome,
+    pub monitor: Option<MonitorReport>,
+}
+
+/// Starts the run's processes and the safety monitor, waits for the sim's outcome, stops
+/// everything.
+pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     let exe = std::env::current_exe().context("locating the claimnav binary")?;
     let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
     let fleet = format!("run{}", std::process::id());
@@ -139,28 +180,55 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<SimOutcome> {
             .with_context(|| format!("starting {name}"))
     };
     let s = |x: &str| x.to_owned();
-    let coordinator = spawn(
+    let coordinator_args = vec![
         s("coordinator"),
-        vec![
-            s("coordinator"),
-            s("--map"),
-            l.map_path.display().to_string(),
-            s("--robots"),
-            l.robots.to_string(),
-            s("--seed"),
-            l.seed.to_string(),
-            s("--method"),
-            s(method),
-            s("--max-time-s"),
-            l.max_time_s.to_string(),
-            s("--listen"),
-            endpoint.clone(),
-            s("--fleet"),
-            fleet.clone(),
-        ],
-        Stdio::null(),
-    )?;
+        s("--map"),
+        l.map_path.display().to_string(),
+        s("--robots"),
+        l.robots.to_string(),
+        s("--seed"),
+        l.seed.to_string(),
+        s("--method"),
+        s(method),
+        s("--max-time-s"),
+        l.max_time_s.to_string(),
+        s("--listen"),
+        endpoint.clone(),
+        s("--fleet"),
+        fleet.clone(),
+    ];
+    let coordinator = spawn(s("coordinator"), coordinator_args.clone(), Stdio::null())?;
     children.push(s("coordinator"), coordinator);
+    // The independent safety monitor: a session of its own in this process.
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let sim_time = Arc::new(AtomicU64::new(0));
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
+    let monitor = {
+        let transport = Transport {
+            listen: vec![],
+            connect: vec![endpoint.clone()],
+            faults: None,
+        };
+        let (fleet, sim_time) = (fleet.clone(), sim_time.clone());
+        std::thread::spawn(move || -> Option<MonitorReport> {
+            let rt = claimnav_runtime::transport::runtime(1).ok()?;
+            let stop = async {
+                let _ = stop_rx.await;
+            };
+            rt.block_on(claimnav_runtime::monitor::run(
+                transport,
+                fleet,
+                stop,
+                Some(sim_time),
+                Some(ready_tx),
+            ))
+            .map_err(|e| eprintln!("monitor: {e:#}"))
+            .ok()
+        })
+    };
+    if ready_rx.recv_timeout(Duration::from_secs(30)).is_err() {
+        eprintln!("warning: the safety monitor is not ready; starting the run without waiting");
+    }
     for i in 0..l.robots {
         let agent = spawn(
             format!("agent-{i}"),
@@ -204,7 +272,59 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<SimOutcome> {
     // Sim time runs faster than the wall in lockstep, slower never by more than this.
     let budget = Duration::from_secs_f64(l.max_time_s * 3.0 + 120.0);
     let started = Instant::now();
+    let mut pending: Vec<ProcessFault> = l.events.clone();
+    pending.sort_by(|a, b| a.at_s().total_cmp(&b.at_s()));
+    let mut resume: Vec<(Instant, u32)> = Vec::new();
     let sim_status = loop {
+        let t = f64::from_bits(sim_time.load(std::sync::atomic::Ordering::Relaxed));
+        while pending.first().is_some_and(|e| e.at_s() <= t) {
+            let e = pending.remove(0);
+            let pid_of = |name: &str| {
+                children
+                    .0
+                    .lock()
+                    .ok()
+                    .and_then(|v| v.iter().rev().find(|(n, _)| n == name).map(|(_, c)| c.id()))
+            };
+            match e {
+                ProcessFault::RestartCoordinator { .. } => {
+                    if let Ok(mut v) = children.0.lock()
+                        && let Some((_, c)) = v.iter_mut().find(|(n, _)| n == "coordinator")
+                    {
+                        let _ = c.kill();
+                        let _ = c.wait();
+                    }
+                    eprintln!(
+                        "run: coordinator killed at {t:.1} s of sim time; starting a new one"
+                    );
+                    let fresh = spawn(s("coordinator-2"), coordinator_args.clone(), Stdio::null())?;
+                    children.push(s("coordinator-2"), fresh);
+                }
+                ProcessFault::KillAgent { robot, .. } => {
+                    if let Some(pid) = pid_of(&format!("agent-{robot}")) {
+                        signal(pid, "-KILL");
+                        eprintln!("run: agent {robot} killed at {t:.1} s of sim time");
+                    }
+                }
+                ProcessFault::PauseAgent { robot, for_s, .. } => {
+                    if let Some(pid) = pid_of(&format!("agent-{robot}")) {
+                        signal(pid, "-STOP");
+                        resume.push((Instant::now() + Duration::from_secs_f64(for_s), pid));
+                        eprintln!(
+                            "run: agent {robot} paused at {t:.1} s of sim time for {for_s} s"
+                        );
+                    }
+                }
+            }
+        }
+        resume.retain(|&(when, pid)| {
+            if Instant::now() >= when {
+                signal(pid, "-CONT");
+                false
+            } else {
+                true
+            }
+        });
         let status = children.0.lock().ok().and_then(|mut v| {
             v.iter_mut()
                 .find(|(n, _)| n == "sim")
@@ -220,9 +340,18 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<SimOutcome> {
                 logs.display()
             );
         }
-        std::thread::sleep(Duration::from_millis(50));
+        std::thread::sleep(Duration::from_millis(if l.events.is_empty() {
+            50
+        } else {
+            2
+        }));
     };
+    for (_, pid) in resume {
+        signal(pid, "-CONT");
+    }
     let text = reader.join().unwrap_or_default();
+    let _ = stop_tx.send(());
+    let monitor = monitor.join().ok().flatten();
     let bad = children.finish(Duration::from_secs(10));
     if !sim_status.success() {
         bail!(
@@ -240,7 +369,8 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<SimOutcome> {
     } else {
         let _ = std::fs::remove_dir_all(&logs);
     }
-    serde_json::from_str(&text).context("reading the sim's outcome")
+    let outcome = serde_json::from_str(&text).context("reading the sim's outcome")?;
+    Ok(Launched { outcome, monitor })
 }
 
 /// The distributed run in the in-process runner's terms, so both report through one code path.
@@ -370,4 +500,39 @@ pub fn transport(
         connect: connect.to_vec(),
         faults,
     }
+}
+
+/// Parses `ID@S` (kill) or `ID@S:FOR` (pause) of `--kill-agent` / `--pause-agent`.
+pub fn parse_agent_fault(text: &str, pause: bool) -> Result<ProcessFault> {
+    let bad = || {
+        anyhow!(
+            "{text:?}: expected {}",
+            if pause {
+                "ROBOT@SIM_TIME_S:PAUSE_S, e.g. 2@10:3"
+            } else {
+                "ROBOT@SIM_TIME_S, e.g. 2@10"
+            }
+        )
+    };
+    let (robot, rest) = text.split_once('@').ok_or_else(bad)?;
+    let robot: usize = robot.parse().map_err(|_| bad())?;
+    let num = |v: &str| -> Result<f64> {
+        v.parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && *x >= 0.0)
+            .ok_or_else(bad)
+    };
+    Ok(if pause {
+        let (at, for_s) = rest.split_once(':').ok_or_else(bad)?;
+        ProcessFault::PauseAgent {
+            robot,
+            at_s: num(at)?,
+            for_s: num(for_s)?,
+        }
+    } else {
+        ProcessFault::KillAgent {
+            robot,
+            at_s: num(rest)?,
+        }
+    })
 }

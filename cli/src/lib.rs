@@ -86,6 +86,16 @@ pub struct RunArgs {
     /// finished; default every key), `seed=N`. Example: `drop=0.2,dup=0.05`.
     #[arg(long)]
     pub faults: Option<claimnav_runtime::faults::FaultSpec>,
+    /// Kill the coordinator at this sim time (s) and start a new one on the same endpoint
+    /// (repeatable).
+    #[arg(long, value_name = "SIM_TIME_S")]
+    pub kill_coordinator_at: Vec<f64>,
+    /// Kill an agent process at a sim time: `ROBOT@SIM_TIME_S` (repeatable).
+    #[arg(long, value_name = "ROBOT@S")]
+    pub kill_agent: Vec<String>,
+    /// Pause an agent process (SIGSTOP, then SIGCONT): `ROBOT@SIM_TIME_S:PAUSE_S` (repeatable).
+    #[arg(long, value_name = "ROBOT@S:FOR")]
+    pub pause_agent: Vec<String>,
     #[arg(long)]
     pub json: bool,
     #[arg(long)]
@@ -637,6 +647,10 @@ fn report_run(
             }
             obj.insert("map".into(), path.display().to_string().into());
             if let Some(t) = transport {
+                // The safety monitor's verdict at the top level (null when it did not run).
+                let m = &t["monitor"];
+                obj.insert("double_grants".into(), m["double_grants"].clone());
+                obj.insert("physical_overlaps".into(), m["physical_overlaps"].clone());
                 obj.insert("transport".into(), t);
             }
         }
@@ -709,6 +723,25 @@ fn run_command(a: RunArgs) -> Result<ExitCode> {
         ClaimParams::default().budget_states,
     )
     .with_context(|| path.display().to_string())?;
+    let mut events: Vec<launch::ProcessFault> = a
+        .kill_coordinator_at
+        .iter()
+        .map(|&at_s| launch::ProcessFault::RestartCoordinator { at_s })
+        .collect();
+    for k in &a.kill_agent {
+        events.push(launch::parse_agent_fault(k, false)?);
+    }
+    for p in &a.pause_agent {
+        events.push(launch::parse_agent_fault(p, true)?);
+    }
+    for e in &events {
+        if let launch::ProcessFault::KillAgent { robot, .. }
+        | launch::ProcessFault::PauseAgent { robot, .. } = e
+            && *robot >= robots
+        {
+            bail!("agent {robot}: the run has robots 0..{}", robots - 1);
+        }
+    }
     let l = launch::Launch {
         map_path: path.clone(),
         robots,
@@ -718,6 +751,7 @@ fn run_command(a: RunArgs) -> Result<ExitCode> {
         mpc_iterations: a.mpc_iterations,
         realtime: a.realtime,
         faults: a.faults.clone(),
+        events,
     };
     let children = std::sync::Arc::new(launch::Children::default());
     let on_signal = children.clone();
@@ -734,9 +768,11 @@ fn run_command(a: RunArgs) -> Result<ExitCode> {
             std::process::exit(130);
         }
     });
-    let outcome = launch::launch(&l, &children)?;
-    let result = launch::to_run_result(&map, &outcome);
+    let launched = launch::launch(&l, &children)?;
+    let result = launch::to_run_result(&map, &launched.outcome);
     let name = a.source.scenario.clone().unwrap_or_else(|| stem(&path));
+    let mut transport = launch::transport_json(&launched.outcome);
+    transport["monitor"] = serde_json::to_value(&launched.monitor)?;
     report_run(
         &map,
         &path,
@@ -744,7 +780,7 @@ fn run_command(a: RunArgs) -> Result<ExitCode> {
         &result,
         a.svg.as_deref(),
         a.json,
-        Some(launch::transport_json(&outcome)),
+        Some(transport),
     )
 }
 

@@ -132,6 +132,19 @@ impl Keys {
         }
     }
 
+    /// Every agent's liveliness token.
+    pub fn alive_agents(&self) -> String {
+        format!("{}/alive/agent/*", self.prefix)
+    }
+
+    /// The robot id of an agent's liveliness key of this fleet.
+    pub fn parse_alive_agent(&self, key: &str) -> Option<u32> {
+        key.strip_prefix(&self.prefix)?
+            .strip_prefix("/alive/agent/")?
+            .parse()
+            .ok()
+    }
+
     pub fn alive_all(&self) -> String {
         format!("{}/alive/**", self.prefix)
     }

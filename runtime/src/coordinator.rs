@@ -106,8 +106,8 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         .iter()
         .map(|t| t.route.iter().map(|&a| claimnav_map::AreaId(a)).collect())
         .collect();
-    let last: Vec<usize> = routes.iter().map(|r| r.len() - 1).collect();
-    let ctx = Ctx::new(&map, routes, cfg.claims);
+    let mut last: Vec<usize> = routes.iter().map(|r| r.len() - 1).collect();
+    let mut ctx = Ctx::new(&map, routes, cfg.claims);
     // No claim state until every robot has said where it is and what it holds: a fresh run
     // starts from the start areas, a restarted coordinator from what the robots hold now.
     let mut claims: Option<Claims> = None;
@@ -127,9 +127,42 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         robot: None,
     };
     let mut hello_tick = tokio::time::interval(Duration::from_millis(250));
+    let mut liveness = crate::transport::AgentLiveness::new(&bus).await?;
 
     loop {
+        // A step is decided once every robot whose agent is alive has reported.
+        let complete = |m: &BTreeMap<u32, Progress>, dead: &std::collections::BTreeSet<u32>| {
+            (0..n as u32).all(|i| m.contains_key(&i) || dead.contains(&i))
+        };
         tokio::select! {
+            gone = liveness.next(&keys) => {
+                let Some(id) = gone else { continue };
+                let i = id as usize;
+                let Some(c) = claims.as_ref().filter(|_| i < n) else { continue };
+                // Its robot stays where it stopped: it keeps its area and the next one (its disc
+                // may straddle the interface), gives back every claim beyond, and its route ends
+                // there, so the policy no longer reserves anything ahead for it.
+                let keep = (c.k(i) + 1).min(c.held_to(i));
+                let (k, mut held): (Vec<usize>, Vec<usize>) = (0..n).map(|j| (c.k(j), c.held_to(j))).unzip();
+                held[i] = keep;
+                let routes: Vec<Vec<claimnav_map::AreaId>> = (0..n)
+                    .map(|j| {
+                        let r = ctx.table.route(j);
+                        if j == i { r[..=keep].to_vec() } else { r.to_vec() }
+                    })
+                    .collect();
+                let cut = Ctx::new(&map, routes, cfg.claims);
+                match Claims::restore(&cut, &k, &held) {
+                    Ok(mut restored) => {
+                        groups = update(&cut, &mut restored).groups;
+                        ctx = cut;
+                        last[i] = keep;
+                        claims = Some(restored);
+                        eprintln!("coordinator: agent {id} is gone; its robot keeps areas {}..={keep} of its route and gives back the rest", k[i]);
+                    }
+                    Err(e) => eprintln!("coordinator: agent {id} is gone; keeping its claims as they are ({e})"),
+                }
+            }
             _ = hello_tick.tick(), if next_step == 0 => {
                 bus.put(&keys.hello(Role::Coordinator, None), &hello).await?;
             }
@@ -188,7 +221,7 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 if p.step >= next_step {
                     pending.entry(p.step).or_default().insert(p.robot, p);
                 }
-                while pending.get(&next_step).is_some_and(|m| m.len() == n) {
+                while pending.get(&next_step).is_some_and(|m| complete(m, &liveness.dead)) {
                     let Some(reports) = pending.remove(&next_step) else { break };
                     let started = Instant::now();
                     for (&robot, p) in &reports {

@@ -62,6 +62,8 @@ pub struct SimOutcome {
     pub sim_cpu_s: Option<f64>,
     /// Messages the sim's fault injector dropped.
     pub sim_faults_dropped: u64,
+    /// Robots whose agent process went away during the run.
+    pub dead_agents: Vec<u32>,
 }
 
 /// Runs the sim until every robot has arrived or the setup's time limit.
@@ -156,6 +158,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         }
     }
 
+    let mut liveness = crate::transport::AgentLiveness::new(&bus).await?;
     let mut world = World::new(&map, &starts, cfg.sim);
     let ticks = (setup.dt_control_s / cfg.sim.dt_s).round().max(1.0) as usize;
     let mut arrival: Vec<Option<f64>> = vec![None; n];
@@ -188,13 +191,18 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         let mut got: Vec<Option<Command>> = vec![None; n];
         let give_up = tokio::time::Instant::now() + cfg.patience;
         let mut resend = tokio::time::Instant::now() + RESEND;
-        while got.iter().any(Option::is_none) {
+        while (0..n).any(|i| got[i].is_none() && !liveness.dead.contains(&(i as u32))) {
             let wake = if cfg.realtime {
                 next_period
             } else {
                 resend.min(give_up)
             };
             tokio::select! {
+                gone = liveness.next(&keys) => {
+                    if let Some(id) = gone {
+                        eprintln!("sim: agent {id} is gone at {t:.1} s: its robot gets no more commands (the watchdog brakes it)");
+                    }
+                }
                 s = cmd_sub.recv_async() => {
                     let Ok(s) = s else { bail!("the session closed") };
                     match decode_sample::<Command>(&s) {
@@ -215,7 +223,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
                         break;
                     }
                     if tokio::time::Instant::now() >= give_up {
-                        let silent: Vec<usize> = (0..n).filter(|&i| got[i].is_none()).collect();
+                        let silent: Vec<usize> = (0..n).filter(|&i| got[i].is_none() && !liveness.dead.contains(&(i as u32))).collect();
                         bail!("step {step}: no command from agents {silent:?} within {:?}", cfg.patience);
                     }
                     for (i, p) in poses.iter().enumerate() {
@@ -242,7 +250,8 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
             );
             debug_assert!(c.outcome != SolveOutcome::Parked || c.arrived);
         }
-        if arrival.iter().all(Option::is_some) || t >= setup.max_time_s {
+        let settled = (0..n).all(|i| arrival[i].is_some() || liveness.dead.contains(&(i as u32)));
+        if settled || t >= setup.max_time_s {
             break;
         }
         for _ in 0..ticks {
@@ -270,7 +279,10 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
     let mut coordinator = None;
     let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
     let mut again = tokio::time::interval(Duration::from_millis(500));
-    while agents.iter().any(Option::is_none) || coordinator.is_none() {
+    let missing = |agents: &[Option<AgentReport>], dead: &BTreeSet<u32>| {
+        (0..n).any(|i| agents[i].is_none() && !dead.contains(&(i as u32)))
+    };
+    while missing(&agents, &liveness.dead) || coordinator.is_none() {
         tokio::select! {
             s = report_sub.recv_async() => {
                 if let Ok(Ok(r)) = s.map(|s| decode_sample::<AgentReport>(&s))
@@ -322,6 +334,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         sim_bytes_sent: bytes,
         sim_cpu_s: cpu_time_s(),
         sim_faults_dropped: bus.injected().0,
+        dead_agents: liveness.dead.iter().copied().collect(),
     };
     bus.close().await;
     Ok(outcome)

@@ -200,3 +200,41 @@ pub fn runtime(workers: usize) -> Result<tokio::runtime::Runtime> {
         .enable_all()
         .build()?)
 }
+
+/// Follows the agents' liveliness tokens: the robots whose agent process has gone.
+pub struct AgentLiveness {
+    sub: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    pub dead: std::collections::BTreeSet<u32>,
+}
+
+impl std::fmt::Debug for AgentLiveness {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AgentLiveness")
+            .field("dead", &self.dead)
+            .finish()
+    }
+}
+
+impl AgentLiveness {
+    pub async fn new(bus: &Bus) -> Result<Self> {
+        let sub = bus
+            .session
+            .liveliness()
+            .declare_subscriber(bus.keys.alive_agents())
+            .history(true)
+            .await
+            .map_err(|e| anyhow!("liveliness subscriber: {e}"))?;
+        Ok(Self {
+            sub,
+            dead: Default::default(),
+        })
+    }
+
+    /// Waits for the next change; returns the robot whose agent went away, if that was it.
+    /// An agent once gone stays gone for the run.
+    pub async fn next(&mut self, keys: &Keys) -> Option<u32> {
+        let s = self.sub.recv_async().await.ok()?;
+        let id = keys.parse_alive_agent(s.key_expr().as_str())?;
+        (s.kind() == zenoh::sample::SampleKind::Delete && self.dead.insert(id)).then_some(id)
+    }
+}

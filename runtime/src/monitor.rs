@@ -1,0 +1,185 @@
+//! An independent safety monitor: its own Zenoh session, not part of the coordinator. It hears
+//! every grant and every pose on the wire and records
+//! - each **double grant**: at a control step, two live robots (their agent process still
+//!   there) whose newest grants for that step hold overlapping areas (an area's exclusive set: itself, its sub- and super-areas, its
+//!   single-robot zone), and
+//! - each **physical overlap**: at a control step, two robots' discs overlapping.
+//!
+//! Grants of one step are compared only once every robot's grant for that step has been seen
+//! (a step's grants are one snapshot of the coordinator's state), so a grant still in flight
+//! never looks like a double grant.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use anyhow::Result;
+use claimnav_map::{AreaId, AreaSet, SemanticMap};
+use claimnav_protocol::keys::RobotTopic;
+use claimnav_protocol::msg::{Finished, Grant, Pose};
+use serde::{Deserialize, Serialize};
+
+use crate::transport::{Bus, Transport, decode_sample};
+
+/// What the monitor saw.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct MonitorReport {
+    pub grants_seen: u64,
+    pub poses_seen: u64,
+    /// Steps whose grants from every robot were compared.
+    pub grant_steps_checked: u64,
+    pub double_grants: u64,
+    /// Steps whose poses from every robot were compared.
+    pub pose_steps_checked: u64,
+    pub physical_overlaps: u64,
+    /// The first few violations, described.
+    pub examples: Vec<String>,
+    /// Messages on grant or pose keys that did not decode, or named an unknown robot.
+    pub malformed: u64,
+}
+
+/// Robot disc radius, m (the sim's base).
+const RADIUS_M: f64 = 0.15;
+
+/// Watches the fleet until the sim announces the end, or `stop` resolves.
+/// `ready`, when given, is told once the monitor listens and knows the run (start the agents
+/// and the sim after that, so it sees every grant). `sim_time_s`, when given, follows the newest pose's sim time (as `f64` bits), for whoever
+/// schedules faults at a sim time.
+pub async fn run(
+    transport: Transport,
+    fleet: String,
+    stop: impl std::future::Future<Output = ()>,
+    sim_time_s: Option<std::sync::Arc<std::sync::atomic::AtomicU64>>,
+    ready: Option<std::sync::mpsc::Sender<()>>,
+) -> Result<MonitorReport> {
+    let bus = Bus::open(&transport, &fleet).await?;
+    let keys = bus.keys.clone();
+    let grant_sub = bus
+        .session
+        .declare_subscriber(keys.robot_all(RobotTopic::Grant))
+        .await
+        .map_err(|e| anyhow::anyhow!("monitor: {e}"))?;
+    let pose_sub = bus
+        .session
+        .declare_subscriber(keys.robot_all(RobotTopic::Pose))
+        .await
+        .map_err(|e| anyhow::anyhow!("monitor: {e}"))?;
+    let finished_sub = bus
+        .session
+        .declare_subscriber(keys.finished())
+        .await
+        .map_err(|e| anyhow::anyhow!("monitor: {e}"))?;
+    let setup = bus.fetch_setup(Duration::from_secs(60)).await?;
+    let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
+    let n = setup.tasks.len();
+    let routes: Vec<Vec<AreaId>> = setup
+        .tasks
+        .iter()
+        .map(|t| t.route.iter().map(|&a| AreaId(a)).collect())
+        .collect();
+    let mut liveness = crate::transport::AgentLiveness::new(&bus).await?;
+    if let Some(ready) = ready {
+        let _ = ready.send(());
+    }
+    let mut r = MonitorReport::default();
+    let mut grants: BTreeMap<u64, Vec<Option<Grant>>> = BTreeMap::new();
+    let mut poses: BTreeMap<u64, Vec<Option<Pose>>> = BTreeMap::new();
+    tokio::pin!(stop);
+    loop {
+        tokio::select! {
+            _ = liveness.next(&keys) => {}
+            s = grant_sub.recv_async() => {
+                let Ok(s) = s else { break };
+                let g = match decode_sample::<Grant>(&s) {
+                    Ok(g) if (g.robot as usize) < n => g,
+                    _ => { r.malformed += 1; continue; }
+                };
+                r.grants_seen += 1;
+                let row = grants.entry(g.step).or_insert_with(|| vec![None; n]);
+                let slot = &mut row[g.robot as usize];
+                if slot.is_none_or(|old| g.newer_than(&old)) {
+                    *slot = Some(g);
+                }
+                // Live holders only: a gone agent's last grant is used by nobody (its robot's
+                // body is still checked through the poses).
+                let live = |i: usize| !liveness.dead.contains(&(i as u32));
+                if (0..n).all(|i| row[i].is_some() || !live(i)) {
+                    r.grant_steps_checked += 1;
+                    let held: Vec<Grant> = (0..n).filter(|&i| live(i)).filter_map(|i| row[i]).collect();
+                    check_grants(&map, &routes, &held, &mut r);
+                    let step = g.step;
+                    grants.retain(|&s, _| s > step);
+                }
+            }
+            s = pose_sub.recv_async() => {
+                let Ok(s) = s else { break };
+                let p = match decode_sample::<Pose>(&s) {
+                    Ok(p) if (p.robot as usize) < n => p,
+                    _ => { r.malformed += 1; continue; }
+                };
+                r.poses_seen += 1;
+                if let Some(t) = &sim_time_s {
+                    t.fetch_max(p.t_s.max(0.0).to_bits(), std::sync::atomic::Ordering::Relaxed);
+                }
+                let row = poses.entry(p.step).or_insert_with(|| vec![None; n]);
+                row[p.robot as usize] = Some(p);
+                if row.iter().all(Option::is_some) {
+                    r.pose_steps_checked += 1;
+                    let at: Vec<Pose> = row.iter().flatten().copied().collect();
+                    for a in 0..n {
+                        for b in a + 1..n {
+                            let d = (at[a].x_m - at[b].x_m).hypot(at[a].y_m - at[b].y_m);
+                            if d < 2.0 * RADIUS_M {
+                                r.physical_overlaps += 1;
+                                if r.examples.len() < 5 {
+                                    r.examples.push(format!("step {}: robots {a} and {b} {d:.3} m apart", at[a].step));
+                                }
+                            }
+                        }
+                    }
+                    let step = p.step;
+                    poses.retain(|&s, _| s > step);
+                }
+            }
+            f = finished_sub.recv_async() => {
+                if f.is_err() || f.is_ok_and(|s| decode_sample::<Finished>(&s).is_ok()) {
+                    break;
+                }
+            }
+            () = &mut stop => break,
+        }
+    }
+    bus.close().await;
+    Ok(r)
+}
+
+fn check_grants(map: &SemanticMap, routes: &[Vec<AreaId>], held: &[Grant], r: &mut MonitorReport) {
+    let sets: Vec<AreaSet> = held
+        .iter()
+        .map(|g| {
+            let route = &routes[g.robot as usize];
+            let last = route.len().saturating_sub(1);
+            let (k, h) = ((g.k as usize).min(last), (g.held_to as usize).min(last));
+            let mut s = AreaSet::with_capacity(map.areas.len());
+            for a in &route[k.min(h)..=h] {
+                s.union_with(map.exclusive_set(*a));
+            }
+            s
+        })
+        .collect();
+    for a in 0..sets.len() {
+        for b in a + 1..sets.len() {
+            if let Some(area) = sets[a].intersection(&sets[b]).iter().next() {
+                r.double_grants += 1;
+                if r.examples.len() < 5 {
+                    r.examples.push(format!(
+                        "step {}: robots {} and {} both granted \"{}\"",
+                        held[a].step,
+                        held[a].robot,
+                        held[b].robot,
+                        map.area(area).name
+                    ));
+                }
+            }
+        }
+    }
+}
