@@ -100,6 +100,8 @@ pub struct Launch {
     pub faults: Option<claimnav_runtime::faults::FaultSpec>,
     /// Process faults at given sim times.
     pub events: Vec<ProcessFault>,
+    /// Hostile messages per second published onto every key during the run (0: none).
+    pub hostile_hz: f64,
 }
 
 /// A process fault during a run, at (the first control step at or after) a sim time.
@@ -142,6 +144,8 @@ fn log_tail(path: &Path) -> String {
 pub struct Launched {
     pub outcome: SimOutcome,
     pub monitor: Option<MonitorReport>,
+    /// Hostile messages published during the run.
+    pub hostile_sent: u64,
 }
 
 /// Starts the run's processes and the safety monitor, waits for the sim's outcome, stops
@@ -269,6 +273,27 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         text
     });
     children.push(s("sim"), sim);
+    let (hostile_stop, hostile_rx) = tokio::sync::oneshot::channel::<()>();
+    let hostile = (l.hostile_hz > 0.0).then(|| {
+        let transport = Transport {
+            listen: vec![],
+            connect: vec![endpoint.clone()],
+            faults: None,
+        };
+        let (fleet, robots, rate, seed) = (fleet.clone(), l.robots as u32, l.hostile_hz, l.seed);
+        std::thread::spawn(move || -> u64 {
+            let Ok(rt) = claimnav_runtime::transport::runtime(1) else {
+                return 0;
+            };
+            let stop = async {
+                let _ = hostile_rx.await;
+            };
+            rt.block_on(claimnav_runtime::hostile::run(
+                transport, fleet, robots, rate, seed, stop,
+            ))
+            .unwrap_or(0)
+        })
+    });
     // Sim time runs faster than the wall in lockstep, slower never by more than this.
     let budget = Duration::from_secs_f64(l.max_time_s * 3.0 + 120.0);
     let started = Instant::now();
@@ -351,7 +376,9 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     }
     let text = reader.join().unwrap_or_default();
     let _ = stop_tx.send(());
+    let _ = hostile_stop.send(());
     let monitor = monitor.join().ok().flatten();
+    let hostile_sent = hostile.and_then(|h| h.join().ok()).unwrap_or(0);
     let bad = children.finish(Duration::from_secs(10));
     if !sim_status.success() {
         bail!(
@@ -370,7 +397,11 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         let _ = std::fs::remove_dir_all(&logs);
     }
     let outcome = serde_json::from_str(&text).context("reading the sim's outcome")?;
-    Ok(Launched { outcome, monitor })
+    Ok(Launched {
+        outcome,
+        monitor,
+        hostile_sent,
+    })
 }
 
 /// The distributed run in the in-process runner's terms, so both report through one code path.
@@ -481,6 +512,10 @@ pub fn transport_json(o: &SimOutcome) -> serde_json::Value {
         "sim_cpu_s": o.sim_cpu_s,
         "reports_missing": o.agents.iter().filter(|a| a.is_none()).count() + usize::from(o.coordinator.is_none()),
         "late_commands": o.late_commands,
+        "dead_agents": o.dead_agents,
+        "rejected_messages": o.sim_rejected_messages
+            + o.coordinator.as_ref().map_or(0, |c| c.rejected_messages)
+            + agents.iter().map(|a| a.rejected_messages).sum::<u64>(),
         "faults_dropped": o.sim_faults_dropped
             + o.coordinator.as_ref().map_or(0, |c| c.faults_dropped)
             + agents.iter().map(|a| a.faults_dropped).sum::<u64>(),

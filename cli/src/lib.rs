@@ -96,6 +96,10 @@ pub struct RunArgs {
     /// Pause an agent process (SIGSTOP, then SIGCONT): `ROBOT@SIM_TIME_S:PAUSE_S` (repeatable).
     #[arg(long, value_name = "ROBOT@S:FOR")]
     pub pause_agent: Vec<String>,
+    /// Publish this many hostile messages per second onto every key during the run (random
+    /// bytes, stale or misaddressed grants, impossible progress, poses off the map, …).
+    #[arg(long, default_value_t = 0.0, value_name = "PER_S")]
+    pub hostile: f64,
     #[arg(long)]
     pub json: bool,
     #[arg(long)]
@@ -752,6 +756,7 @@ fn run_command(a: RunArgs) -> Result<ExitCode> {
         realtime: a.realtime,
         faults: a.faults.clone(),
         events,
+        hostile_hz: a.hostile,
     };
     let children = std::sync::Arc::new(launch::Children::default());
     let on_signal = children.clone();
@@ -773,6 +778,7 @@ fn run_command(a: RunArgs) -> Result<ExitCode> {
     let name = a.source.scenario.clone().unwrap_or_else(|| stem(&path));
     let mut transport = launch::transport_json(&launched.outcome);
     transport["monitor"] = serde_json::to_value(&launched.monitor)?;
+    transport["hostile_sent"] = launched.hostile_sent.into();
     report_run(
         &map,
         &path,

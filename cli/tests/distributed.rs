@@ -307,3 +307,103 @@ fn a_run_survives_dropped_duplicated_and_reordered_messages() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("drop=1.5"));
 }
+
+/// The safety monitor sees what it must: nothing under the claim policy, and the overlapping
+/// holdings of `never` (every robot holds its whole route) as double grants.
+#[test]
+fn the_safety_monitor_counts_double_grants_only_where_there_are_some() {
+    let claim = json(&claimnav(&[
+        "run",
+        "--scenario",
+        "s1",
+        "--seed",
+        "1",
+        "--json",
+    ]));
+    assert_eq!(claim["double_grants"], 0);
+    assert_eq!(claim["physical_overlaps"], 0);
+    let m = &claim["transport"]["monitor"];
+    assert!(m["grant_steps_checked"].as_u64().unwrap() > 50, "{m}");
+    let never = json(&claimnav(&[
+        "run",
+        "--scenario",
+        "s1",
+        "--seed",
+        "1",
+        "--method",
+        "never",
+        "--json",
+    ]));
+    assert!(never["double_grants"].as_u64().unwrap() > 0, "{never}");
+}
+
+/// An agent process killed mid-run: its robot brakes and stays; nobody collides, nothing is
+/// granted twice, and the run still ends (robots that need its place wait; the others finish).
+/// A paused agent (SIGSTOP for a second) just delays the lockstep: the run succeeds.
+#[test]
+fn a_killed_or_paused_agent_breaks_nothing() {
+    let killed = json(&claimnav(&[
+        "run",
+        "--scenario",
+        "s2",
+        "--seed",
+        "2",
+        "--kill-agent",
+        "2@10",
+        "--json",
+    ]));
+    assert_eq!(killed["collisions"], 0, "{killed}");
+    assert_eq!(killed["double_grants"], 0);
+    assert_eq!(killed["physical_overlaps"], 0);
+    assert_eq!(killed["left_held_areas"], 0);
+    assert_eq!(killed["transport"]["dead_agents"], serde_json::json!([2]));
+    assert!(
+        killed["arrival_s"][2].is_null(),
+        "the dead robot does not arrive"
+    );
+    assert!(killed["robots_done"].as_u64().unwrap() >= 3, "{killed}");
+    let paused = json(&claimnav(&[
+        "run",
+        "--scenario",
+        "s1",
+        "--seed",
+        "1",
+        "--pause-agent",
+        "1@3:1",
+        "--json",
+    ]));
+    assert_eq!(paused["success_pct"], 100.0, "{paused}");
+    assert_eq!(paused["double_grants"], 0);
+}
+
+/// A hostile peer floods every key with junk and wrong messages during a run: every process
+/// ignores and counts them, no grant changes, the run is the clean run.
+#[test]
+fn hostile_messages_are_ignored_and_counted() {
+    let clean = json(&claimnav(&[
+        "run",
+        "--scenario",
+        "s1",
+        "--seed",
+        "3",
+        "--json",
+    ]));
+    let attacked = json(&claimnav(&[
+        "run",
+        "--scenario",
+        "s1",
+        "--seed",
+        "3",
+        "--hostile",
+        "300",
+        "--json",
+    ]));
+    assert_eq!(attacked["success_pct"], 100.0, "{attacked}");
+    assert_eq!(attacked["collisions"], 0);
+    assert_eq!(attacked["double_grants"], 0);
+    assert_eq!(attacked["left_held_areas"], 0);
+    let t = &attacked["transport"];
+    assert!(t["hostile_sent"].as_u64().unwrap() > 20, "{t}");
+    assert!(t["rejected_messages"].as_u64().unwrap() > 0, "{t}");
+    assert_eq!(attacked["arrival_s"], clean["arrival_s"], "the same run");
+}

@@ -164,6 +164,9 @@ pub struct AgentReport {
     pub bytes_sent: u64,
     /// Messages its fault injector dropped (0 without `--faults`).
     pub faults_dropped: u64,
+    /// Messages it ignored: undecodable, for another robot, stale, or a pose far from what
+    /// it holds.
+    pub rejected_messages: u64,
 }
 
 /// Published by the sim when the run is over; every process then reports and exits.
@@ -189,4 +192,6 @@ pub struct CoordinatorReport {
     pub messages_sent: u64,
     pub bytes_sent: u64,
     pub faults_dropped: u64,
+    /// Messages it ignored (undecodable, for an unknown robot, on a key of another robot).
+    pub rejected_messages: u64,
 }

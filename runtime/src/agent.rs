@@ -30,6 +30,18 @@ pub struct AgentConfig {
 /// Robot radius used for crossing detection (the sim's base radius), m.
 const RADIUS_M: f64 = 0.15;
 
+/// A pose farther than this from every area the robot holds is refused, m.
+const POSE_TOLERANCE_M: f64 = 0.5;
+
+/// Whether `p` lies in the convex polygon or within `tol` of its boundary.
+fn near_polygon(poly: &[Vec2], p: Vec2, tol: f64) -> bool {
+    claimnav_map::geometry::convex_contains(poly, p)
+        || (0..poly.len()).any(|i| {
+            claimnav_map::geometry::distance_to_segment(p, poly[i], poly[(i + 1) % poly.len()])
+                <= tol
+        })
+}
+
 /// Runs the agent until the sim announces the end of the run (or Ctrl-C).
 pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
     let bus = Bus::open(&cfg.transport, &cfg.fleet).await?;
@@ -83,6 +95,8 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
         role: Role::Agent,
         robot: Some(id),
     };
+    let who = format!("agent {id}");
+    let mut rejected = crate::transport::Rejections::default();
     let mut hello_tick = tokio::time::interval(Duration::from_millis(250));
     let mut heartbeat = tokio::time::interval(Duration::from_millis(500));
     let mut last_progress: Option<Progress> = None;
@@ -103,6 +117,7 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
         messages_sent: 0,
         bytes_sent: 0,
         faults_dropped: 0,
+        rejected_messages: 0,
     };
 
     'run: loop {
@@ -125,19 +140,36 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
             s = pose_sub.recv_async() => {
                 let Ok(s) = s else { break };
                 match decode_sample::<Pose>(&s) {
-                    Ok(p) if p.robot == id => p,
-                    Ok(_) => continue,
-                    Err(e) => { eprintln!("agent {id}: dropped: {e:#}"); continue; }
+                    Ok(p) if p.robot == id && p.x_m.is_finite() && p.y_m.is_finite() && p.heading_rad.is_finite() && p.v_mps.is_finite() => p,
+                    Ok(p) => { rejected.note(&who, format_args!("pose of robot {} on our key", p.robot)); continue; }
+                    Err(e) => { rejected.note(&who, format_args!("{e:#}")); continue; }
                 }
             }
             f = finished_sub.recv_async() => {
                 match f.map(|s| decode_sample::<Finished>(&s)) {
                     Ok(Ok(_)) | Err(_) => break,
-                    Ok(Err(e)) => { eprintln!("agent {id}: dropped: {e:#}"); continue; }
+                    Ok(Err(e)) => { rejected.note(&who, format_args!("{e:#}")); continue; }
                 }
             }
             _ = tokio::signal::ctrl_c() => break,
         };
+        // A robot is always inside what it holds: a pose far from every held area is a fault
+        // or a forgery, not where the robot is.
+        let held_now = &route[k.min(last)..=grant.map_or(0, |g| g.held_to as usize).clamp(k, last)];
+        let here_now = Vec2::new(pose.x_m, pose.y_m);
+        if !held_now
+            .iter()
+            .any(|a| near_polygon(&map.area(*a).polygon, here_now, POSE_TOLERANCE_M))
+        {
+            rejected.note(
+                &who,
+                format_args!(
+                    "pose ({:.2}, {:.2}) far from every area robot {id} holds",
+                    pose.x_m, pose.y_m
+                ),
+            );
+            continue;
+        }
         started = true;
         // A pose the sim sent again (our command was lost): repeat the command.
         if let Some(c) = cached {
@@ -178,8 +210,8 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
                                 grant = Some(g);
                             }
                         }
-                        Ok(_) => {}
-                        Err(e) => eprintln!("agent {id}: dropped: {e:#}"),
+                        Ok(g) => rejected.note(&who, format_args!("grant for robot {} of epoch {} (ours: {}, epoch {})", g.robot, g.epoch, id, setup.epoch)),
+                        Err(e) => rejected.note(&who, format_args!("{e:#}")),
                     }
                 }
                 _ = tokio::time::sleep(Duration::from_millis(20)) => {
@@ -280,6 +312,7 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
     report.messages_sent = m + 1;
     report.bytes_sent = b;
     report.faults_dropped = bus.injected().0;
+    report.rejected_messages = rejected.count;
     // Three times: a report is sent once per run and nothing asks for it again.
     for _ in 0..3 {
         bus.put(&keys.robot(id, RobotTopic::Report), &report)

@@ -128,6 +128,7 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     };
     let mut hello_tick = tokio::time::interval(Duration::from_millis(250));
     let mut liveness = crate::transport::AgentLiveness::new(&bus).await?;
+    let mut rejected = crate::transport::Rejections::default();
 
     loop {
         // A step is decided once every robot whose agent is alive has reported.
@@ -176,14 +177,19 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 let Ok(s) = s else { break };
                 let p: Progress = match decode_sample(&s) {
                     Ok(p) => p,
-                    Err(e) => { eprintln!("coordinator: dropped: {e:#}"); continue; }
+                    Err(e) => { rejected.note("coordinator", format_args!("{e:#}")); continue; }
                 };
                 let from_key = keys.parse_robot(s.key_expr().as_str()).map(|(id, _)| id);
                 if from_key != Some(p.robot) || p.robot as usize >= n {
-                    eprintln!("coordinator: dropped progress of robot {} on {}", p.robot, s.key_expr());
+                    rejected.note("coordinator", format_args!("progress of robot {} on {}", p.robot, s.key_expr()));
                     continue;
                 }
                 let i = p.robot as usize;
+                // What a restore would be built from must at least fit the robot's route.
+                if p.k > p.held_to || p.held_to as usize > last[i] {
+                    rejected.note("coordinator", format_args!("robot {i} reports area {} held to {}: not on its route", p.k, p.held_to));
+                    continue;
+                }
                 if latest[i].is_none_or(|old| p.seq > old.seq) {
                     latest[i] = Some(p);
                 }
@@ -218,8 +224,11 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     }
                     continue;
                 }
-                if p.step >= next_step {
+                // Lockstep: no agent can be more than a step ahead; far-future steps are forged.
+                if p.step >= next_step && p.step <= next_step + 2 {
                     pending.entry(p.step).or_default().insert(p.robot, p);
+                } else if p.step > next_step + 2 {
+                    rejected.note("coordinator", format_args!("progress of robot {} for step {} (deciding {next_step})", p.robot, p.step));
                 }
                 while pending.get(&next_step).is_some_and(|m| complete(m, &liveness.dead)) {
                     let Some(reports) = pending.remove(&next_step) else { break };
@@ -229,11 +238,15 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                         let target = (p.k as usize).min(last[i]);
                         match setup.method {
                             Method::Claim => {
-                                if target > claims.held_to(i) {
+                                // A robot cannot be beyond its grant, nor cross more than two
+                                // areas in one control period: such a report is refused whole,
+                                // so nothing it holds is released on its word.
+                                if target > claims.held_to(i) || target > claims.k(i) + 2 {
                                     refused += 1;
-                                    eprintln!("coordinator: robot {i} reports area index {target} beyond its grant (held to {}): refused", claims.held_to(i));
+                                    rejected.note("coordinator", format_args!("robot {i} reports area index {target} (at {}, held to {}): refused", claims.k(i), claims.held_to(i)));
+                                    continue;
                                 }
-                                while claims.k(i) < target.min(claims.held_to(i)) {
+                                while claims.k(i) < target {
                                     if claims.cross(&ctx, i).is_err() { break; }
                                     groups = update(&ctx, claims).groups;
                                     updates += 1;
@@ -272,7 +285,7 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             f = finished_sub.recv_async() => {
                 match f.map(|s| decode_sample::<Finished>(&s)) {
                     Ok(Ok(_)) | Err(_) => break,
-                    Ok(Err(e)) => eprintln!("coordinator: dropped: {e:#}"),
+                    Ok(Err(e)) => rejected.note("coordinator", format_args!("{e:#}")),
                 }
             }
             _ = tokio::signal::ctrl_c() => break,
@@ -292,6 +305,7 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         messages_sent: messages_sent + 1,
         bytes_sent,
         faults_dropped: bus.injected().0,
+        rejected_messages: rejected.count + refused,
     };
     for _ in 0..3 {
         bus.put(&keys.coordinator_report(), &report).await?;

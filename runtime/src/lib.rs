@@ -13,6 +13,7 @@
 pub mod agent;
 pub mod coordinator;
 pub mod faults;
+pub mod hostile;
 pub mod monitor;
 pub mod sim;
 pub mod transport;

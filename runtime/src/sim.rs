@@ -64,6 +64,8 @@ pub struct SimOutcome {
     pub sim_faults_dropped: u64,
     /// Robots whose agent process went away during the run.
     pub dead_agents: Vec<u32>,
+    /// Commands the sim ignored (undecodable, for an unknown robot, not finite).
+    pub sim_rejected_messages: u64,
 }
 
 /// Runs the sim until every robot has arrived or the setup's time limit.
@@ -123,25 +125,27 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
     // Everyone is there and speaks our protocol.
     let mut agents_seen = BTreeSet::new();
     let mut coordinator_seen = false;
+    let mut mismatch: Option<String> = None;
     let deadline = tokio::time::Instant::now() + cfg.patience;
     while !(coordinator_seen && agents_seen.len() == n) {
         let s = tokio::select! {
             s = hello_sub.recv_async() => s,
             _ = tokio::time::sleep_until(deadline) => {
                 let missing: Vec<usize> = (0..n).filter(|i| !agents_seen.contains(&(*i as u32))).collect();
-                bail!("after {:?}: coordinator {}, agents missing: {missing:?}", cfg.patience, if coordinator_seen { "seen" } else { "missing" });
+                bail!("after {:?}: coordinator {}, agents missing: {missing:?}{}", cfg.patience, if coordinator_seen { "seen" } else { "missing" }, mismatch.as_deref().map_or(String::new(), |m| format!("; {m}")));
             }
         };
         let Ok(s) = s else {
             bail!("the session closed")
         };
         match decode_sample::<Hello>(&s) {
-            Ok(h) if h.version != PROTOCOL_VERSION => bail!(
-                "{:?} {:?} speaks protocol {}, this sim {PROTOCOL_VERSION}",
-                h.role,
-                h.robot,
-                h.version
-            ),
+            Ok(h) if h.version != PROTOCOL_VERSION => {
+                // Not fatal here (anyone can send a hello): named if the wait times out.
+                mismatch = Some(format!(
+                    "{:?} {:?} speaks protocol {}, this sim {PROTOCOL_VERSION}",
+                    h.role, h.robot, h.version
+                ));
+            }
             Ok(Hello {
                 role: Role::Coordinator,
                 ..
@@ -159,6 +163,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
     }
 
     let mut liveness = crate::transport::AgentLiveness::new(&bus).await?;
+    let mut rejected = crate::transport::Rejections::default();
     let mut world = World::new(&map, &starts, cfg.sim);
     let ticks = (setup.dt_control_s / cfg.sim.dt_s).round().max(1.0) as usize;
     let mut arrival: Vec<Option<f64>> = vec![None; n];
@@ -213,8 +218,11 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
                                 got[i] = Some(c);
                             }
                         }
-                        Ok(_) => {}
-                        Err(e) => eprintln!("sim: dropped: {e:#}"),
+                        Ok(c) if (c.robot as usize) >= n || !(c.v_mps.is_finite() && c.omega_radps.is_finite()) => {
+                            rejected.note("sim", format_args!("command for robot {} (v {}, ω {})", c.robot, c.v_mps, c.omega_radps));
+                        }
+                        Ok(_) => {} // a repeat for an earlier step
+                        Err(e) => rejected.note("sim", format_args!("{e:#}")),
                     }
                 }
                 _ = tokio::time::sleep_until(wake) => {
@@ -335,6 +343,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         sim_cpu_s: cpu_time_s(),
         sim_faults_dropped: bus.injected().0,
         dead_agents: liveness.dead.iter().copied().collect(),
+        sim_rejected_messages: rejected.count,
     };
     bus.close().await;
     Ok(outcome)

@@ -238,3 +238,19 @@ impl AgentLiveness {
         (s.kind() == zenoh::sample::SampleKind::Delete && self.dead.insert(id)).then_some(id)
     }
 }
+
+/// Messages a process refused (undecodable, for an unknown robot, stale, implausible): counted,
+/// the first few described on stderr, never acted on.
+#[derive(Debug, Default)]
+pub struct Rejections {
+    pub count: u64,
+}
+
+impl Rejections {
+    pub fn note(&mut self, who: &str, what: impl std::fmt::Display) {
+        self.count += 1;
+        if self.count <= 5 {
+            eprintln!("{who}: ignored: {what}");
+        }
+    }
+}

@@ -1,0 +1,17 @@
+"""Reads the fault matrix (Markdown) on stdin; exits 1 if any row shows a collision, a double
+grant or a physical overlap, or if a row without a process fault did not succeed every run."""
+import sys
+
+bad = []
+for line in sys.stdin:
+    cells = [c.strip() for c in line.strip().strip("|").split("|")]
+    if len(cells) < 10 or not cells[2].isdigit():
+        continue
+    scenario, fault, runs, succ, coll, dg, ov = cells[:7]
+    if coll != "0" or not dg.startswith("0") or ov != "0":
+        bad.append(line.strip())
+    if "killed" not in fault and succ != "100":
+        bad.append(line.strip())
+for b in bad:
+    print("matrix_check: failing row:", b)
+sys.exit(1 if bad else 0)
