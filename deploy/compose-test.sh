@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Builds the image, runs S1 with docker-compose (one container per process), checks that every
-# robot arrived with no collision, and tears everything down. Exits non-zero on any failure.
+# robot arrived with no collision, and tears everything down; then runs it again at wall-clock
+# pace and cuts one agent's container off the network for 3 s mid-run (docker network
+# disconnect / connect): the run must still complete with no collision. Exits non-zero on any
+# failure.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 project=claimnav-test
@@ -23,3 +26,17 @@ for service in coordinator agent-0 agent-1 agent-2; do
   [ "$c" = 0 ] || { echo "compose-test: $service exited with $c"; docker logs "$id" | tail -20; exit 1; }
 done
 printf '%s\n' "$out" | python3 deploy/check_outcome.py
+
+echo "compose-test: partition: agent-1 cut off the network for 3 s, at wall-clock pace"
+cleanup
+CLAIMNAV_REALTIME=true "${compose[@]}" up -d
+sim=$("${compose[@]}" ps -q sim)
+agent=$("${compose[@]}" ps -q agent-1)
+network="${project}_default"
+sleep 5
+docker network disconnect "$network" "$agent"
+sleep 3
+docker network connect "$network" "$agent"
+code=$(timeout 300 docker wait "$sim") || { echo "compose-test: the partitioned run did not finish"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
+[ "$code" = 0 ] || { echo "compose-test: the sim exited with $code"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
+docker logs "$sim" 2>/dev/null | python3 deploy/check_outcome.py

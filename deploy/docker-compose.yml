@@ -18,6 +18,9 @@ services:
   sim:
     image: claimnav:local
     depends_on: [coordinator]
+    environment:
+      # true: pace the sim at wall-clock 5 Hz (the partition test needs a run that lasts).
+      - CLAIMNAV_REALTIME=${CLAIMNAV_REALTIME:-false}
     command: ["sim", "--connect", "tcp/coordinator:7447", "--listen", "tcp/0.0.0.0:7447",
               "--fleet", "compose", "--seed", "1", "--json"]
   agent-0:

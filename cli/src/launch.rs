@@ -146,6 +146,9 @@ pub struct Launched {
     pub monitor: Option<MonitorReport>,
     /// Hostile messages published during the run.
     pub hostile_sent: u64,
+    /// Each coordinator restart: (sim time, s of wall time from the new coordinator's start
+    /// until the sim moved on again).
+    pub restarts: Vec<(f64, f64)>,
 }
 
 /// Starts the run's processes and the safety monitor, waits for the sim's outcome, stops
@@ -300,6 +303,9 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     let mut pending: Vec<ProcessFault> = l.events.clone();
     pending.sort_by(|a, b| a.at_s().total_cmp(&b.at_s()));
     let mut resume: Vec<(Instant, u32)> = Vec::new();
+    // Coordinator restarts: (new one started, sim time then) until the sim moves again.
+    let mut restarting: Vec<(Instant, f64)> = Vec::new();
+    let mut restarts: Vec<(f64, f64)> = Vec::new();
     let sim_status = loop {
         let t = f64::from_bits(sim_time.load(std::sync::atomic::Ordering::Relaxed));
         while pending.first().is_some_and(|e| e.at_s() <= t) {
@@ -324,6 +330,7 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
                     );
                     let fresh = spawn(s("coordinator-2"), coordinator_args.clone(), Stdio::null())?;
                     children.push(s("coordinator-2"), fresh);
+                    restarting.push((Instant::now(), t));
                 }
                 ProcessFault::KillAgent { robot, .. } => {
                     if let Some(pid) = pid_of(&format!("agent-{robot}")) {
@@ -342,6 +349,14 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
                 }
             }
         }
+        restarting.retain(|&(since, at)| {
+            if t > at + 0.2 {
+                restarts.push((at, since.elapsed().as_secs_f64()));
+                false
+            } else {
+                true
+            }
+        });
         resume.retain(|&(when, pid)| {
             if Instant::now() >= when {
                 signal(pid, "-CONT");
@@ -401,6 +416,7 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         outcome,
         monitor,
         hostile_sent,
+        restarts,
     })
 }
 

@@ -215,7 +215,7 @@ pub struct SimArgs {
     #[arg(long, default_value = "default", env = "CLAIMNAV_FLEET")]
     pub fleet: String,
     /// Sim process: pace at wall-clock 5 Hz instead of lockstep.
-    #[arg(long)]
+    #[arg(long, env = "CLAIMNAV_REALTIME")]
     pub realtime: bool,
     /// Sim process: inject faults into what it sends (see `claimnav run --help`).
     #[arg(long)]
@@ -779,6 +779,11 @@ fn run_command(a: RunArgs) -> Result<ExitCode> {
     let mut transport = launch::transport_json(&launched.outcome);
     transport["monitor"] = serde_json::to_value(&launched.monitor)?;
     transport["hostile_sent"] = launched.hostile_sent.into();
+    transport["coordinator_restarts"] = launched
+        .restarts
+        .iter()
+        .map(|(at, after)| serde_json::json!({ "at_sim_s": at, "moving_again_after_s": after }))
+        .collect();
     report_run(
         &map,
         &path,

@@ -46,6 +46,13 @@ pub async fn open(t: &Transport) -> Result<Session> {
     };
     set(&mut c, "listen/endpoints", &json_list(&listen))?;
     set(&mut c, "connect/endpoints", &json_list(&t.connect))?;
+    // Reconnect fast to an endpoint that went away (a restarted coordinator): Zenoh's default
+    // first retry is after 1 s.
+    set(
+        &mut c,
+        "connect/retry",
+        "{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 1.5 }",
+    )?;
     zenoh::open(c).await.map_err(|e| {
         anyhow!(
             "opening the Zenoh session (listen {listen:?}, connect {:?}): {e}",
