@@ -4,16 +4,10 @@ import json
 import os
 import sys
 
+from runs import read_runs
+
 scenario, fault, clean_dir, k = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
-text, docs, i = sys.stdin.read(), [], 0
-dec = json.JSONDecoder()
-while i < len(text):
-    while i < len(text) and text[i].isspace():
-        i += 1
-    if i >= len(text):
-        break
-    obj, i = dec.raw_decode(text, i)
-    docs.append(obj)
+docs = read_runs()
 n = len(docs)
 if n == 0:
     print(f"| {scenario} | {fault} | 0 | — | — | — | — | — | — | — |")

@@ -1,17 +1,10 @@
 """Reads concatenated `claimnav run --json` objects on stdin; prints one Markdown table row."""
-import json
 import statistics
 import sys
 
-text, docs, i = sys.stdin.read(), [], 0
-dec = json.JSONDecoder()
-while i < len(text):
-    while i < len(text) and text[i].isspace():
-        i += 1
-    if i >= len(text):
-        break
-    obj, i = dec.raw_decode(text, i)
-    docs.append(obj)
+from runs import read_runs
+
+docs = read_runs()
 t = [d["transport"] for d in docs]
 med = lambda xs: statistics.median(xs)
 cells = [

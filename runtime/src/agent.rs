@@ -47,27 +47,10 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
     let bus = Bus::open(&cfg.transport, &cfg.fleet).await?;
     let keys = bus.keys.clone();
     let id = cfg.robot;
-    let pose_sub = bus
-        .session
-        .declare_subscriber(keys.robot(id, RobotTopic::Pose))
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to poses: {e}"))?;
-    let grant_sub = bus
-        .session
-        .declare_subscriber(keys.robot(id, RobotTopic::Grant))
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to grants: {e}"))?;
-    let finished_sub = bus
-        .session
-        .declare_subscriber(keys.finished())
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.finished()))?;
-    let _alive = bus
-        .session
-        .liveliness()
-        .declare_token(keys.alive(Role::Agent, Some(id)))
-        .await
-        .map_err(|e| anyhow::anyhow!("liveliness: {e}"))?;
+    let pose_sub = bus.subscribe(&keys.robot(id, RobotTopic::Pose)).await?;
+    let grant_sub = bus.subscribe(&keys.robot(id, RobotTopic::Grant)).await?;
+    let finished_sub = bus.subscribe(&keys.finished()).await?;
+    let _alive = bus.alive(Role::Agent, Some(id)).await?;
     let setup = bus.fetch_setup(cfg.patience).await?;
     let Some(task) = setup.tasks.get(id as usize).cloned() else {
         bail!(

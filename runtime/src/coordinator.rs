@@ -84,22 +84,9 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         .declare_queryable(keys.setup())
         .await
         .map_err(|e| anyhow::anyhow!("declaring {}: {e}", keys.setup()))?;
-    let progress_sub = bus
-        .session
-        .declare_subscriber(keys.robot_all(RobotTopic::Progress))
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to progress: {e}"))?;
-    let finished_sub = bus
-        .session
-        .declare_subscriber(keys.finished())
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", keys.finished()))?;
-    let _alive = bus
-        .session
-        .liveliness()
-        .declare_token(keys.alive(Role::Coordinator, None))
-        .await
-        .map_err(|e| anyhow::anyhow!("liveliness: {e}"))?;
+    let progress_sub = bus.subscribe(&keys.robot_all(RobotTopic::Progress)).await?;
+    let finished_sub = bus.subscribe(&keys.finished()).await?;
+    let _alive = bus.alive(Role::Coordinator, None).await?;
 
     let routes: Vec<Vec<claimnav_map::AreaId>> = setup
         .tasks

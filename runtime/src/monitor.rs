@@ -53,21 +53,9 @@ pub async fn run(
 ) -> Result<MonitorReport> {
     let bus = Bus::open(&transport, &fleet).await?;
     let keys = bus.keys.clone();
-    let grant_sub = bus
-        .session
-        .declare_subscriber(keys.robot_all(RobotTopic::Grant))
-        .await
-        .map_err(|e| anyhow::anyhow!("monitor: {e}"))?;
-    let pose_sub = bus
-        .session
-        .declare_subscriber(keys.robot_all(RobotTopic::Pose))
-        .await
-        .map_err(|e| anyhow::anyhow!("monitor: {e}"))?;
-    let finished_sub = bus
-        .session
-        .declare_subscriber(keys.finished())
-        .await
-        .map_err(|e| anyhow::anyhow!("monitor: {e}"))?;
+    let grant_sub = bus.subscribe(&keys.robot_all(RobotTopic::Grant)).await?;
+    let pose_sub = bus.subscribe(&keys.robot_all(RobotTopic::Pose)).await?;
+    let finished_sub = bus.subscribe(&keys.finished()).await?;
     let setup = bus.fetch_setup(Duration::from_secs(60)).await?;
     let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
     let n = setup.tasks.len();

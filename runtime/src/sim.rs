@@ -73,32 +73,11 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
     let wall = Instant::now();
     let bus = Bus::open(&cfg.transport, &cfg.fleet).await?;
     let keys = bus.keys.clone();
-    let cmd_sub = bus
-        .session
-        .declare_subscriber(keys.robot_all(RobotTopic::Cmd))
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to commands: {e}"))?;
-    let report_sub = bus
-        .session
-        .declare_subscriber(keys.robot_all(RobotTopic::Report))
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to reports: {e}"))?;
-    let coord_sub = bus
-        .session
-        .declare_subscriber(keys.coordinator_report())
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to the coordinator report: {e}"))?;
-    let hello_sub = bus
-        .session
-        .declare_subscriber(keys.hello_all())
-        .await
-        .map_err(|e| anyhow::anyhow!("subscribing to hellos: {e}"))?;
-    let _alive = bus
-        .session
-        .liveliness()
-        .declare_token(keys.alive(Role::Sim, None))
-        .await
-        .map_err(|e| anyhow::anyhow!("liveliness: {e}"))?;
+    let cmd_sub = bus.subscribe(&keys.robot_all(RobotTopic::Cmd)).await?;
+    let report_sub = bus.subscribe(&keys.robot_all(RobotTopic::Report)).await?;
+    let coord_sub = bus.subscribe(&keys.coordinator_report()).await?;
+    let hello_sub = bus.subscribe(&keys.hello_all()).await?;
+    let _alive = bus.alive(Role::Sim, None).await?;
     let setup = bus.fetch_setup(cfg.patience).await?;
     let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
     let n = setup.tasks.len();

@@ -61,6 +61,10 @@ pub async fn open(t: &Transport) -> Result<Session> {
     })
 }
 
+/// A subscription's FIFO of samples.
+pub type Subscription =
+    zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+
 /// A session with the fleet's keys and counters of what this process sent.
 #[derive(Debug)]
 pub struct Bus {
@@ -142,6 +146,28 @@ impl Bus {
             .map_err(|e| anyhow!("put {key}: {e}"))
     }
 
+    /// Subscribes to `key` (a FIFO of samples).
+    pub async fn subscribe(&self, key: &str) -> Result<Subscription> {
+        self.session
+            .declare_subscriber(key.to_owned())
+            .await
+            .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+    }
+
+    /// Declares this process's liveliness token (held until dropped).
+    pub async fn alive(
+        &self,
+        role: claimnav_protocol::msg::Role,
+        robot: Option<u32>,
+    ) -> Result<zenoh::liveliness::LivelinessToken> {
+        let key = self.keys.alive(role, robot);
+        self.session
+            .liveliness()
+            .declare_token(key.clone())
+            .await
+            .map_err(|e| anyhow!("liveliness token {key}: {e}"))
+    }
+
     pub fn sent(&self) -> (u64, u64) {
         (
             self.sent_messages.load(Ordering::Relaxed),
@@ -210,7 +236,7 @@ pub fn runtime(workers: usize) -> Result<tokio::runtime::Runtime> {
 
 /// Follows the agents' liveliness tokens: the robots whose agent process has gone.
 pub struct AgentLiveness {
-    sub: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    sub: Subscription,
     pub dead: std::collections::BTreeSet<u32>,
 }
 
