@@ -19,7 +19,7 @@ use claimnav_coordinator::policy::groups_at;
 use claimnav_coordinator::{ClaimParams, Claims, Ctx, instance, update};
 use claimnav_map::geometry::disc_in_union;
 use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2};
-use claimnav_sim::{Command, ContactKind, Pose2, SimParams, World};
+use claimnav_sim::{Command, Pose2, SimParams, World};
 use serde::Serialize;
 
 /// How robots are coordinated (paper, "Validation").
@@ -119,11 +119,12 @@ pub struct Unfinished {
     /// The area it was in (by the claims, or by its position for `never`/`joint`).
     pub area: String,
     /// The last area it held (its own area for `never`/`joint`).
-    pub held_to: String,
+    /// `None` where the reporter does not know (a distributed run's sim sees no claims).
+    pub held_to: Option<String>,
     pub goal: String,
     pub x_m: f64,
     pub y_m: f64,
-    pub heading_rad: f64,
+    pub heading_rad: Option<f64>,
 }
 
 /// What one run did.
@@ -155,7 +156,7 @@ pub struct RunResult {
     pub t_mpc_by_group_size_ms: BTreeMap<usize, Stats>,
     /// Clarabel's own `solve_time` summed over the step's subproblems, ms (reads higher than
     /// `t_mpc_ms`, the wall clock around the whole step; kept for comparison).
-    pub t_solver_ms: Stats,
+    pub t_solver_ms: Option<Stats>,
     /// Configuration + MPC + the claim updates of the step, per robot control step, ms (`joint`:
     /// grouping + the members' configuration + the joint MPC, per group solve).
     pub t_total_ms: Stats,
@@ -448,14 +449,9 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
     }
     let m = world.metrics();
     let contact_points = world
-        .contacts()
-        .iter()
-        .filter(|c| matches!(c.kind, ContactKind::Robot { .. }))
-        .filter_map(|c| {
-            trajectories[c.robot]
-                .get((c.time_s / cfg.sim.dt_s).round() as usize)
-                .copied()
-        })
+        .robot_contact_samples(cfg.sim.dt_s)
+        .into_iter()
+        .filter_map(|(robot, k)| trajectories.get(robot)?.get(k).copied())
         .collect();
     let robots_done = arrival.iter().filter(|a| a.is_some()).count();
     let makespan_s = if robots_done == n {
@@ -476,11 +472,11 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
             Some(Unfinished {
                 robot: i,
                 area: area_name(i, k),
-                held_to: area_name(i, held_to),
+                held_to: Some(area_name(i, held_to)),
                 goal: map.area(inst.goals[i]).name.clone(),
                 x_m: pose.x_m,
                 y_m: pose.y_m,
-                heading_rad: pose.heading_rad,
+                heading_rad: Some(pose.heading_rad),
             })
         })
         .collect();
@@ -499,7 +495,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
         left_held_areas: left_held,
         largest_group_mean: group_sizes.iter().sum::<f64>() / group_sizes.len().max(1) as f64,
         t_mpc_ms: Stats::of(&t_mpc),
-        t_solver_ms: Stats::of(&t_solver),
+        t_solver_ms: Some(Stats::of(&t_solver)),
         t_total_ms: Stats::of(&t_total),
         t_mpc_by_group_size_ms: t_mpc_by_size
             .iter()

@@ -453,12 +453,12 @@ pub fn to_run_result(map: &SemanticMap, o: &SimOutcome) -> RunResult {
                 .unwrap_or_default();
             Some(Unfinished {
                 robot: i,
-                held_to: area.clone(),
+                held_to: None,
                 area,
                 goal: o.goals.get(i).cloned().unwrap_or_default(),
                 x_m: p.x,
                 y_m: p.y,
-                heading_rad: f64::NAN,
+                heading_rad: None,
             })
         })
         .collect();
@@ -486,7 +486,8 @@ pub fn to_run_result(map: &SemanticMap, o: &SimOutcome) -> RunResult {
         },
         largest_group_mean: o.coordinator.as_ref().map_or(1.0, |c| c.largest_group_mean),
         t_mpc_ms: Stats::of(&t_mpc),
-        t_solver_ms: Stats::default(),
+        // The agents report wall-clock MPC time only.
+        t_solver_ms: None,
         t_total_ms: Stats::of(&t_total),
         t_mpc_by_group_size_ms: by_size.iter().map(|(k, v)| (*k, Stats::of(v))).collect(),
         arrival_s: o.arrival_s.clone(),

@@ -13,7 +13,7 @@ use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{
     AgentReport, Command, CoordinatorReport, Finished, Hello, Method, Pose, Role, SolveOutcome,
 };
-use claimnav_sim::{ContactKind, Pose2, SimParams, World};
+use claimnav_sim::{Pose2, SimParams, World};
 use serde::{Deserialize, Serialize};
 
 use crate::transport::{Bus, Transport, cpu_time_s, decode_sample};
@@ -289,13 +289,9 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
     }
     let m = world.metrics();
     let contact_points = world
-        .contacts()
-        .iter()
-        .filter(|c| matches!(c.kind, ContactKind::Robot { .. }))
-        .filter_map(|c| {
-            let k = (c.time_s / setup.dt_control_s).round() as usize;
-            trajectories.get(c.robot)?.get(k).copied()
-        })
+        .robot_contact_samples(setup.dt_control_s)
+        .into_iter()
+        .filter_map(|(robot, k)| trajectories.get(robot)?.get(k).copied())
         .collect();
     let (sent, bytes) = bus.sent();
     let outcome = SimOutcome {

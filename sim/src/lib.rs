@@ -392,6 +392,16 @@ impl<'m> World<'m> {
         &self.contacts
     }
 
+    /// Each robot–robot contact as (robot, sample index) in a trajectory sampled every
+    /// `sample_dt_s` from time 0: where to mark it on a drawing.
+    pub fn robot_contact_samples(&self, sample_dt_s: f64) -> Vec<(usize, usize)> {
+        self.contacts
+            .iter()
+            .filter(|c| matches!(c.kind, ContactKind::Robot { .. }))
+            .map(|c| (c.robot, (c.time_s / sample_dt_s).round() as usize))
+            .collect()
+    }
+
     pub fn metrics(&self) -> Metrics {
         let count =
             |f: fn(&ContactKind) -> bool| self.contacts.iter().filter(|c| f(&c.kind)).count();

@@ -175,6 +175,11 @@ fn robots_driving_head_on_collide_and_the_contact_counts_once() {
         robot[0].time_s
     );
     assert_eq!(w.metrics().robot_robot_contacts, 1);
+    // Where to mark it in a trajectory sampled at 5 Hz: the same moment, as a sample index.
+    let marks = w.robot_contact_samples(0.2);
+    assert_eq!(marks.len(), 1);
+    assert_eq!(marks[0].0, robot[0].robot);
+    assert_eq!(marks[0].1, (robot[0].time_s / 0.2).round() as usize);
 }
 
 #[test]
