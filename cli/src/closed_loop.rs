@@ -16,7 +16,7 @@ use claimnav_agent::{
     GroupMpc, Holding, Mpc, MpcInput, MpcOutput, MpcParams, MpcStatus, disc_wall,
 };
 use claimnav_coordinator::policy::groups_at;
-use claimnav_coordinator::{ClaimParams, Claims, Ctx, instance, update};
+use claimnav_coordinator::{Blocked, ClaimParams, Claims, Ctx, instance, update};
 use claimnav_map::geometry::disc_in_union;
 use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2};
 use claimnav_sim::{Command, Pose2, SimParams, World};
@@ -125,6 +125,11 @@ pub struct Unfinished {
     pub x_m: f64,
     pub y_m: f64,
     pub heading_rad: Option<f64>,
+    /// Its agent process was gone at the end (killed, or unreachable for a whole lease).
+    pub agent_gone: bool,
+    /// Whether its route ahead needs an area a gone agent's robot holds (`directly`), or one
+    /// held by a robot so blocked (`behind`).
+    pub blocked_by_gone_agent: Blocked,
 }
 
 /// What one run did.
@@ -166,6 +171,9 @@ pub struct RunResult {
     pub makespan_s: Option<f64>,
     /// The robots that did not arrive, and where they were left.
     pub unfinished: Vec<Unfinished>,
+    /// Robots that did not arrive although their agent was alive and nothing they needed was
+    /// held by a gone agent's robot: a deadlock or a stall (must be 0).
+    pub stranded: usize,
     /// Every raw timing sample, for aggregating over runs.
     #[serde(skip)]
     pub samples: Samples,
@@ -477,9 +485,11 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
                 x_m: pose.x_m,
                 y_m: pose.y_m,
                 heading_rad: Some(pose.heading_rad),
+                agent_gone: false,
+                blocked_by_gone_agent: Blocked::No,
             })
         })
-        .collect();
+        .collect::<Vec<_>>();
     Ok(RunResult {
         seed: cfg.seed,
         method: cfg.method,
@@ -503,6 +513,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
             .collect(),
         arrival_s: arrival,
         makespan_s,
+        stranded: unfinished.len(),
         unfinished,
         samples: Samples {
             t_mpc_ms: t_mpc,

@@ -9,6 +9,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
+use claimnav_coordinator::Blocked;
 use claimnav_map::{SemanticMap, Vec2};
 use claimnav_protocol::msg::Method as WireMethod;
 use claimnav_runtime::Transport;
@@ -440,28 +441,47 @@ pub fn to_run_result(map: &SemanticMap, o: &SimOutcome) -> RunResult {
         .iter()
         .map(|t| t.iter().map(|p| Vec2::new(p[0], p[1])).collect())
         .collect();
-    let unfinished = (0..o.robots)
+    // Where each robot ended by the coordinator's claims, if its report came.
+    let ends = o
+        .coordinator
+        .as_ref()
+        .map(|c| c.robots.as_slice())
+        .unwrap_or_default();
+    let name = |a: u32| map.areas.get(a as usize).map(|x| x.name.clone());
+    let unfinished: Vec<Unfinished> = (0..o.robots)
         .filter(|&i| o.arrival_s[i].is_none())
         .filter_map(|i| {
             let p = *trajectories.get(i)?.last()?;
-            let area = map
-                .areas
-                .iter()
-                .filter(|a| claimnav_map::geometry::convex_contains(&a.polygon, p))
-                .map(|a| a.name.clone())
-                .next_back()
-                .unwrap_or_default();
+            let end = ends.get(i);
+            let area = end.and_then(|e| name(e.area)).unwrap_or_else(|| {
+                map.areas
+                    .iter()
+                    .filter(|a| claimnav_map::geometry::convex_contains(&a.polygon, p))
+                    .map(|a| a.name.clone())
+                    .next_back()
+                    .unwrap_or_default()
+            });
             Some(Unfinished {
                 robot: i,
-                held_to: None,
+                held_to: end.and_then(|e| name(e.held_to_area)),
                 area,
                 goal: o.goals.get(i).cloned().unwrap_or_default(),
                 x_m: p.x,
                 y_m: p.y,
                 heading_rad: None,
+                agent_gone: o.dead_agents.contains(&(i as u32)),
+                blocked_by_gone_agent: match end {
+                    Some(e) if e.needs_gone => Blocked::Directly,
+                    Some(e) if e.behind_gone => Blocked::Behind,
+                    _ => Blocked::No,
+                },
             })
         })
         .collect();
+    let stranded = unfinished
+        .iter()
+        .filter(|u| !u.agent_gone && u.blocked_by_gone_agent == Blocked::No)
+        .count();
     let mut by_size = std::collections::BTreeMap::new();
     by_size.insert(1, t_mpc.clone());
     RunResult {
@@ -493,6 +513,7 @@ pub fn to_run_result(map: &SemanticMap, o: &SimOutcome) -> RunResult {
         arrival_s: o.arrival_s.clone(),
         makespan_s,
         unfinished,
+        stranded,
         samples: Samples {
             t_mpc_ms: t_mpc,
             t_total_ms: t_total,
@@ -530,6 +551,7 @@ pub fn transport_json(o: &SimOutcome) -> serde_json::Value {
         "reports_missing": o.agents.iter().filter(|a| a.is_none()).count() + usize::from(o.coordinator.is_none()),
         "late_commands": o.late_commands,
         "dead_agents": o.dead_agents,
+        "revived_agents": o.revived_agents,
         "rejected_messages": o.sim_rejected_messages
             + o.coordinator.as_ref().map_or(0, |c| c.rejected_messages)
             + agents.iter().map(|a| a.rejected_messages).sum::<u64>(),

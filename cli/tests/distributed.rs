@@ -362,6 +362,14 @@ fn a_killed_or_paused_agent_breaks_nothing() {
         "the dead robot does not arrive"
     );
     assert!(killed["robots_done"].as_u64().unwrap() >= 3, "{killed}");
+    // Every robot that does not need the dead robot's areas finishes.
+    assert_eq!(killed["stranded"], 0, "{killed}");
+    for u in killed["unfinished"].as_array().unwrap() {
+        assert!(
+            u["agent_gone"] == true || u["blocked_by_gone_agent"] != "no",
+            "{u}"
+        );
+    }
     let paused = json(&claimnav(&[
         "run",
         "--scenario",
@@ -374,6 +382,33 @@ fn a_killed_or_paused_agent_breaks_nothing() {
     ]));
     assert_eq!(paused["success_pct"], 100.0, "{paused}");
     assert_eq!(paused["double_grants"], 0);
+}
+
+/// An agent paused for longer than its Zenoh lease (10 s) at wall-clock pace is given up for
+/// gone (the others stop waiting for it, its claims ahead are given back) and taken back when
+/// it resumes: its route is whole again and every robot gets home.
+#[test]
+fn an_agent_back_after_its_lease_expired_rejoins_the_run() {
+    let out = json(&claimnav(&[
+        "run",
+        "--scenario",
+        "s1",
+        "--seed",
+        "1",
+        "--realtime",
+        "--pause-agent",
+        "1@3:13",
+        "--json",
+    ]));
+    assert_eq!(
+        out["transport"]["revived_agents"],
+        serde_json::json!([1]),
+        "{out}"
+    );
+    assert_eq!(out["transport"]["dead_agents"], serde_json::json!([]));
+    assert_eq!(out["success_pct"], 100.0, "{out}");
+    assert_eq!(out["double_grants"], 0);
+    assert_eq!(out["left_held_areas"], 0);
 }
 
 /// A hostile peer floods every key with junk and wrong messages during a run: every process

@@ -14,4 +14,6 @@ pub mod verify;
 
 pub use feasibility::{Feasibility, schedule_exists};
 pub use instance::{Instance, Rejection};
-pub use policy::{ClaimParams, Claims, Ctx, PolicyVariant, RestoreError, UpdateReport, update};
+pub use policy::{
+    Blocked, ClaimParams, Claims, Ctx, PolicyVariant, RestoreError, UpdateReport, update,
+};

@@ -152,6 +152,17 @@ pub struct Claims {
     dirty: Vec<bool>,
 }
 
+/// Whether a robot can finish while some robots stay where they are ([`Claims::blocked_by`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Blocked {
+    No,
+    /// Its route ahead needs an area a stuck robot holds.
+    Directly,
+    /// Its route ahead needs an area a blocked robot holds.
+    Behind,
+}
+
 /// Why reported holdings could not be restored.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum RestoreError {
@@ -280,6 +291,42 @@ impl Claims {
         &ctx.table.route(i)[self.k[i]..=self.held_to[i]]
     }
 
+    /// What robot `i` excludes the others from now: the exclusive sets of what it holds.
+    pub fn held_set(&self, ctx: &Ctx<'_>, i: usize) -> claimnav_map::AreaSet {
+        ctx.map.exclusive_union(self.held(ctx, i))
+    }
+
+    /// Which robots cannot finish while the robots in `stuck` stay where they are (a robot whose
+    /// agent is gone): a robot whose route ahead needs what a stuck robot holds is
+    /// [`Blocked::Directly`]; one whose route ahead needs what such a robot holds is
+    /// [`Blocked::Behind`] (transitively). Robots in `stuck` and robots at their goal are
+    /// [`Blocked::No`].
+    pub fn blocked_by(&self, ctx: &Ctx<'_>, stuck: &[usize]) -> Vec<Blocked> {
+        let n = self.n_robots();
+        let mut out = vec![Blocked::No; n];
+        let needs = |i: usize, j: usize| {
+            ctx.table
+                .remaining(i, self.k[i])
+                .is_some_and(|r| r.intersects(&self.held_set(ctx, j)))
+        };
+        let free = |i: usize, out: &[Blocked]| {
+            !stuck.contains(&i) && !self.is_done(ctx, i) && out[i] == Blocked::No
+        };
+        let mut front: Vec<usize> = stuck.iter().copied().filter(|&j| j < n).collect();
+        let mut level = Blocked::Directly;
+        while !front.is_empty() {
+            let next: Vec<usize> = (0..n)
+                .filter(|&i| free(i, &out) && front.iter().any(|&j| j != i && needs(i, j)))
+                .collect();
+            for &i in &next {
+                out[i] = level;
+            }
+            front = next;
+            level = Blocked::Behind;
+        }
+        out
+    }
+
     pub fn is_done(&self, ctx: &Ctx<'_>, i: usize) -> bool {
         self.k[i] == ctx.table.last(i)
     }
@@ -375,15 +422,7 @@ impl Claims {
     /// (the policy itself never grants such a claim).
     pub fn safety_violation(&self, ctx: &Ctx<'_>) -> Option<(usize, usize, AreaId)> {
         let n = self.n_robots();
-        let sets: Vec<claimnav_map::AreaSet> = (0..n)
-            .map(|i| {
-                let mut s = claimnav_map::AreaSet::with_capacity(ctx.map.areas.len());
-                for a in self.held(ctx, i) {
-                    s.union_with(ctx.map.exclusive_set(*a));
-                }
-                s
-            })
-            .collect();
+        let sets: Vec<claimnav_map::AreaSet> = (0..n).map(|i| self.held_set(ctx, i)).collect();
         for i in 0..n {
             for j in i + 1..n {
                 if let Some(a) = sets[i].intersection(&sets[j]).iter().next() {
@@ -740,6 +779,27 @@ mod tests {
         );
         update(&ctx, &mut c);
         assert!(c.held_to(0) >= before, "claims are never revoked");
+    }
+
+    /// A robot left where it stopped blocks the robots whose route ahead needs what it holds,
+    /// and through them the robots behind; the others are free to finish.
+    #[test]
+    fn a_stuck_robot_blocks_those_that_need_its_areas_and_those_behind_them() {
+        let m = map();
+        let ctx = ctx_for(
+            &m,
+            &[("N0", "A03"), ("P0", "N1"), ("A33", "P3"), ("A03", "P0")],
+        );
+        // Robot 0 holds N0 and J0; robot 1 (at P0) must pass J0; robot 3 must reach P0, where
+        // robot 1 waits; robot 2 works elsewhere.
+        let c = Claims::restore(&ctx, &[0, 0, 0, 0], &[1, 0, 0, 0]).unwrap();
+        assert_eq!(
+            c.blocked_by(&ctx, &[0]),
+            vec![Blocked::No, Blocked::Directly, Blocked::No, Blocked::Behind]
+        );
+        assert_eq!(c.blocked_by(&ctx, &[]), vec![Blocked::No; 4]);
+        // Stuck robot 2 is in nobody's way.
+        assert_eq!(c.blocked_by(&ctx, &[2]), vec![Blocked::No; 4]);
     }
 
     /// A restarted coordinator rebuilds the holdings robots report, exactly; and refuses

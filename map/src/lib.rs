@@ -198,6 +198,15 @@ impl SemanticMap {
         &self.exclusive[a.index()]
     }
 
+    /// The union of the exclusive sets of `areas`: what holding all of them excludes others from.
+    pub fn exclusive_union<'a>(&self, areas: impl IntoIterator<Item = &'a AreaId>) -> AreaSet {
+        let mut s = AreaSet::with_capacity(self.areas.len());
+        for a in areas {
+            s.union_with(self.exclusive_set(*a));
+        }
+        s
+    }
+
     /// [`Self::exclusive_set`] as an ascending list (cheap to iterate on large maps).
     pub fn exclusive_areas(&self, a: AreaId) -> &[AreaId] {
         &self.exclusive_list[a.index()]

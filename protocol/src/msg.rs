@@ -194,4 +194,20 @@ pub struct CoordinatorReport {
     pub faults_dropped: u64,
     /// Messages it ignored (undecodable, for an unknown robot, on a key of another robot).
     pub rejected_messages: u64,
+    /// Where every robot ended, by the claims (empty if the coordinator never had them).
+    pub robots: Vec<RobotEnd>,
+}
+
+/// Where one robot ended, as the coordinator's claims say.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RobotEnd {
+    /// The area it is in and the last area it holds (map area ids).
+    pub area: u32,
+    pub held_to_area: u32,
+    /// Its agent was gone at the end of the run.
+    pub gone: bool,
+    /// Its route ahead needs an area that a robot of a gone agent holds.
+    pub needs_gone: bool,
+    /// Its route ahead needs an area held by a robot that is blocked so (transitively).
+    pub behind_gone: bool,
 }

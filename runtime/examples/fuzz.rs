@@ -52,7 +52,7 @@ fn samples() -> Vec<Vec<u8>> {
             total_ms: 1.1,
         }),
         encode(&Hello {
-            version: 1,
+            version: claimnav_protocol::PROTOCOL_VERSION,
             role: Role::Agent,
             robot: Some(3),
         }),

@@ -182,7 +182,7 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
             .await?;
         let prepare_s = began.elapsed().as_secs_f64();
         // Wait for this step's grant, repeating the report while it does not come.
-        let deadline = tokio::time::Instant::now() + cfg.patience;
+        let mut patience = crate::transport::Patience::new(cfg.patience);
         while grant.is_none_or(|g| g.step < pose.step) {
             tokio::select! {
                 s = grant_sub.recv_async() => {
@@ -198,7 +198,7 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
                     }
                 }
                 _ = tokio::time::sleep(Duration::from_millis(20)) => {
-                    if tokio::time::Instant::now() >= deadline {
+                    if patience.expired() {
                         bail!("agent {id}: no grant for step {} within {:?}", pose.step, cfg.patience);
                     }
                     seq += 1;

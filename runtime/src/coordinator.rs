@@ -10,16 +10,16 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use claimnav_coordinator::{ClaimParams, Claims, Ctx, instance, update};
+use claimnav_coordinator::{Blocked, ClaimParams, Claims, Ctx, instance, update};
 use claimnav_map::SemanticMap;
 use claimnav_protocol::PROTOCOL_VERSION;
 use claimnav_protocol::codec::encode;
 use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{
-    CoordinatorReport, Finished, Grant, Method, Progress, Role, Setup, Task,
+    CoordinatorReport, Finished, Grant, Method, Progress, RobotEnd, Role, Setup, Task,
 };
 
-use crate::transport::{Bus, Transport, cpu_time_s, decode_sample};
+use crate::transport::{Bus, Liveness, Transport, cpu_time_s, decode_sample};
 
 /// What the coordinator serves.
 #[derive(Debug, Clone)]
@@ -94,6 +94,7 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         .map(|t| t.route.iter().map(|&a| claimnav_map::AreaId(a)).collect())
         .collect();
     let mut last: Vec<usize> = routes.iter().map(|r| r.len() - 1).collect();
+    let full_routes = routes.clone();
     let mut ctx = Ctx::new(&map, routes, cfg.claims);
     // No claim state until every robot has said where it is and what it holds: a fresh run
     // starts from the start areas, a restarted coordinator from what the robots hold now.
@@ -123,32 +124,32 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             (0..n as u32).all(|i| m.contains_key(&i) || dead.contains(&i))
         };
         tokio::select! {
-            gone = liveness.next(&keys) => {
-                let Some(id) = gone else { continue };
+            change = liveness.next(&keys) => {
+                let Some(change) = change else { continue };
+                let (Liveness::Gone(id) | Liveness::Back(id)) = change;
                 let i = id as usize;
                 let Some(c) = claims.as_ref().filter(|_| i < n) else { continue };
-                // Its robot stays where it stopped: it keeps its area and the next one (its disc
-                // may straddle the interface), gives back every claim beyond, and its route ends
-                // there, so the policy no longer reserves anything ahead for it.
-                let keep = (c.k(i) + 1).min(c.held_to(i));
-                let (k, mut held): (Vec<usize>, Vec<usize>) = (0..n).map(|j| (c.k(j), c.held_to(j))).unzip();
-                held[i] = keep;
-                let routes: Vec<Vec<claimnav_map::AreaId>> = (0..n)
-                    .map(|j| {
-                        let r = ctx.table.route(j);
-                        if j == i { r[..=keep].to_vec() } else { r.to_vec() }
-                    })
-                    .collect();
-                let cut = Ctx::new(&map, routes, cfg.claims);
-                match Claims::restore(&cut, &k, &held) {
-                    Ok(mut restored) => {
+                // Gone: its robot stays where it stopped, so it keeps its area and the next one
+                // (its disc may straddle the interface), gives back every claim beyond, and its
+                // route ends there: the policy no longer reserves anything ahead for it.
+                // Back: its whole route again, from what it still holds.
+                let end = match change {
+                    Liveness::Gone(_) => (c.k(i) + 1).min(c.held_to(i)),
+                    Liveness::Back(_) => full_routes[i].len() - 1,
+                };
+                match reroute(&map, cfg.claims, &ctx, c, i, &full_routes[i][..=end]) {
+                    Ok((cut, mut restored)) => {
                         groups = update(&cut, &mut restored).groups;
                         ctx = cut;
-                        last[i] = keep;
+                        last[i] = end;
+                        let k = restored.k(i);
                         claims = Some(restored);
-                        eprintln!("coordinator: agent {id} is gone; its robot keeps areas {}..={keep} of its route and gives back the rest", k[i]);
+                        match change {
+                            Liveness::Gone(_) => eprintln!("coordinator: agent {id} is gone; its robot keeps areas {k}..={end} of its route and gives back the rest"),
+                            Liveness::Back(_) => eprintln!("coordinator: agent {id} is back at area {k} of its route; its route is whole again"),
+                        }
                     }
-                    Err(e) => eprintln!("coordinator: agent {id} is gone; keeping its claims as they are ({e})"),
+                    Err(e) => eprintln!("coordinator: agent {id} {change:?}; keeping its claims as they are ({e})"),
                 }
             }
             _ = hello_tick.tick(), if next_step == 0 => {
@@ -204,11 +205,30 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     }
                 }
                 let Some(claims) = claims.as_mut() else { continue };
+                let method = setup.method;
+                let grant_now = |claims: &Claims, k_never: &[usize], last: &[usize], seq: u64, step: u64, p: &Progress| {
+                    let i = p.robot as usize;
+                    let (k, held_to) = match method {
+                        Method::Claim => (claims.k(i), claims.held_to(i)),
+                        Method::Never => (k_never[i], last[i]),
+                    };
+                    Grant { epoch, seq, step, robot: p.robot, k: k as u32, held_to: held_to as u32, progress_seen: p.seq }
+                };
                 if p.step < next_step {
-                    // The agent did not get our answer: send it again.
-                    if let Some(g) = last_grant[p.robot as usize].filter(|g| g.step == p.step) {
-                        bus.put(&keys.robot(p.robot, RobotTopic::Grant), &g).await?;
-                    }
+                    let g = match last_grant[i].filter(|g| g.step == p.step) {
+                        // The agent did not get our answer: send it again.
+                        Some(g) => g,
+                        // An agent back after its lease expired asks about a step decided
+                        // without it: tell it what it holds now.
+                        None if !liveness.dead.contains(&p.robot) => {
+                            grant_seq[i] += 1;
+                            let g = grant_now(claims, &k_never, &last, grant_seq[i], p.step, &p);
+                            last_grant[i] = Some(g);
+                            g
+                        }
+                        None => continue,
+                    };
+                    bus.put(&keys.robot(p.robot, RobotTopic::Grant), &g).await?;
                     continue;
                 }
                 // Lockstep: no agent can be more than a step ahead; far-future steps are forged.
@@ -250,19 +270,7 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     for (&robot, p) in &reports {
                         let i = robot as usize;
                         grant_seq[i] += 1;
-                        let (k, held_to) = match setup.method {
-                            Method::Claim => (claims.k(i), claims.held_to(i)),
-                            Method::Never => (k_never[i], last[i]),
-                        };
-                        let g = Grant {
-                            epoch,
-                            seq: grant_seq[i],
-                            step: next_step,
-                            robot,
-                            k: k as u32,
-                            held_to: held_to as u32,
-                            progress_seen: p.seq,
-                        };
+                        let g = grant_now(claims, &k_never, &last, grant_seq[i], next_step, p);
                         last_grant[i] = Some(g);
                         bus.put(&keys.robot(robot, RobotTopic::Grant), &g).await?;
                     }
@@ -278,8 +286,25 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             _ = tokio::signal::ctrl_c() => break,
         }
     }
+    let gone: Vec<usize> = liveness.dead.iter().map(|&i| i as usize).collect();
+    let robots = claims
+        .as_ref()
+        .map(|c| {
+            let blocked = c.blocked_by(&ctx, &gone);
+            (0..n)
+                .map(|i| RobotEnd {
+                    area: ctx.table.route(i)[c.k(i)].0,
+                    held_to_area: ctx.table.route(i)[c.held_to(i)].0,
+                    gone: gone.contains(&i),
+                    needs_gone: blocked[i] == Blocked::Directly,
+                    behind_gone: blocked[i] == Blocked::Behind,
+                })
+                .collect()
+        })
+        .unwrap_or_default();
     let (messages_sent, bytes_sent) = bus.sent();
     let report = CoordinatorReport {
+        robots,
         largest_group_mean: if group_sizes.is_empty() {
             1.0
         } else {
@@ -300,4 +325,41 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     }
     bus.close().await;
     Ok(report)
+}
+
+/// The claim state with robot `i`'s route replaced by `route` (cut short behind a gone agent's
+/// robot, or whole again when the agent is back): every robot keeps where it is and what it
+/// holds, the part of `i`'s holding beyond `route` is given back.
+fn reroute<'m>(
+    map: &'m SemanticMap,
+    params: ClaimParams,
+    ctx: &Ctx<'_>,
+    claims: &Claims,
+    i: usize,
+    route: &[claimnav_map::AreaId],
+) -> Result<(Ctx<'m>, Claims), claimnav_coordinator::RestoreError> {
+    let n = ctx.table.len();
+    let last = route.len().saturating_sub(1);
+    let k: Vec<usize> = (0..n).map(|j| claims.k(j)).collect();
+    let held: Vec<usize> = (0..n)
+        .map(|j| {
+            if j == i {
+                claims.held_to(j).min(last)
+            } else {
+                claims.held_to(j)
+            }
+        })
+        .collect();
+    let routes = (0..n)
+        .map(|j| {
+            if j == i {
+                route.to_vec()
+            } else {
+                ctx.table.route(j).to_vec()
+            }
+        })
+        .collect();
+    let cut = Ctx::new(map, routes, params);
+    let restored = Claims::restore(&cut, &k, &held)?;
+    Ok((cut, restored))
 }

@@ -70,6 +70,7 @@ pub async fn run(
     }
     let mut r = MonitorReport::default();
     let mut grants: BTreeMap<u64, Vec<Option<Grant>>> = BTreeMap::new();
+    let mut checked_through: Option<u64> = None;
     let mut poses: BTreeMap<u64, Vec<Option<Pose>>> = BTreeMap::new();
     tokio::pin!(stop);
     loop {
@@ -82,6 +83,11 @@ pub async fn run(
                     _ => { r.malformed += 1; continue; }
                 };
                 r.grants_seen += 1;
+                // A grant for a step already checked (an answer repeated to an agent that
+                // was away) says what the robot holds now; the next step's row checks that.
+                if checked_through.is_some_and(|c| g.step <= c) {
+                    continue;
+                }
                 let row = grants.entry(g.step).or_insert_with(|| vec![None; n]);
                 let slot = &mut row[g.robot as usize];
                 if slot.is_none_or(|old| g.newer_than(&old)) {
@@ -95,6 +101,7 @@ pub async fn run(
                     let held: Vec<Grant> = (0..n).filter(|&i| live(i)).filter_map(|i| row[i]).collect();
                     check_grants(&map, &routes, &held, &mut r);
                     let step = g.step;
+                    checked_through = Some(step);
                     grants.retain(|&s, _| s > step);
                 }
             }

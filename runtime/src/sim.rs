@@ -16,7 +16,7 @@ use claimnav_protocol::msg::{
 use claimnav_sim::{Pose2, SimParams, World};
 use serde::{Deserialize, Serialize};
 
-use crate::transport::{Bus, Transport, cpu_time_s, decode_sample};
+use crate::transport::{Bus, Liveness, Transport, cpu_time_s, decode_sample};
 
 #[derive(Debug, Clone)]
 pub struct SimConfig {
@@ -31,6 +31,10 @@ pub struct SimConfig {
 
 /// A pose whose command has not come is published again after this long.
 const RESEND: Duration = Duration::from_millis(30);
+
+/// How long the run goes on for a gone agent's robot once every other robot has arrived
+/// (wall clock, from the moment the agent went away): two Zenoh leases.
+pub const REVIVE_GRACE: Duration = Duration::from_secs(20);
 
 /// What the run did, as the sim saw it, with every process's report.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -62,8 +66,10 @@ pub struct SimOutcome {
     pub sim_cpu_s: Option<f64>,
     /// Messages the sim's fault injector dropped.
     pub sim_faults_dropped: u64,
-    /// Robots whose agent process went away during the run.
+    /// Robots whose agent process went away during the run and did not come back.
     pub dead_agents: Vec<u32>,
+    /// Robots whose agent went away (a lease expired) and came back.
+    pub revived_agents: Vec<u32>,
     /// Commands the sim ignored (undecodable, for an unknown robot, not finite).
     pub sim_rejected_messages: u64,
 }
@@ -173,20 +179,16 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
             bus.put(&keys.robot(p.robot, RobotTopic::Pose), p).await?;
         }
         let mut got: Vec<Option<Command>> = vec![None; n];
-        let give_up = tokio::time::Instant::now() + cfg.patience;
+        let mut give_up = crate::transport::Patience::new(cfg.patience);
         let mut resend = tokio::time::Instant::now() + RESEND;
         while (0..n).any(|i| got[i].is_none() && !liveness.dead.contains(&(i as u32))) {
-            let wake = if cfg.realtime {
-                next_period
-            } else {
-                resend.min(give_up)
-            };
+            let wake = if cfg.realtime { next_period } else { resend };
             tokio::select! {
-                gone = liveness.next(&keys) => {
-                    if let Some(id) = gone {
-                        eprintln!("sim: agent {id} is gone at {t:.1} s: its robot gets no more commands (the watchdog brakes it)");
-                    }
-                }
+                change = liveness.next(&keys) => match change {
+                    Some(Liveness::Gone(id)) => eprintln!("sim: agent {id} is gone at {t:.1} s: its robot gets no more commands (the watchdog brakes it)"),
+                    Some(Liveness::Back(id)) => eprintln!("sim: agent {id} is back at {t:.1} s: its commands are waited for again"),
+                    None => {}
+                },
                 s = cmd_sub.recv_async() => {
                     let Ok(s) = s else { bail!("the session closed") };
                     match decode_sample::<Command>(&s) {
@@ -209,7 +211,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
                         late += got.iter().filter(|c| c.is_none()).count() as u64;
                         break;
                     }
-                    if tokio::time::Instant::now() >= give_up {
+                    if give_up.expired() {
                         let silent: Vec<usize> = (0..n).filter(|&i| got[i].is_none() && !liveness.dead.contains(&(i as u32))).collect();
                         bail!("step {step}: no command from agents {silent:?} within {:?}", cfg.patience);
                     }
@@ -237,8 +239,16 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
             );
             debug_assert!(c.outcome != SolveOutcome::Parked || c.arrived);
         }
-        let settled = (0..n).all(|i| arrival[i].is_some() || liveness.dead.contains(&(i as u32)));
-        if settled || t >= setup.max_time_s {
+        // Everyone whose agent is alive has arrived. A gone agent may come back (a paused
+        // process resumed, a partition healed), so its robot is waited for a while, at
+        // wall-clock pace so that its absence lasts as long in sim time as it does for real.
+        let live_done = (0..n).all(|i| arrival[i].is_some() || liveness.dead.contains(&(i as u32)));
+        let gone_waiting =
+            (0..n).any(|i| arrival[i].is_none() && liveness.dead.contains(&(i as u32)));
+        let grace_over = liveness
+            .last_gone
+            .is_none_or(|g| g.elapsed() >= REVIVE_GRACE);
+        if (live_done && (!gone_waiting || grace_over)) || t >= setup.max_time_s {
             break;
         }
         for _ in 0..ticks {
@@ -253,6 +263,15 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         if cfg.realtime {
             tokio::time::sleep_until(next_period).await;
             next_period += period;
+        } else if live_done {
+            tokio::select! {
+                change = liveness.next(&keys) => {
+                    if let Some(Liveness::Back(id)) = change {
+                        eprintln!("sim: agent {id} is back at {t:.1} s: its commands are waited for again");
+                    }
+                }
+                () = tokio::time::sleep(period) => {}
+            }
         }
     }
     let finished = Finished {
@@ -318,6 +337,10 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         sim_cpu_s: cpu_time_s(),
         sim_faults_dropped: bus.injected().0,
         dead_agents: liveness.dead.iter().copied().collect(),
+        revived_agents: liveness
+            .ever_dead()
+            .filter(|i| !liveness.dead.contains(i))
+            .collect(),
         sim_rejected_messages: rejected.count,
     };
     bus.close().await;

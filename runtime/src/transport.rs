@@ -237,7 +237,11 @@ pub fn runtime(workers: usize) -> Result<tokio::runtime::Runtime> {
 /// Follows the agents' liveliness tokens: the robots whose agent process has gone.
 pub struct AgentLiveness {
     sub: Subscription,
+    /// Robots whose agent is gone now.
     pub dead: std::collections::BTreeSet<u32>,
+    ever_dead: std::collections::BTreeSet<u32>,
+    /// When an agent last went away.
+    pub last_gone: Option<tokio::time::Instant>,
 }
 
 impl std::fmt::Debug for AgentLiveness {
@@ -260,15 +264,68 @@ impl AgentLiveness {
         Ok(Self {
             sub,
             dead: Default::default(),
+            ever_dead: Default::default(),
+            last_gone: None,
         })
     }
 
-    /// Waits for the next change; returns the robot whose agent went away, if that was it.
-    /// An agent once gone stays gone for the run.
-    pub async fn next(&mut self, keys: &Keys) -> Option<u32> {
+    /// Waits for the next change of an agent's liveliness. An agent is gone when its token
+    /// goes (the process died, or it was unreachable for a whole lease); it is back when the
+    /// token comes again (a paused process resumed, a partition healed).
+    pub async fn next(&mut self, keys: &Keys) -> Option<Liveness> {
         let s = self.sub.recv_async().await.ok()?;
         let id = keys.parse_alive_agent(s.key_expr().as_str())?;
-        (s.kind() == zenoh::sample::SampleKind::Delete && self.dead.insert(id)).then_some(id)
+        match s.kind() {
+            zenoh::sample::SampleKind::Delete if self.dead.insert(id) => {
+                self.ever_dead.insert(id);
+                self.last_gone = Some(tokio::time::Instant::now());
+                Some(Liveness::Gone(id))
+            }
+            zenoh::sample::SampleKind::Put if self.dead.remove(&id) => Some(Liveness::Back(id)),
+            _ => None,
+        }
+    }
+
+    /// Robots whose agent was gone at some moment of the run (back or not).
+    pub fn ever_dead(&self) -> impl Iterator<Item = u32> + '_ {
+        self.ever_dead.iter().copied()
+    }
+}
+
+/// A change of an agent's liveliness.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Liveness {
+    Gone(u32),
+    Back(u32),
+}
+
+/// A deadline that does not run while this process is stopped: a check that comes more than
+/// a second after the one before (SIGSTOP, a suspended machine) moves the deadline by the gap,
+/// so a resumed process does not give up on peers that were waiting for it.
+#[derive(Debug, Clone, Copy)]
+pub struct Patience {
+    deadline: tokio::time::Instant,
+    last_check: tokio::time::Instant,
+}
+
+impl Patience {
+    pub fn new(patience: Duration) -> Self {
+        let now = tokio::time::Instant::now();
+        Self {
+            deadline: now + patience,
+            last_check: now,
+        }
+    }
+
+    /// Whether the patience has run out; call it often (every few tens of ms).
+    pub fn expired(&mut self) -> bool {
+        let now = tokio::time::Instant::now();
+        let gap = now - self.last_check;
+        if gap > Duration::from_secs(1) {
+            self.deadline += gap;
+        }
+        self.last_check = now;
+        now >= self.deadline
     }
 }
 

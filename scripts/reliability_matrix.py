@@ -1,0 +1,102 @@
+"""The fault matrix: `claimnav run` (one process per robot over Zenoh) under message faults and
+process faults, over seeds 1..K, on the given scenarios. Prints a Markdown table.
+
+Usage: python3 scripts/reliability_matrix.py K "SCENARIOS" [ROWS]
+  ROWS: only the row of this name, or else the rows whose name contains it ("wall-clock" selects the rows at
+  wall-clock pace, "lockstep" the others); the fault-free row of the same pace is always run:
+  slowdowns are measured against it.
+The binary is $CLAIMNAV_BIN, or target/release/claimnav.
+"""
+import json
+import os
+import subprocess
+import sys
+
+WALL = ", wall-clock pace"
+ROWS = [
+    ("none", []),
+    ("drop 5 %", ["--faults", "drop=0.05"]),
+    ("drop 20 %", ["--faults", "drop=0.2"]),
+    ("drop 50 %", ["--faults", "drop=0.5"]),
+    ("duplicate 20 %", ["--faults", "dup=0.2"]),
+    ("reorder 20 % + delay 10 % by 50 ms", ["--faults", "reorder=0.2,delay=0.1:50ms"]),
+    ("coordinator restart at 5 s", ["--kill-coordinator-at", "5"]),
+    ("coordinator restart at 20 s", ["--kill-coordinator-at", "20"]),
+    ("coordinator restart at 40 s", ["--kill-coordinator-at", "40"]),
+    ("agent 0 killed at 10 s", ["--kill-agent", "0@10"]),
+    ("agent 1 paused 2 s at 10 s", ["--pause-agent", "1@10:2"]),
+    # At wall-clock pace a fault costs sim time: the task-time slowdown shows.
+    ("none" + WALL, ["--realtime"]),
+    ("drop 20 %" + WALL, ["--realtime", "--faults", "drop=0.2"]),
+    ("reorder 20 % + delay 10 % by 50 ms" + WALL, ["--realtime", "--faults", "reorder=0.2,delay=0.1:50ms"]),
+    ("coordinator restart at 20 s" + WALL, ["--realtime", "--kill-coordinator-at", "20"]),
+    ("agent 1 paused 15 s at 10 s (its lease expires; it comes back)" + WALL,
+     ["--realtime", "--pause-agent", "1@10:15"]),
+    ("agent 0 killed at 10 s" + WALL, ["--realtime", "--kill-agent", "0@10"]),
+]
+HEADER = ("| scenario | fault | runs | success % | runs with a collision | double grants "
+          "| physical overlaps | stranded robots (deadlock) | robots waiting on a dead agent's robot "
+          "| T_1 slowdown (mean makespan / fault-free) | wall s per run |")
+
+
+def run(binary, scenario, seed, args):
+    cmd = [binary, "run", "--scenario", scenario, "--seed", str(seed), *args, "--json"]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    try:
+        return json.loads(p.stdout)
+    except ValueError:
+        sys.stderr.write(f"matrix: {' '.join(cmd)} printed no JSON (exit {p.returncode}):\n{p.stderr[-2000:]}\n")
+        return None
+
+
+def row(scenario, name, docs, clean):
+    n = len(docs)
+    if n == 0:
+        return f"| {scenario} | {name} | 0 | — | — | — | — | — | — | — | — |"
+    ok = [d for d in docs if d is not None]
+    failed = n - len(ok)  # a run that printed nothing counts against every column
+    succ = 100.0 * sum(d["success"] for d in ok) / n
+    coll = sum(d["collisions"] > 0 for d in ok) + failed
+    dg = sum(d.get("double_grants") or 0 for d in ok)
+    unmonitored = sum(d.get("double_grants") is None for d in ok)
+    ov = sum(d.get("physical_overlaps") or 0 for d in ok)
+    stranded = sum(d["stranded"] for d in ok)
+    waiting = sum(
+        sum(1 for u in d["unfinished"] if not u["agent_gone"] and u["blocked_by_gone_agent"] != "no")
+        for d in ok)
+    ratios = [d["makespan_s"] / clean[d["seed"]] for d in ok
+              if d.get("makespan_s") and clean.get(d["seed"])]
+    slow = f"{sum(ratios) / len(ratios):.3f}" if ratios else "—"
+    wall = sum(d["transport"]["wall_time_s"] for d in ok) / max(len(ok), 1)
+    dg_cell = f"{dg}" + (f" ({unmonitored} runs unmonitored)" if unmonitored else "")
+    fail_cell = f" ({failed} runs failed to report)" if failed else ""
+    return (f"| {scenario} | {name} | {n} | {succ:.0f}{fail_cell} | {coll} | {dg_cell} | {ov} "
+            f"| {stranded} | {waiting} | {slow} | {wall:.1f} |")
+
+
+def main():
+    k = int(sys.argv[1]) if len(sys.argv) > 1 else 10
+    scenarios = (sys.argv[2] if len(sys.argv) > 2 else "s2 s4").split()
+    only = sys.argv[3] if len(sys.argv) > 3 else ""
+    binary = os.environ.get("CLAIMNAV_BIN", "target/release/claimnav")
+    if only == "lockstep":
+        selected = [r for r in ROWS if WALL not in r[0]]
+    elif any(name == only for name, _ in ROWS):
+        selected = [r for r in ROWS if r[0] == only]
+    else:
+        selected = [r for r in ROWS if only in r[0]]
+    paces = {WALL in name for name, _ in selected}
+    rows = [r for r in ROWS if r in selected or (r[0] in ("none", "none" + WALL) and (WALL in r[0]) in paces)]
+    print(HEADER)
+    print("|---" * 11 + "|")
+    for s in scenarios:
+        clean = {False: {}, True: {}}
+        for name, args in rows:
+            docs = [run(binary, s, seed, args) for seed in range(1, k + 1)]
+            if name.startswith("none"):
+                clean[WALL in name] = {d["seed"]: d.get("makespan_s") for d in docs if d}
+            print(row(s, name, docs, clean[WALL in name]), flush=True)
+
+
+if __name__ == "__main__":
+    main()
