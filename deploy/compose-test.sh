@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Builds the image, runs S1 with docker-compose (one container per process), checks that every
 # robot arrived with no collision, and tears everything down; then runs it again at wall-clock
-# pace and cuts one agent's container off the network for 3 s mid-run (docker network
-# disconnect / connect): the run must still complete with no collision. Exits non-zero on any
-# failure.
+# pace and cuts one agent's container off the network mid-run (docker network disconnect /
+# connect), for 3 s (within Zenoh's 10 s lease: the others wait for it) and then for 15 s (past
+# the lease: it is given up for gone and taken back when the network heals): each run must
+# still complete with every robot home and no collision. Exits non-zero on any failure.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 project=claimnav-test
@@ -27,16 +28,23 @@ for service in coordinator agent-0 agent-1 agent-2; do
 done
 printf '%s\n' "$out" | python3 deploy/check_outcome.py
 
-echo "compose-test: partition: agent-1 cut off the network for 3 s, at wall-clock pace"
-cleanup
-CLAIMNAV_REALTIME=true "${compose[@]}" up -d
-sim=$("${compose[@]}" ps -q sim)
-agent=$("${compose[@]}" ps -q agent-1)
-network="${project}_default"
-sleep 5
-docker network disconnect "$network" "$agent"
-sleep 3
-docker network connect "$network" "$agent"
-code=$(timeout 300 docker wait "$sim") || { echo "compose-test: the partitioned run did not finish"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
-[ "$code" = 0 ] || { echo "compose-test: the sim exited with $code"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
-docker logs "$sim" 2>/dev/null | python3 deploy/check_outcome.py
+partition() {
+  local cut_s=$1
+  echo "compose-test: partition: agent-1 cut off the network for $cut_s s, at wall-clock pace"
+  cleanup
+  CLAIMNAV_REALTIME=true "${compose[@]}" up -d
+  local sim agent network code
+  sim=$("${compose[@]}" ps -q sim)
+  agent=$("${compose[@]}" ps -q agent-1)
+  network="${project}_default"
+  sleep 5
+  docker network disconnect "$network" "$agent"
+  sleep "$cut_s"
+  docker network connect "$network" "$agent"
+  code=$(timeout 300 docker wait "$sim") || { echo "compose-test: the partitioned run did not finish"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
+  [ "$code" = 0 ] || { echo "compose-test: the sim exited with $code"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
+  docker logs "$sim" 2>/dev/null | python3 deploy/check_outcome.py
+  "${compose[@]}" logs --no-color | grep -E "is gone|is back" || true
+}
+partition 3
+partition 15

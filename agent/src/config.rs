@@ -16,29 +16,38 @@ use crate::mpc::Wall;
 /// `next`: its centre is in `next` and its disc entirely clear of `here`. Only then is `here`
 /// released, so at every moment the disc lies in areas the robot holds.
 pub fn has_crossed(map: &SemanticMap, here: AreaId, next: AreaId, c: Vec2, r: f64) -> bool {
-    let poly = &map.area(here).polygon;
+    disc_clear_of(map, here, c, r) && convex_contains(&map.area(next).polygon, c)
+}
+
+/// Whether a disc at `c` of radius `r` lies entirely outside area `a`.
+fn disc_clear_of(map: &SemanticMap, a: AreaId, c: Vec2, r: f64) -> bool {
+    let poly = &map.area(a).polygon;
     let n = poly.len();
     !convex_contains(poly, c)
         && (0..n).all(|i| distance_to_segment(c, poly[i], poly[(i + 1) % n]) >= r - 1e-9)
-        && convex_contains(&map.area(next).polygon, c)
 }
 
 /// The route index a robot at `c` has reached from index `k`, crossing at most up to `limit`
-/// (the last area it holds).
+/// (the last area it holds): past every area its disc has cleared, provided its centre lies
+/// ahead, in `route[..=limit]`. Usually one area on; more when the robot was not observed for
+/// a while (a lost pose at wall-clock pace, a paused agent).
 pub fn advance_index(
     map: &SemanticMap,
     route: &[AreaId],
-    mut k: usize,
+    k: usize,
     limit: usize,
     c: Vec2,
     r: f64,
 ) -> usize {
-    while k < limit.min(route.len().saturating_sub(1))
-        && has_crossed(map, route[k], route[k + 1], c, r)
-    {
-        k += 1;
+    let end = limit.min(route.len().saturating_sub(1));
+    let mut j = k;
+    while j < end && disc_clear_of(map, route[j], c, r) {
+        j += 1;
     }
-    k
+    let ahead = route[j.min(end)..=end]
+        .iter()
+        .any(|a| convex_contains(&map.area(*a).polygon, c));
+    if j > k && ahead { j } else { k }
 }
 
 /// What the MPC needs for one control step, derived from the robot's claims.
@@ -193,6 +202,24 @@ id = "BC"
 areas = ["B", "C"]
 segment = [[2, 0], [2, 0.8]]
 "#;
+
+    /// A robot observed two areas on (a lost pose, a paused agent) is advanced to where it is;
+    /// one whose disc still touches an area behind it is not advanced past that area.
+    #[test]
+    fn a_robot_seen_late_is_advanced_past_every_area_it_has_cleared() {
+        let m = SemanticMap::from_toml_str(THREE, "three.toml").unwrap();
+        let route = m.route(AreaId(0), AreaId(2)).unwrap().areas;
+        let r = 0.15;
+        assert_eq!(advance_index(&m, &route, 0, 2, Vec2::new(0.5, 0.4), r), 0);
+        assert_eq!(advance_index(&m, &route, 0, 2, Vec2::new(1.5, 0.4), r), 1);
+        assert_eq!(advance_index(&m, &route, 0, 2, Vec2::new(2.5, 0.4), r), 2);
+        // Not beyond what it holds.
+        assert_eq!(advance_index(&m, &route, 0, 1, Vec2::new(2.5, 0.4), r), 0);
+        // Its disc still over A: A is not released, whatever lies ahead.
+        assert_eq!(advance_index(&m, &route, 0, 2, Vec2::new(1.1, 0.4), r), 0);
+        // In C but its disc still over B: it has left A, not B.
+        assert_eq!(advance_index(&m, &route, 0, 2, Vec2::new(2.1, 0.4), r), 1);
+    }
 
     #[test]
     fn active_interfaces_open_and_the_inactive_exit_is_a_wall() {

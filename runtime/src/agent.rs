@@ -42,6 +42,34 @@ fn near_polygon(poly: &[Vec2], p: Vec2, tol: f64) -> bool {
         })
 }
 
+/// The pose in a sample, if it decodes, is for robot `id` and is finite; else counted.
+fn valid_pose(
+    s: &zenoh::sample::Sample,
+    id: u32,
+    who: &str,
+    rejected: &mut crate::transport::Rejections,
+) -> Option<Pose> {
+    match decode_sample::<Pose>(s) {
+        Ok(p)
+            if p.robot == id
+                && p.x_m.is_finite()
+                && p.y_m.is_finite()
+                && p.heading_rad.is_finite()
+                && p.v_mps.is_finite() =>
+        {
+            Some(p)
+        }
+        Ok(p) => {
+            rejected.note(who, format_args!("pose of robot {} on our key", p.robot));
+            None
+        }
+        Err(e) => {
+            rejected.note(who, format_args!("{e:#}"));
+            None
+        }
+    }
+}
+
 /// Runs the agent until the sim announces the end of the run (or Ctrl-C).
 pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
     let bus = Bus::open(&cfg.transport, &cfg.fleet).await?;
@@ -122,11 +150,18 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
             }
             s = pose_sub.recv_async() => {
                 let Ok(s) = s else { break };
-                match decode_sample::<Pose>(&s) {
-                    Ok(p) if p.robot == id && p.x_m.is_finite() && p.y_m.is_finite() && p.heading_rad.is_finite() && p.v_mps.is_finite() => p,
-                    Ok(p) => { rejected.note(&who, format_args!("pose of robot {} on our key", p.robot)); continue; }
-                    Err(e) => { rejected.note(&who, format_args!("{e:#}")); continue; }
+                // Poses that queued up while we waited (at wall-clock pace, or after a pause):
+                // only the newest is where the robot is.
+                let mut newest = valid_pose(&s, id, &who, &mut rejected);
+                while let Ok(Some(s)) = pose_sub.try_recv() {
+                    if let Some(p) = valid_pose(&s, id, &who, &mut rejected)
+                        && newest.is_none_or(|n| p.step >= n.step)
+                    {
+                        newest = Some(p);
+                    }
                 }
+                let Some(p) = newest else { continue };
+                p
             }
             f = finished_sub.recv_async() => {
                 match f.map(|s| decode_sample::<Finished>(&s)) {

@@ -106,6 +106,9 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     let mut grant_seq = vec![0u64; n];
     let mut last_grant: Vec<Option<Grant>> = vec![None; n];
     let mut pending: BTreeMap<u64, BTreeMap<u32, Progress>> = BTreeMap::new();
+    // The latest step each robot reported, and the step of its last report decided.
+    let mut reported: Vec<Option<u64>> = vec![None; n];
+    let mut decided_step: Vec<Option<u64>> = vec![None; n];
     let mut next_step = 0u64;
     let (mut group_sizes, mut step_ms) = (Vec::new(), Vec::new());
     let (mut updates, mut refused) = (0u64, 0u64);
@@ -118,11 +121,32 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     let mut liveness = crate::transport::AgentLiveness::new(&bus).await?;
     let mut rejected = crate::transport::Rejections::default();
 
-    loop {
-        // A step is decided once every robot whose agent is alive has reported.
-        let complete = |m: &BTreeMap<u32, Progress>, dead: &std::collections::BTreeSet<u32>| {
-            (0..n as u32).all(|i| m.contains_key(&i) || dead.contains(&i))
+    let method = setup.method;
+    let grant_now =
+        |claims: &Claims, k_never: &[usize], last: &[usize], seq: u64, step: u64, p: &Progress| {
+            let i = p.robot as usize;
+            let (k, held_to) = match method {
+                Method::Claim => (claims.k(i), claims.held_to(i)),
+                Method::Never => (k_never[i], last[i]),
+            };
+            Grant {
+                epoch,
+                seq,
+                step,
+                robot: p.robot,
+                k: k as u32,
+                held_to: held_to as u32,
+                progress_seen: p.seq,
+            }
         };
+    loop {
+        // A step is decided once every robot whose agent is alive has reported it or a later
+        // one (at wall-clock pace an agent whose pose was lost, or that was away, reports a
+        // later step; in lockstep every robot reports every step).
+        let complete =
+            |step: u64, reported: &[Option<u64>], dead: &std::collections::BTreeSet<u32>| {
+                (0..n).all(|i| dead.contains(&(i as u32)) || reported[i].is_some_and(|r| r >= step))
+            };
         tokio::select! {
             change = liveness.next(&keys) => {
                 let Some(change) = change else { continue };
@@ -202,18 +226,10 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     pending.retain(|&step, _| step >= next_step);
                     for r in &reports {
                         pending.entry(r.step).or_default().insert(r.robot, *r);
+                        reported[r.robot as usize] = Some(r.step);
                     }
                 }
                 let Some(claims) = claims.as_mut() else { continue };
-                let method = setup.method;
-                let grant_now = |claims: &Claims, k_never: &[usize], last: &[usize], seq: u64, step: u64, p: &Progress| {
-                    let i = p.robot as usize;
-                    let (k, held_to) = match method {
-                        Method::Claim => (claims.k(i), claims.held_to(i)),
-                        Method::Never => (k_never[i], last[i]),
-                    };
-                    Grant { epoch, seq, step, robot: p.robot, k: k as u32, held_to: held_to as u32, progress_seen: p.seq }
-                };
                 if p.step < next_step {
                     let g = match last_grant[i].filter(|g| g.step == p.step) {
                         // The agent did not get our answer: send it again.
@@ -231,51 +247,13 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     bus.put(&keys.robot(p.robot, RobotTopic::Grant), &g).await?;
                     continue;
                 }
-                // Lockstep: no agent can be more than a step ahead; far-future steps are forged.
-                if p.step >= next_step && p.step <= next_step + 2 {
-                    pending.entry(p.step).or_default().insert(p.robot, p);
-                } else if p.step > next_step + 2 {
+                // No agent runs far ahead of the others: far-future steps are forged.
+                if p.step > next_step + FUTURE_STEPS {
                     rejected.note("coordinator", format_args!("progress of robot {} for step {} (deciding {next_step})", p.robot, p.step));
+                    continue;
                 }
-                while pending.get(&next_step).is_some_and(|m| complete(m, &liveness.dead)) {
-                    let Some(reports) = pending.remove(&next_step) else { break };
-                    let started = Instant::now();
-                    for (&robot, p) in &reports {
-                        let i = robot as usize;
-                        let target = (p.k as usize).min(last[i]);
-                        match setup.method {
-                            Method::Claim => {
-                                // A robot cannot be beyond its grant, nor cross more than two
-                                // areas in one control period: such a report is refused whole,
-                                // so nothing it holds is released on its word.
-                                if target > claims.held_to(i) || target > claims.k(i) + 2 {
-                                    refused += 1;
-                                    rejected.note("coordinator", format_args!("robot {i} reports area index {target} (at {}, held to {}): refused", claims.k(i), claims.held_to(i)));
-                                    continue;
-                                }
-                                while claims.k(i) < target {
-                                    if claims.cross(&ctx, i).is_err() { break; }
-                                    groups = update(&ctx, claims).groups;
-                                    updates += 1;
-                                }
-                            }
-                            Method::Never => k_never[i] = k_never[i].max(target),
-                        }
-                    }
-                    step_ms.push(started.elapsed().as_secs_f64() * 1e3);
-                    group_sizes.push(match setup.method {
-                        Method::Claim => groups.iter().map(Vec::len).max().unwrap_or(1) as f64,
-                        Method::Never => 1.0,
-                    });
-                    for (&robot, p) in &reports {
-                        let i = robot as usize;
-                        grant_seq[i] += 1;
-                        let g = grant_now(claims, &k_never, &last, grant_seq[i], next_step, p);
-                        last_grant[i] = Some(g);
-                        bus.put(&keys.robot(robot, RobotTopic::Grant), &g).await?;
-                    }
-                    next_step += 1;
-                }
+                pending.entry(p.step).or_default().insert(p.robot, p);
+                reported[i] = reported[i].max(Some(p.step));
             }
             f = finished_sub.recv_async() => {
                 match f.map(|s| decode_sample::<Finished>(&s)) {
@@ -284,6 +262,60 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 }
             }
             _ = tokio::signal::ctrl_c() => break,
+        }
+        let Some(claims) = claims.as_mut() else {
+            continue;
+        };
+        while pending.range(next_step..).next().is_some()
+            && complete(next_step, &reported, &liveness.dead)
+        {
+            let reports = pending.remove(&next_step).unwrap_or_default();
+            if reports.is_empty() {
+                next_step += 1;
+                continue;
+            }
+            let started = Instant::now();
+            for (&robot, p) in &reports {
+                let i = robot as usize;
+                let target = (p.k as usize).min(last[i]);
+                let periods = decided_step[i].map_or(1, |d| next_step.saturating_sub(d).max(1));
+                decided_step[i] = Some(next_step);
+                match setup.method {
+                    Method::Claim => {
+                        // A robot cannot be beyond its grant, nor cross more than two
+                        // areas per control period: such a report is refused whole,
+                        // so nothing it holds is released on its word.
+                        if target > claims.held_to(i)
+                            || target as u64 > claims.k(i) as u64 + 2 * periods
+                        {
+                            refused += 1;
+                            rejected.note("coordinator", format_args!("robot {i} reports area index {target} (at {}, held to {}): refused", claims.k(i), claims.held_to(i)));
+                            continue;
+                        }
+                        while claims.k(i) < target {
+                            if claims.cross(&ctx, i).is_err() {
+                                break;
+                            }
+                            groups = update(&ctx, claims).groups;
+                            updates += 1;
+                        }
+                    }
+                    Method::Never => k_never[i] = k_never[i].max(target),
+                }
+            }
+            step_ms.push(started.elapsed().as_secs_f64() * 1e3);
+            group_sizes.push(match setup.method {
+                Method::Claim => groups.iter().map(Vec::len).max().unwrap_or(1) as f64,
+                Method::Never => 1.0,
+            });
+            for (&robot, p) in &reports {
+                let i = robot as usize;
+                grant_seq[i] += 1;
+                let g = grant_now(claims, &k_never, &last, grant_seq[i], next_step, p);
+                last_grant[i] = Some(g);
+                bus.put(&keys.robot(robot, RobotTopic::Grant), &g).await?;
+            }
+            next_step += 1;
         }
     }
     let gone: Vec<usize> = liveness.dead.iter().map(|&i| i as usize).collect();
@@ -326,6 +358,10 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     bus.close().await;
     Ok(report)
 }
+
+/// How far ahead of the step being decided a progress report may be (10 min at 5 Hz): an agent
+/// back from a partition reports the sim's current step; a step beyond this is forged.
+const FUTURE_STEPS: u64 = 3000;
 
 /// The claim state with robot `i`'s route replaced by `route` (cut short behind a gone agent's
 /// robot, or whole again when the agent is back): every robot keeps where it is and what it
