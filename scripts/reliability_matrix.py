@@ -25,6 +25,8 @@ ROWS = [
     ("coordinator restart at 40 s", ["--kill-coordinator-at", "40"]),
     ("agent 0 killed at 10 s", ["--kill-agent", "0@10"]),
     ("agent 1 paused 2 s at 10 s", ["--pause-agent", "1@10:2"]),
+    ("agent 0 killed at 10 s, coordinator restart at 20 s",
+     ["--kill-agent", "0@10", "--kill-coordinator-at", "20"]),
     # At wall-clock pace a fault costs sim time: the task-time slowdown shows.
     ("none" + WALL, ["--realtime"]),
     ("drop 20 %" + WALL, ["--realtime", "--faults", "drop=0.2"]),

@@ -7,7 +7,7 @@
 //! otherwise just short of the exit of the last held area, where the robot waits for its next
 //! claim.
 
-use claimnav_map::geometry::{convex_contains, distance_to_segment};
+use claimnav_map::geometry::convex_contains;
 use claimnav_map::{AreaId, BoundaryShape, InterfaceId, SemanticMap, Vec2};
 
 use crate::mpc::Wall;
@@ -21,10 +21,7 @@ pub fn has_crossed(map: &SemanticMap, here: AreaId, next: AreaId, c: Vec2, r: f6
 
 /// Whether a disc at `c` of radius `r` lies entirely outside area `a`.
 fn disc_clear_of(map: &SemanticMap, a: AreaId, c: Vec2, r: f64) -> bool {
-    let poly = &map.area(a).polygon;
-    let n = poly.len();
-    !convex_contains(poly, c)
-        && (0..n).all(|i| distance_to_segment(c, poly[i], poly[(i + 1) % n]) >= r - 1e-9)
+    !claimnav_map::geometry::disc_touches(&map.area(a).polygon, c, r - 1e-9)
 }
 
 /// The route index a robot at `c` has reached from index `k`, crossing at most up to `limit`

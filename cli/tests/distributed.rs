@@ -384,6 +384,38 @@ fn a_killed_or_paused_agent_breaks_nothing() {
     assert_eq!(paused["double_grants"], 0);
 }
 
+/// A coordinator restarted after an agent died cannot hear that robot's holdings: it takes
+/// them from where the sim shows the robot's body, and the others go on (no double grant, no
+/// collision, nobody stranded).
+#[test]
+fn a_coordinator_restarted_after_an_agent_died_takes_its_robot_from_the_sim() {
+    let out = json(&claimnav(&[
+        "run",
+        "--scenario",
+        "s2",
+        "--seed",
+        "2",
+        "--kill-agent",
+        "2@5",
+        "--kill-coordinator-at",
+        "15",
+        "--json",
+    ]));
+    assert_eq!(
+        out["transport"]["dead_agents"],
+        serde_json::json!([2]),
+        "{out}"
+    );
+    assert_eq!(out["collisions"], 0, "{out}");
+    assert_eq!(out["double_grants"], 0);
+    assert_eq!(out["physical_overlaps"], 0);
+    assert_eq!(out["left_held_areas"], 0);
+    assert_eq!(out["stranded"], 0, "{out}");
+    assert!(out["robots_done"].as_u64().unwrap() >= 4, "{out}");
+    let restarts = out["transport"]["coordinator_restarts"].as_array().unwrap();
+    assert!(restarts[0]["moving_again_after_s"].is_number(), "{out}");
+}
+
 /// An agent paused for longer than its Zenoh lease (10 s) at wall-clock pace is given up for
 /// gone (the others stop waiting for it, its claims ahead are given back) and taken back when
 /// it resumes: its route is whole again and every robot gets home.

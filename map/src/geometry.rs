@@ -230,6 +230,13 @@ pub fn to_ccw(mut poly: Vec<Vec2>) -> Vec<Vec2> {
     poly
 }
 
+/// Whether a disc at `c` of radius `r` overlaps the convex polygon (its centre inside, or
+/// closer than `r` to an edge).
+pub fn disc_touches(poly: &[Vec2], c: Vec2, r: f64) -> bool {
+    convex_contains(poly, c)
+        || (0..poly.len()).any(|i| distance_to_segment(c, poly[i], poly[(i + 1) % poly.len()]) < r)
+}
+
 /// Whether `p` is inside or on the convex counter-clockwise polygon `poly` (tolerance [`EPS_M`]).
 pub fn convex_contains(poly: &[Vec2], p: Vec2) -> bool {
     let n = poly.len();

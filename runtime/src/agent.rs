@@ -33,15 +33,6 @@ const RADIUS_M: f64 = 0.15;
 /// A pose farther than this from every area the robot holds is refused, m.
 const POSE_TOLERANCE_M: f64 = 0.5;
 
-/// Whether `p` lies in the convex polygon or within `tol` of its boundary.
-fn near_polygon(poly: &[Vec2], p: Vec2, tol: f64) -> bool {
-    claimnav_map::geometry::convex_contains(poly, p)
-        || (0..poly.len()).any(|i| {
-            claimnav_map::geometry::distance_to_segment(p, poly[i], poly[(i + 1) % poly.len()])
-                <= tol
-        })
-}
-
 /// The pose in a sample, if it decodes, is for robot `id` and is finite; else counted.
 fn valid_pose(
     s: &zenoh::sample::Sample,
@@ -175,10 +166,9 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
         // or a forgery, not where the robot is.
         let held_now = &route[k.min(last)..=grant.map_or(0, |g| g.held_to as usize).clamp(k, last)];
         let here_now = Vec2::new(pose.x_m, pose.y_m);
-        if !held_now
-            .iter()
-            .any(|a| near_polygon(&map.area(*a).polygon, here_now, POSE_TOLERANCE_M))
-        {
+        if !held_now.iter().any(|a| {
+            claimnav_map::geometry::disc_touches(&map.area(*a).polygon, here_now, POSE_TOLERANCE_M)
+        }) {
             rejected.note(
                 &who,
                 format_args!(

@@ -16,7 +16,7 @@ use claimnav_protocol::PROTOCOL_VERSION;
 use claimnav_protocol::codec::encode;
 use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{
-    CoordinatorReport, Finished, Grant, Method, Progress, RobotEnd, Role, Setup, Task,
+    CoordinatorReport, Finished, Grant, Method, Pose, Progress, RobotEnd, Role, Setup, Task,
 };
 
 use crate::transport::{Bus, Liveness, Transport, cpu_time_s, decode_sample};
@@ -85,6 +85,10 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         .await
         .map_err(|e| anyhow::anyhow!("declaring {}: {e}", keys.setup()))?;
     let progress_sub = bus.subscribe(&keys.robot_all(RobotTopic::Progress)).await?;
+    // Until the claims are rebuilt: where the sim shows each robot (for one whose agent is gone).
+    let mut pose_sub = Some(bus.subscribe(&keys.robot_all(RobotTopic::Pose)).await?);
+    let mut poses: Vec<Option<Pose>> = vec![None; n];
+    let coordinator_started = Instant::now();
     let finished_sub = bus.subscribe(&keys.finished()).await?;
     let _alive = bus.alive(Role::Coordinator, None).await?;
 
@@ -176,6 +180,18 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     Err(e) => eprintln!("coordinator: agent {id} {change:?}; keeping its claims as they are ({e})"),
                 }
             }
+            s = async {
+                match pose_sub.as_ref() {
+                    Some(sub) => sub.recv_async().await.ok(),
+                    None => std::future::pending().await,
+                }
+            }, if pose_sub.is_some() => {
+                if let Some(Ok(p)) = s.map(|s| decode_sample::<Pose>(&s))
+                    && let Some(slot) = poses.get_mut(p.robot as usize)
+                {
+                    *slot = Some(p);
+                }
+            }
             _ = hello_tick.tick(), if next_step == 0 => {
                 bus.put(&keys.hello(Role::Coordinator, None), &hello).await?;
             }
@@ -204,30 +220,6 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 }
                 if latest[i].is_none_or(|old| p.seq > old.seq) {
                     latest[i] = Some(p);
-                }
-                if claims.is_none() {
-                    let Some(reports) = latest.iter().copied().collect::<Option<Vec<Progress>>>() else {
-                        continue;
-                    };
-                    let k: Vec<usize> = reports.iter().map(|r| (r.k as usize).min(last[r.robot as usize])).collect();
-                    let held: Vec<usize> = match setup.method {
-                        Method::Claim => reports.iter().zip(&k).map(|(r, &k)| (r.held_to as usize).clamp(k, last[r.robot as usize])).collect(),
-                        Method::Never => k.clone(),
-                    };
-                    let mut restored = Claims::restore(&ctx, &k, &held)
-                        .map_err(|e| anyhow::anyhow!("the robots' reported holdings cannot be restored: {e}; granting nothing"))?;
-                    if held.iter().zip(&k).any(|(h, k)| h > k) || k.iter().any(|&k| k > 0) {
-                        eprintln!("coordinator: restored what {n} robots hold (epoch {epoch})");
-                    }
-                    groups = update(&ctx, &mut restored).groups;
-                    k_never = k.clone();
-                    claims = Some(restored);
-                    next_step = reports.iter().map(|r| r.step).min().unwrap_or(0);
-                    pending.retain(|&step, _| step >= next_step);
-                    for r in &reports {
-                        pending.entry(r.step).or_default().insert(r.robot, *r);
-                        reported[r.robot as usize] = Some(r.step);
-                    }
                 }
                 let Some(claims) = claims.as_mut() else { continue };
                 if p.step < next_step {
@@ -262,6 +254,71 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 }
             }
             _ = tokio::signal::ctrl_c() => break,
+        }
+        if claims.is_none() {
+            // Every robot must have said where it is and what it holds; a robot whose agent is
+            // gone (no token, no report) is taken from where the sim shows its body.
+            let absent_ok = coordinator_started.elapsed() >= ABSENT_AFTER;
+            let rows: Option<Vec<(usize, usize, Option<u64>)>> = (0..n)
+                .map(|i| match latest[i] {
+                    Some(r) => {
+                        let k = (r.k as usize).min(last[i]);
+                        let held = match setup.method {
+                            Method::Claim => (r.held_to as usize).clamp(k, last[i]),
+                            Method::Never => k,
+                        };
+                        Some((k, held, Some(r.step)))
+                    }
+                    // Only once its robot has stopped (the sim's watchdog brakes it).
+                    None if absent_ok && !liveness.alive.contains(&(i as u32)) => poses[i]
+                        .filter(|p| p.v_mps.abs() < 0.01)
+                        .and_then(|p| footprint(&map, &full_routes[i], &p))
+                        .map(|(k, held)| (k, held, None)),
+                    None => None,
+                })
+                .collect();
+            if let Some(rows) = rows.filter(|r| r.iter().any(|x| x.2.is_some())) {
+                let k: Vec<usize> = rows.iter().map(|r| r.0).collect();
+                let held: Vec<usize> = rows.iter().map(|r| r.1).collect();
+                // A gone agent's robot stays where it is: its route ends with what it covers.
+                let routes = (0..n)
+                    .map(|i| match rows[i].2 {
+                        Some(_) => ctx.table.route(i).to_vec(),
+                        None => full_routes[i][..=held[i]].to_vec(),
+                    })
+                    .collect();
+                let cut = Ctx::new(&map, routes, cfg.claims);
+                let mut restored = Claims::restore(&cut, &k, &held).map_err(|e| {
+                    anyhow::anyhow!(
+                        "the robots' reported holdings cannot be restored: {e}; granting nothing"
+                    )
+                })?;
+                ctx = cut;
+                for (i, r) in rows.iter().enumerate() {
+                    if r.2.is_none() {
+                        liveness.mark_gone(i as u32);
+                        last[i] = held[i];
+                        eprintln!(
+                            "coordinator: agent {i} is gone; its robot stays where it is, holding areas {}..={} of its route",
+                            k[i], held[i]
+                        );
+                    }
+                }
+                if held.iter().zip(&k).any(|(h, k)| h > k) || k.iter().any(|&k| k > 0) {
+                    eprintln!("coordinator: restored what {n} robots hold (epoch {epoch})");
+                }
+                groups = update(&ctx, &mut restored).groups;
+                k_never = k.clone();
+                claims = Some(restored);
+                pose_sub = None;
+                let reports: Vec<Progress> = latest.iter().flatten().copied().collect();
+                next_step = reports.iter().map(|r| r.step).min().unwrap_or(0);
+                pending.retain(|&step, _| step >= next_step);
+                for r in &reports {
+                    pending.entry(r.step).or_default().insert(r.robot, *r);
+                    reported[r.robot as usize] = Some(r.step);
+                }
+            }
         }
         let Some(claims) = claims.as_mut() else {
             continue;
@@ -357,6 +414,32 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     }
     bus.close().await;
     Ok(report)
+}
+
+/// How long a new coordinator waits for the liveliness tokens before it counts a robot that
+/// neither reports nor has a token as one whose agent is gone.
+const ABSENT_AFTER: Duration = Duration::from_millis(1500);
+
+/// A robot's body radius with a margin, m (the sim's base radius is 0.15 m).
+const BODY_RADIUS_M: f64 = 0.2;
+
+/// The first and last index of `route` whose area the robot's disc overlaps at `pose`: what a
+/// robot must be taken to hold when its agent cannot say (nothing else can be where it is).
+fn footprint(
+    map: &SemanticMap,
+    route: &[claimnav_map::AreaId],
+    pose: &Pose,
+) -> Option<(usize, usize)> {
+    let c = claimnav_map::Vec2::new(pose.x_m, pose.y_m);
+    let mut on = route
+        .iter()
+        .enumerate()
+        .filter(|(_, a)| {
+            claimnav_map::geometry::disc_touches(&map.area(**a).polygon, c, BODY_RADIUS_M)
+        })
+        .map(|(q, _)| q);
+    let first = on.next()?;
+    Some((first, on.next_back().unwrap_or(first)))
 }
 
 /// How far ahead of the step being decided a progress report may be (10 min at 5 Hz): an agent

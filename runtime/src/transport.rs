@@ -242,6 +242,8 @@ pub struct AgentLiveness {
     ever_dead: std::collections::BTreeSet<u32>,
     /// When an agent last went away.
     pub last_gone: Option<tokio::time::Instant>,
+    /// Robots whose agent's token is there now.
+    pub alive: std::collections::BTreeSet<u32>,
 }
 
 impl std::fmt::Debug for AgentLiveness {
@@ -266,6 +268,7 @@ impl AgentLiveness {
             dead: Default::default(),
             ever_dead: Default::default(),
             last_gone: None,
+            alive: Default::default(),
         })
     }
 
@@ -276,6 +279,14 @@ impl AgentLiveness {
         let s = self.sub.recv_async().await.ok()?;
         let id = keys.parse_alive_agent(s.key_expr().as_str())?;
         match s.kind() {
+            zenoh::sample::SampleKind::Put => {
+                self.alive.insert(id);
+            }
+            zenoh::sample::SampleKind::Delete => {
+                self.alive.remove(&id);
+            }
+        }
+        match s.kind() {
             zenoh::sample::SampleKind::Delete if self.dead.insert(id) => {
                 self.ever_dead.insert(id);
                 self.last_gone = Some(tokio::time::Instant::now());
@@ -283,6 +294,15 @@ impl AgentLiveness {
             }
             zenoh::sample::SampleKind::Put if self.dead.remove(&id) => Some(Liveness::Back(id)),
             _ => None,
+        }
+    }
+
+    /// Counts robot `id`'s agent as gone without having seen its token go (a coordinator that
+    /// started after it died); its token coming is then a [`Liveness::Back`].
+    pub fn mark_gone(&mut self, id: u32) {
+        if !self.alive.contains(&id) && self.dead.insert(id) {
+            self.ever_dead.insert(id);
+            self.last_gone = Some(tokio::time::Instant::now());
         }
     }
 
