@@ -447,12 +447,16 @@ fn an_agent_back_after_its_lease_expired_rejoins_the_run() {
 /// ignores and counts them, no grant changes, the run is the clean run.
 #[test]
 fn hostile_messages_are_ignored_and_counted() {
+    // A paused agent holds the lockstep for 2 s of wall time (the run is the same run), so the
+    // hostile peer gets to send however loaded the machine is.
     let clean = json(&claimnav(&[
         "run",
         "--scenario",
         "s1",
         "--seed",
         "3",
+        "--pause-agent",
+        "0@2:2",
         "--json",
     ]));
     let attacked = json(&claimnav(&[
@@ -461,6 +465,8 @@ fn hostile_messages_are_ignored_and_counted() {
         "s1",
         "--seed",
         "3",
+        "--pause-agent",
+        "0@2:2",
         "--hostile",
         "300",
         "--json",

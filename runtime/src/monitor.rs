@@ -33,7 +33,7 @@ pub struct MonitorReport {
     pub physical_overlaps: u64,
     /// The first few violations, described.
     pub examples: Vec<String>,
-    /// Messages on grant or pose keys that did not decode, or named an unknown robot.
+    /// Grants and poses it ignored: undecodable, or forged (an unknown robot, another robot's key, an old epoch).
     pub malformed: u64,
 }
 
@@ -78,8 +78,12 @@ pub async fn run(
             _ = liveness.next(&keys) => {}
             s = grant_sub.recv_async() => {
                 let Ok(s) = s else { break };
+                // What an agent would act on only: a known robot, on its own key, of the run's
+                // epoch or a later one (a restarted coordinator). Anything else is a forgery
+                // the agents refuse too.
+                let from_key = keys.parse_robot(s.key_expr().as_str()).map(|(id, _)| id);
                 let g = match decode_sample::<Grant>(&s) {
-                    Ok(g) if (g.robot as usize) < n => g,
+                    Ok(g) if (g.robot as usize) < n && from_key == Some(g.robot) && g.epoch >= setup.epoch => g,
                     _ => { r.malformed += 1; continue; }
                 };
                 r.grants_seen += 1;

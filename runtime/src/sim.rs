@@ -182,7 +182,14 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         let mut give_up = crate::transport::Patience::new(cfg.patience);
         let mut resend = tokio::time::Instant::now() + RESEND;
         while (0..n).any(|i| got[i].is_none() && !liveness.dead.contains(&(i as u32))) {
-            let wake = if cfg.realtime { next_period } else { resend };
+            // At wall-clock pace too, a pose whose command has not come is sent again within
+            // the period: a lost pose (or progress, grant, command) then costs 30 ms, not the
+            // whole period for the whole fleet.
+            let wake = if cfg.realtime {
+                next_period.min(resend)
+            } else {
+                resend
+            };
             tokio::select! {
                 change = liveness.next(&keys) => match change {
                     Some(Liveness::Gone(id)) => eprintln!("sim: agent {id} is gone at {t:.1} s: its robot gets no more commands (the watchdog brakes it)"),
@@ -207,11 +214,11 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
                     }
                 }
                 _ = tokio::time::sleep_until(wake) => {
-                    if cfg.realtime {
-                        late += got.iter().filter(|c| c.is_none()).count() as u64;
+                    if cfg.realtime && tokio::time::Instant::now() >= next_period {
+                        late += (0..n).filter(|&i| got[i].is_none() && !liveness.dead.contains(&(i as u32))).count() as u64;
                         break;
                     }
-                    if give_up.expired() {
+                    if !cfg.realtime && give_up.expired() {
                         let silent: Vec<usize> = (0..n).filter(|&i| got[i].is_none() && !liveness.dead.contains(&(i as u32))).collect();
                         bail!("step {step}: no command from agents {silent:?} within {:?}", cfg.patience);
                     }
