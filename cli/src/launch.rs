@@ -409,6 +409,8 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
             bad.join(", "),
             logs.display()
         );
+    } else if std::env::var_os("CLAIMNAV_KEEP_LOGS").is_some() {
+        eprintln!("run: logs in {}", logs.display());
     } else {
         let _ = std::fs::remove_dir_all(&logs);
     }
