@@ -1,6 +1,8 @@
 # Scenario S1 (3 robots) as one container per process: the coordinator serves the map and the
 # claims, the sim owns the world, and each robot's agent runs its own MPC. Zenoh peers with
-# explicit endpoints: everyone connects to the coordinator and listens on its own container
+# explicit endpoints: everyone connects to the coordinator, the agents to the sim as well (a
+# configured link is re-opened after a partition; one found by gossip not always), and each
+# process listens on its own container
 # address (multicast scouting is off in claimnav; it would not cross the bridge network).
 # Build the image first: deploy/build-image.sh. Run: docker-compose -f deploy/docker-compose.yml up
 # For more robots: raise --robots and add agent services with the next --id.
@@ -26,12 +28,15 @@ services:
   agent-0:
     <<: *agent
     command: ["agent", "--id", "0", "--connect", "tcp/coordinator:7447",
+              "--connect", "tcp/sim:7447",
               "--listen", "tcp/0.0.0.0:7447", "--fleet", "compose"]
   agent-1:
     <<: *agent
     command: ["agent", "--id", "1", "--connect", "tcp/coordinator:7447",
+              "--connect", "tcp/sim:7447",
               "--listen", "tcp/0.0.0.0:7447", "--fleet", "compose"]
   agent-2:
     <<: *agent
     command: ["agent", "--id", "2", "--connect", "tcp/coordinator:7447",
+              "--connect", "tcp/sim:7447",
               "--listen", "tcp/0.0.0.0:7447", "--fleet", "compose"]

@@ -83,9 +83,12 @@ impl Drop for Children {
 }
 
 /// A free TCP port on the loopback (bound, read, released).
-fn free_port() -> Result<u16> {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?;
-    Ok(l.local_addr()?.port())
+/// `n` distinct free loopback ports (each held until all are found, so no two are the same).
+fn free_ports(n: usize) -> Result<Vec<u16>> {
+    let held = (0..n)
+        .map(|_| std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port"))
+        .collect::<Result<Vec<_>>>()?;
+    held.iter().map(|l| Ok(l.local_addr()?.port())).collect()
 }
 
 /// What `claimnav run` starts.
@@ -156,7 +159,16 @@ pub struct Launched {
 /// everything.
 pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     let exe = std::env::current_exe().context("locating the claimnav binary")?;
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    // Every process listens on a known endpoint. The agents and the monitor connect to the
+    // coordinator and the sim, the sim to the coordinator (the lockstep's links, each a
+    // configured one that Zenoh re-opens whenever it closes: see `Transport`); the hostile
+    // peer of `--hostile` connects to every process.
+    let ports = free_ports(2 + l.robots)?;
+    let at = |port: u16| format!("tcp/127.0.0.1:{port}");
+    let endpoint = at(ports[0]);
+    let sim_endpoint = at(ports[1]);
+    let agent_endpoints: Vec<String> = ports[2..].iter().map(|&p| at(p)).collect();
+    let both = vec![endpoint.clone(), sim_endpoint.clone()];
     let fleet = format!("run{}", std::process::id());
     let logs = std::env::temp_dir().join(format!("claimnav-{fleet}"));
     std::fs::create_dir_all(&logs).with_context(|| logs.display().to_string())?;
@@ -214,7 +226,7 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     let monitor = {
         let transport = Transport {
             listen: vec![],
-            connect: vec![endpoint.clone()],
+            connect: both.clone(),
             faults: None,
         };
         let (fleet, sim_time) = (fleet.clone(), sim_time.clone());
@@ -246,6 +258,10 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
                 i.to_string(),
                 s("--connect"),
                 endpoint.clone(),
+                s("--connect"),
+                sim_endpoint.clone(),
+                s("--listen"),
+                agent_endpoints[i].clone(),
                 s("--fleet"),
                 fleet.clone(),
                 s("--mpc-iterations"),
@@ -259,6 +275,8 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         s("sim"),
         s("--connect"),
         endpoint.clone(),
+        s("--listen"),
+        sim_endpoint.clone(),
         s("--fleet"),
         fleet.clone(),
         s("--seed"),
@@ -281,7 +299,7 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     let hostile = (l.hostile_hz > 0.0).then(|| {
         let transport = Transport {
             listen: vec![],
-            connect: vec![endpoint.clone()],
+            connect: both.iter().chain(&agent_endpoints).cloned().collect(),
             faults: None,
         };
         let (fleet, robots, rate, seed) = (fleet.clone(), l.robots as u32, l.hostile_hz, l.seed);

@@ -4,6 +4,7 @@ use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     let cli = claimnav::Cli::parse();
+    claimnav_runtime::transport::init_logs_from_env();
     match claimnav::run(cli) {
         Ok(code) => code,
         Err(e) => {

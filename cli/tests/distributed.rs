@@ -207,12 +207,13 @@ fn spawn(args: &[&str], stdout: Stdio) -> std::process::Child {
 /// nobody collides, and no robot is ever outside the areas it holds.
 #[test]
 fn a_restarted_coordinator_rebuilds_the_holdings_and_the_run_completes() {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let listen = format!("tcp/127.0.0.1:{port}");
+    // Two distinct free ports: the coordinator's and the sim's.
+    let held: Vec<_> = (0..2)
+        .map(|_| std::net::TcpListener::bind("127.0.0.1:0").unwrap())
+        .collect();
+    let [listen, sim_listen] =
+        [0, 1].map(|i| format!("tcp/127.0.0.1:{}", held[i].local_addr().unwrap().port()));
+    drop(held);
     let fleet = format!("restart{}", std::process::id());
     let coordinator = [
         "coordinator",
@@ -228,7 +229,17 @@ fn a_restarted_coordinator_rebuilds_the_holdings_and_the_run_completes() {
     let mut procs = Procs(vec![spawn(&coordinator, Stdio::null())]);
     for id in ["0", "1", "2"] {
         procs.0.push(spawn(
-            &["agent", "--id", id, "--connect", &listen, "--fleet", &fleet],
+            &[
+                "agent",
+                "--id",
+                id,
+                "--connect",
+                &listen,
+                "--connect",
+                &sim_listen,
+                "--fleet",
+                &fleet,
+            ],
             Stdio::null(),
         ));
     }
@@ -237,6 +248,8 @@ fn a_restarted_coordinator_rebuilds_the_holdings_and_the_run_completes() {
             "sim",
             "--connect",
             &listen,
+            "--listen",
+            &sim_listen,
             "--fleet",
             &fleet,
             "--realtime",

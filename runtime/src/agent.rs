@@ -66,8 +66,15 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
     let bus = Bus::open(&cfg.transport, &cfg.fleet).await?;
     let keys = bus.keys.clone();
     let id = cfg.robot;
-    let pose_sub = bus.subscribe(&keys.robot(id, RobotTopic::Pose)).await?;
-    let grant_sub = bus.subscribe(&keys.robot(id, RobotTopic::Grant)).await?;
+    // Only the newest pose is where the robot is, and a newer grant supersedes an older one.
+    // Poses are not read while the agent waits for a grant, grants not while it waits for a
+    // pose: a FIFO could fill during a long wait and stall the link it comes over.
+    let pose_sub = bus
+        .subscribe_newest(&keys.robot(id, RobotTopic::Pose), 32)
+        .await?;
+    let grant_sub = bus
+        .subscribe_newest(&keys.robot(id, RobotTopic::Grant), 32)
+        .await?;
     let finished_sub = bus.subscribe(&keys.finished()).await?;
     let _alive = bus.alive(Role::Agent, Some(id)).await?;
     let setup = bus.fetch_setup(cfg.patience).await?;
@@ -101,6 +108,7 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
     let mut rejected = crate::transport::Rejections::default();
     let mut hello_tick = tokio::time::interval(Duration::from_millis(250));
     let mut heartbeat = tokio::time::interval(Duration::from_millis(500));
+    let mut first_pose = crate::transport::Patience::new(cfg.patience);
     let mut last_progress: Option<Progress> = None;
     let mut started = false;
     let mut k = 0usize;
@@ -125,6 +133,9 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
     'run: loop {
         let pose: Pose = tokio::select! {
             _ = hello_tick.tick(), if !started => {
+                if first_pose.expired() {
+                    bail!("agent {id}: no pose from the sim within {:?} (the coordinator answered): is this agent connected to the sim's endpoint too (a second --connect)?", cfg.patience);
+                }
                 bus.put(&keys.hello(Role::Agent, Some(id)), &hello).await?;
                 continue;
             }

@@ -117,7 +117,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
             s = hello_sub.recv_async() => s,
             _ = tokio::time::sleep_until(deadline) => {
                 let missing: Vec<usize> = (0..n).filter(|i| !agents_seen.contains(&(*i as u32))).collect();
-                bail!("after {:?}: coordinator {}, agents missing: {missing:?}{}", cfg.patience, if coordinator_seen { "seen" } else { "missing" }, mismatch.as_deref().map_or(String::new(), |m| format!("; {m}")));
+                bail!("after {:?}: coordinator {}, agents missing: {missing:?}{}{}", cfg.patience, if coordinator_seen { "seen" } else { "missing" }, mismatch.as_deref().map_or(String::new(), |m| format!("; {m}")), if missing.is_empty() { "" } else { " (an agent connects to the coordinator and to this sim: give the sim --listen ENDPOINT and each agent a second --connect ENDPOINT)" });
             }
         };
         let Ok(s) = s else {
@@ -146,6 +146,9 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
             Err(e) => eprintln!("sim: dropped: {e:#}"),
         }
     }
+    // Hellos are not read from here on: an unread subscription would fill and stall the link
+    // it comes over (a hostile peer sends them hundreds a second).
+    drop(hello_sub);
 
     let mut liveness = crate::transport::AgentLiveness::new(&bus).await?;
     let mut rejected = crate::transport::Rejections::default();

@@ -13,8 +13,13 @@ use zenoh::Session;
 use zenoh::qos::CongestionControl;
 
 /// Where a process listens and what it connects to (Zenoh endpoints such as
-/// `tcp/127.0.0.1:7447`). Multicast scouting is always off: peers find each other through
-/// the endpoints given and the gossip of those they reach.
+/// `tcp/127.0.0.1:7447`). Scouting is off, multicast and gossip: a process talks to exactly
+/// the peers it connects to and those that connect to it. Zenoh re-opens a link to a
+/// configured endpoint whenever it closes; a link found through gossip is not always found
+/// again (after a pause past the lease, the gossip can reach the resumed peer before it has
+/// noticed that its old link is dead, and it then never connects), and an agent the sim cannot
+/// reach stays gone for good. So every link a run needs is a configured one: the agents, the
+/// sim and the monitor connect to the coordinator, the agents and the monitor to the sim.
 #[derive(Debug, Clone, Default)]
 pub struct Transport {
     pub listen: Vec<String>,
@@ -28,6 +33,20 @@ fn json_list(v: &[String]) -> String {
     format!("[{}]", items.join(","))
 }
 
+/// Sends Zenoh's own tracing to stderr when `RUST_LOG` is set (`RUST_LOG=zenoh=debug`
+/// shows links opening and closing, the first thing to look at when peers do not see each
+/// other); without it nothing is installed and nothing is printed.
+pub fn init_logs_from_env() {
+    let Ok(filter) = tracing_subscriber::EnvFilter::try_from_default_env() else {
+        return;
+    };
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(false)
+        .try_init();
+}
+
 /// Opens a peer-mode session.
 pub async fn open(t: &Transport) -> Result<Session> {
     let mut c = zenoh::Config::default();
@@ -37,6 +56,7 @@ pub async fn open(t: &Transport) -> Result<Session> {
     };
     set(&mut c, "mode", "\"peer\"")?;
     set(&mut c, "scouting/multicast/enabled", "false")?;
+    set(&mut c, "scouting/gossip/enabled", "false")?;
     // Without an explicit listen endpoint a peer listens on every interface: keep it on the
     // loopback unless told otherwise.
     let listen = if t.listen.is_empty() {
@@ -64,6 +84,10 @@ pub async fn open(t: &Transport) -> Result<Session> {
 /// A subscription's FIFO of samples.
 pub type Subscription =
     zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+
+/// A subscription that keeps only its newest samples.
+pub type NewestSubscription =
+    zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>;
 
 /// A session with the fleet's keys and counters of what this process sent.
 #[derive(Debug)]
@@ -146,7 +170,19 @@ impl Bus {
             .map_err(|e| anyhow!("put {key}: {e}"))
     }
 
-    /// Subscribes to `key` (a FIFO of samples).
+    /// Subscribes to `key`, keeping only the newest `capacity` samples. For what only the
+    /// latest of matters (poses): a FIFO that is not read blocks Zenoh's reception on the link
+    /// once full (256 samples), and with it the sender's puts; a ring drops the oldest instead.
+    pub async fn subscribe_newest(&self, key: &str, capacity: usize) -> Result<NewestSubscription> {
+        self.session
+            .declare_subscriber(key.to_owned())
+            .with(zenoh::handlers::RingChannel::new(capacity))
+            .await
+            .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+    }
+
+    /// Subscribes to `key` (a FIFO of samples: read it all the time, see
+    /// [`Bus::subscribe_newest`]).
     pub async fn subscribe(&self, key: &str) -> Result<Subscription> {
         self.session
             .declare_subscriber(key.to_owned())
