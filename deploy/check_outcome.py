@@ -1,6 +1,5 @@
 """Reads the sim's JSON outcome (its last output line) on stdin; exits 1 unless every robot
-arrived, nobody collided and every agent reported. With the argument `safety-only`, only a
-collision fails it (for a run whose cut-off agent may not come back: see docs/RELIABILITY.md)."""
+arrived, nobody collided and every agent reported."""
 import json
 import sys
 
@@ -9,8 +8,4 @@ done = sum(a is not None for a in o["arrival_s"])
 ok = done == o["robots"] and o["robot_contacts"] == 0 and all(a is not None for a in o["agents"])
 print("compose-test: %d/%d robots home at %.1f s, %d collisions, %.1f s wall"
       % (done, o["robots"], o["t_end_s"], o["robot_contacts"], o["wall_time_s"]))
-if len(sys.argv) > 1 and sys.argv[1] == "safety-only":
-    if not ok:
-        print("compose-test: not every robot home (an agent back after its lease stays gone now and then)")
-    ok = o["robot_contacts"] == 0
 sys.exit(0 if ok else 1)

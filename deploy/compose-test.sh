@@ -43,9 +43,8 @@ partition() {
   docker network connect "$network" "$agent"
   code=$(timeout 300 docker wait "$sim") || { echo "compose-test: the partitioned run did not finish"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
   [ "$code" = 0 ] || { echo "compose-test: the sim exited with $code"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
-  docker logs "$sim" 2>/dev/null | python3 deploy/check_outcome.py "${2:-}"
+  docker logs "$sim" 2>/dev/null | python3 deploy/check_outcome.py
   "${compose[@]}" logs --no-color | grep -E "is gone|is back" || true
 }
 partition 3
-# Past the lease the agent's return is not yet certain (docs/RELIABILITY.md): safety is checked.
-partition 15 safety-only
+partition 15

@@ -1,6 +1,6 @@
 """Reads the fault matrix (Markdown) on stdin; exits 1 if any row shows a collision, a double
-grant, a physical overlap or a stranded robot, or if a row without a killed agent (or an
-agent coming back after its lease) did not succeed every run."""
+grant, a physical overlap or a stranded robot, or if a row without a killed agent did not
+succeed every run."""
 import sys
 
 bad = []
@@ -11,10 +11,9 @@ for line in sys.stdin:
     scenario, fault, runs, succ, coll, dg, ov, stranded = cells[:8]
     if coll != "0" or not dg.startswith("0") or ov != "0" or stranded != "0":
         bad.append(line.strip())
-    # Safety is required of every row. Success too, except where an agent is killed, and where
-    # an agent paused past its lease comes back: that return still fails now and then (see
-    # docs/RELIABILITY.md, "Not covered yet"), safely, and must not hide other regressions.
-    if "killed" not in fault and "comes back" not in fault and succ != "100":
+    # Safety is required of every row. Success too, except where an agent is killed (its robot
+    # never arrives).
+    if "killed" not in fault and succ != "100":
         bad.append(line.strip())
 for b in bad:
     print("matrix_check: failing row:", b)

@@ -249,7 +249,7 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     if ready_rx.recv_timeout(Duration::from_secs(30)).is_err() {
         eprintln!("warning: the safety monitor is not ready; starting the run without waiting");
     }
-    for i in 0..l.robots {
+    for (i, agent_endpoint) in agent_endpoints.iter().enumerate() {
         let agent = spawn(
             format!("agent-{i}"),
             vec![
@@ -261,7 +261,7 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
                 s("--connect"),
                 sim_endpoint.clone(),
                 s("--listen"),
-                agent_endpoints[i].clone(),
+                agent_endpoint.clone(),
                 s("--fleet"),
                 fleet.clone(),
                 s("--mpc-iterations"),

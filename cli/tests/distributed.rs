@@ -180,6 +180,48 @@ fn an_agent_without_a_coordinator_fails_clearly() {
     assert!(err.contains("no coordinator answered"), "{err}");
 }
 
+/// An agent that reaches the coordinator but not the sim (its second `--connect` forgotten)
+/// says which link is missing instead of waiting forever.
+#[test]
+fn an_agent_that_cannot_reach_the_sim_names_the_missing_link() {
+    let listen = format!(
+        "tcp/127.0.0.1:{}",
+        std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    );
+    let fleet = format!("nosim{}", std::process::id());
+    let _coordinator = Procs(vec![spawn(
+        &[
+            "coordinator",
+            "--scenario",
+            "s1",
+            "--listen",
+            &listen,
+            "--fleet",
+            &fleet,
+        ],
+        Stdio::null(),
+    )]);
+    let out = claimnav(&[
+        "agent",
+        "--id",
+        "0",
+        "--connect",
+        &listen,
+        "--fleet",
+        &fleet,
+        "--patience-s",
+        "5",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no pose from the sim"), "{err}");
+    assert!(err.contains("--connect"), "{err}");
+}
+
 /// Children killed on drop, so a failing test leaves no process behind.
 struct Procs(Vec<std::process::Child>);
 
