@@ -157,12 +157,23 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 let (Liveness::Gone(id) | Liveness::Back(id)) = change;
                 let i = id as usize;
                 let Some(c) = claims.as_ref().filter(|_| i < n) else { continue };
-                // Gone: its robot stays where it stopped, so it keeps its area and the next one
-                // (its disc may straddle the interface), gives back every claim beyond, and its
-                // route ends there: the policy no longer reserves anything ahead for it.
-                // Back: its whole route again, from what it still holds.
+                // Gone: its robot stays where it stopped and keeps what it holds; its route stays
+                // whole, so what the others are granted meanwhile still leaves it a way home
+                // (the policy's state is one it made itself). It gets nothing new: it reports no
+                // progress. Cutting its route and giving back its claims ahead would let the
+                // others take areas it needs next, and an agent that comes back (a pause, a
+                // partition) could then find its robot and another each waiting for the other.
+                // Back: its whole route, from what it still holds (needed only where a restarted
+                // coordinator cut it: see below).
                 let end = match change {
-                    Liveness::Gone(_) => (c.k(i) + 1).min(c.held_to(i)),
+                    Liveness::Gone(_) => {
+                        eprintln!("coordinator: agent {id} is gone; its robot keeps areas {}..={} of its route", c.k(i), c.held_to(i));
+                        continue;
+                    }
+                    Liveness::Back(_) if last[i] == full_routes[i].len() - 1 => {
+                        eprintln!("coordinator: agent {id} is back at area {} of its route", c.k(i));
+                        continue;
+                    }
                     Liveness::Back(_) => full_routes[i].len() - 1,
                 };
                 match reroute(&map, cfg.claims, &ctx, c, i, &full_routes[i][..=end]) {
@@ -172,10 +183,7 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                         last[i] = end;
                         let k = restored.k(i);
                         claims = Some(restored);
-                        match change {
-                            Liveness::Gone(_) => eprintln!("coordinator: agent {id} is gone; its robot keeps areas {k}..={end} of its route and gives back the rest"),
-                            Liveness::Back(_) => eprintln!("coordinator: agent {id} is back at area {k} of its route; its route is whole again"),
-                        }
+                        eprintln!("coordinator: agent {id} is back at area {k} of its route; its route is whole again");
                     }
                     Err(e) => eprintln!("coordinator: agent {id} {change:?}; keeping its claims as they are ({e})"),
                 }
