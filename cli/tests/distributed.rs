@@ -475,8 +475,10 @@ fn a_coordinator_restarted_after_an_agent_died_takes_its_robot_from_the_sim() {
 }
 
 /// An agent paused for longer than its Zenoh lease (10 s) at wall-clock pace is given up for
-/// gone (the others stop waiting for it, its claims ahead are given back) and taken back when
-/// it resumes: its route is whole again and every robot gets home.
+/// gone (the others stop waiting for it; its robot keeps what it holds) and taken back when it
+/// resumes, and every robot gets home. Seed 2: while robot 1 is gone, robot 2 goes for the
+/// junction robot 1 needs next; had robot 1's route been cut, the two would each wait for the
+/// other once it is back.
 #[test]
 fn an_agent_back_after_its_lease_expired_rejoins_the_run() {
     let out = json(&claimnav(&[
@@ -484,7 +486,7 @@ fn an_agent_back_after_its_lease_expired_rejoins_the_run() {
         "--scenario",
         "s1",
         "--seed",
-        "1",
+        "2",
         "--realtime",
         "--pause-agent",
         "1@3:13",
