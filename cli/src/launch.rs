@@ -82,7 +82,6 @@ impl Drop for Children {
     }
 }
 
-/// A free TCP port on the loopback (bound, read, released).
 /// `n` distinct free loopback ports (each held until all are found, so no two are the same).
 fn free_ports(n: usize) -> Result<Vec<u16>> {
     let held = (0..n)
