@@ -129,7 +129,7 @@ pub struct AgentArgs {
     pub id: u32,
     #[arg(long, default_value_t = claimnav_agent::MpcParams::default().iterations)]
     pub mpc_iterations: usize,
-    /// How long to wait for the coordinator or a grant, s.
+    /// How long to wait for the coordinator, for the sim's first pose or for a grant, s.
     #[arg(long, default_value_t = 30.0)]
     pub patience_s: f64,
     #[command(flatten)]
