@@ -82,11 +82,39 @@ impl Drop for Children {
     }
 }
 
-/// `n` distinct free loopback ports (each held until all are found, so no two are the same).
-fn free_ports(n: usize) -> Result<Vec<u16>> {
-    let held = (0..n)
-        .map(|_| std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port"))
-        .collect::<Result<Vec<_>>>()?;
+/// `n` distinct free loopback ports for the run's processes to listen on, each held until all
+/// are found. They are taken below the kernel's ephemeral range
+/// (`/proc/sys/net/ipv4/ip_local_port_range`): a port picked there could be taken by an
+/// outgoing connection (an agent connecting to the coordinator) in the moment between this
+/// probe and the process binding it, which happened in CI. The probe starts at a place drawn
+/// from the process id and the clock, so runs started together probe different ports.
+pub fn free_ports(n: usize) -> Result<Vec<u16>> {
+    const LOWEST: u32 = 10_000;
+    let ephemeral_low = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
+        .ok()
+        .and_then(|t| t.split_whitespace().next()?.parse::<u32>().ok())
+        .unwrap_or(32_768);
+    let span = ephemeral_low.saturating_sub(LOWEST);
+    let mut held = Vec::with_capacity(n);
+    if span as usize >= 4 * n {
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.subsec_nanos());
+        let start = (std::process::id().wrapping_mul(7_919) ^ nanos) % span;
+        for offset in 0..span {
+            if held.len() == n {
+                break;
+            }
+            let port = LOWEST + (start + offset) % span;
+            if let Ok(l) = std::net::TcpListener::bind(("127.0.0.1", port as u16)) {
+                held.push(l);
+            }
+        }
+    }
+    // No room below the ephemeral range (or every port there taken): let the kernel choose.
+    while held.len() < n {
+        held.push(std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?);
+    }
     held.iter().map(|l| Ok(l.local_addr()?.port())).collect()
 }
 

@@ -249,13 +249,9 @@ fn spawn(args: &[&str], stdout: Stdio) -> std::process::Child {
 /// nobody collides, and no robot is ever outside the areas it holds.
 #[test]
 fn a_restarted_coordinator_rebuilds_the_holdings_and_the_run_completes() {
-    // Two distinct free ports: the coordinator's and the sim's.
-    let held: Vec<_> = (0..2)
-        .map(|_| std::net::TcpListener::bind("127.0.0.1:0").unwrap())
-        .collect();
-    let [listen, sim_listen] =
-        [0, 1].map(|i| format!("tcp/127.0.0.1:{}", held[i].local_addr().unwrap().port()));
-    drop(held);
+    // The coordinator's port and the sim's, picked as `claimnav run` picks them.
+    let ports = claimnav::launch::free_ports(2).unwrap();
+    let [listen, sim_listen] = [0, 1].map(|i| format!("tcp/127.0.0.1:{}", ports[i]));
     let fleet = format!("restart{}", std::process::id());
     let coordinator = [
         "coordinator",
