@@ -74,6 +74,14 @@ pub struct SimOutcome {
     pub sim_rejected_messages: u64,
 }
 
+/// The robots whose command for this step has not come although their agent is alive.
+fn awaited<'a>(
+    got: &'a [Option<Command>],
+    dead: &'a BTreeSet<u32>,
+) -> impl Iterator<Item = usize> + 'a {
+    (0..got.len()).filter(|&i| got[i].is_none() && !dead.contains(&(i as u32)))
+}
+
 /// Runs the sim until every robot has arrived or the setup's time limit.
 pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
     let wall = Instant::now();
@@ -184,7 +192,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         let mut got: Vec<Option<Command>> = vec![None; n];
         let mut give_up = crate::transport::Patience::new(cfg.patience);
         let mut resend = tokio::time::Instant::now() + RESEND;
-        while (0..n).any(|i| got[i].is_none() && !liveness.dead.contains(&(i as u32))) {
+        while awaited(&got, &liveness.dead).next().is_some() {
             // At wall-clock pace too, a pose whose command has not come is sent again within
             // the period: a lost pose (or progress, grant, command) then costs 30 ms, not the
             // whole period for the whole fleet.
@@ -218,11 +226,11 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
                 }
                 _ = tokio::time::sleep_until(wake) => {
                     if cfg.realtime && tokio::time::Instant::now() >= next_period {
-                        late += (0..n).filter(|&i| got[i].is_none() && !liveness.dead.contains(&(i as u32))).count() as u64;
+                        late += awaited(&got, &liveness.dead).count() as u64;
                         break;
                     }
                     if !cfg.realtime && give_up.expired() {
-                        let silent: Vec<usize> = (0..n).filter(|&i| got[i].is_none() && !liveness.dead.contains(&(i as u32))).collect();
+                        let silent: Vec<usize> = awaited(&got, &liveness.dead).collect();
                         bail!("step {step}: no command from agents {silent:?} within {:?}", cfg.patience);
                     }
                     for (i, p) in poses.iter().enumerate() {
