@@ -29,7 +29,7 @@ done
 printf '%s\n' "$out" | python3 deploy/check_outcome.py
 
 partition() {
-  local cut_s=$1
+  local cut_s=$1 expect=$2
   echo "compose-test: partition: agent-1 cut off the network for $cut_s s, at wall-clock pace"
   cleanup
   CLAIMNAV_REALTIME=true "${compose[@]}" up -d
@@ -43,8 +43,8 @@ partition() {
   docker network connect "$network" "$agent"
   code=$(timeout 300 docker wait "$sim") || { echo "compose-test: the partitioned run did not finish"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
   [ "$code" = 0 ] || { echo "compose-test: the sim exited with $code"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
-  docker logs "$sim" 2>/dev/null | python3 deploy/check_outcome.py
   "${compose[@]}" logs --no-color | grep -E "is gone|is back" || true
+  docker logs "$sim" 2>/dev/null | python3 deploy/check_outcome.py $expect
 }
-partition 3
-partition 15
+partition 3 --never-gone
+partition 15 "--gone-and-back 1"

@@ -38,7 +38,9 @@ ROWS = [
 ]
 HEADER = ("| scenario | fault | runs | success % | runs with a collision | double grants "
           "| physical overlaps | stranded robots (deadlock) | robots waiting on a dead agent's robot "
+          "| runs with an agent gone / back | messages dropped by the injector "
           "| T_1 slowdown (mean makespan / fault-free) | wall s per run |")
+COLUMNS = 13
 
 
 def run(binary, scenario, seed, args):
@@ -52,28 +54,38 @@ def run(binary, scenario, seed, args):
 
 
 def row(scenario, name, docs, clean):
+    """One Markdown row. A run that printed no JSON counts against every column, and a
+    figure a run could not measure (null) is never read as 0: its cell says so, and
+    scripts/matrix_check.py fails on it."""
     n = len(docs)
     if n == 0:
-        return f"| {scenario} | {name} | 0 | — | — | — | — | — | — | — | — |"
+        return f"| {scenario} | {name} | 0 |" + " — |" * (COLUMNS - 3)
     ok = [d for d in docs if d is not None]
-    failed = n - len(ok)  # a run that printed nothing counts against every column
+    failed = n - len(ok)
+
+    def total(key, get=lambda d, k: d.get(k)):
+        vals = [get(d, key) for d in ok]
+        missing = sum(v is None for v in vals) + failed
+        s = sum(v for v in vals if v is not None)
+        return f"{s}" if missing == 0 else f"{s} + {missing} runs unmeasured"
+
     succ = 100.0 * sum(d["success"] for d in ok) / n
     coll = sum(d["collisions"] > 0 for d in ok) + failed
-    dg = sum(d.get("double_grants") or 0 for d in ok)
-    unmonitored = sum(d.get("double_grants") is None for d in ok)
-    ov = sum(d.get("physical_overlaps") or 0 for d in ok)
-    stranded = sum(d["stranded"] for d in ok)
+    stranded = sum(d["stranded"] for d in ok) + failed
     waiting = sum(
         sum(1 for u in d["unfinished"] if not u["agent_gone"] and u["blocked_by_gone_agent"] != "no")
         for d in ok)
+    gone = sum(bool(d["transport"]["dead_agents"]) or bool(d["transport"]["revived_agents"]) for d in ok)
+    back = sum(bool(d["transport"]["revived_agents"]) for d in ok)
+    dropped = total("faults_dropped", lambda d, k: d["transport"].get(k))
     ratios = [d["makespan_s"] / clean[d["seed"]] for d in ok
               if d.get("makespan_s") and clean.get(d["seed"])]
     slow = f"{sum(ratios) / len(ratios):.3f}" if ratios else "—"
     wall = sum(d["transport"]["wall_time_s"] for d in ok) / max(len(ok), 1)
-    dg_cell = f"{dg}" + (f" ({unmonitored} runs unmonitored)" if unmonitored else "")
     fail_cell = f" ({failed} runs failed to report)" if failed else ""
-    return (f"| {scenario} | {name} | {n} | {succ:.0f}{fail_cell} | {coll} | {dg_cell} | {ov} "
-            f"| {stranded} | {waiting} | {slow} | {wall:.1f} |")
+    return (f"| {scenario} | {name} | {n} | {succ:.0f}{fail_cell} | {coll} | {total('double_grants')} "
+            f"| {total('physical_overlaps')} | {stranded} | {waiting} | {gone} / {back} | {dropped} "
+            f"| {slow} | {wall:.1f} |")
 
 
 def main():
@@ -90,7 +102,7 @@ def main():
     paces = {WALL in name for name, _ in selected}
     rows = [r for r in ROWS if r in selected or (r[0] in ("none", "none" + WALL) and (WALL in r[0]) in paces)]
     print(HEADER)
-    print("|---" * 11 + "|")
+    print("|---" * COLUMNS + "|")
     for s in scenarios:
         clean = {False: {}, True: {}}
         for name, args in rows:

@@ -10,6 +10,9 @@ echo "| scenario | processes | runs | success % | collisions | pose→command p5
 echo "|---|---|---|---|---|---|---|---|---|---|---|"
 for s in s1 s2 s3 s4; do
   for seed in $(seq 1 "$K"); do
-    ./target/release/claimnav run --scenario "$s" --seed "$seed" --json || true
+    # A failed run prints its JSON; one that prints none (it crashed, or could not start)
+    # stands as {"crashed": SEED}: counted as a failure, never dropped.
+    out=$(./target/release/claimnav run --scenario "$s" --seed "$seed" --json) || true
+    if [ -n "$out" ]; then printf '%s\n' "$out"; else printf '{"crashed": %s}\n' "$seed"; fi
   done | python3 scripts/transport_row.py "$s"
 done

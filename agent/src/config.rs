@@ -206,7 +206,7 @@ segment = [[2, 0], [2, 0.8]]
     fn a_robot_seen_late_is_advanced_past_every_area_it_has_cleared() {
         let m = SemanticMap::from_toml_str(THREE, "three.toml").unwrap();
         let route = m.route(AreaId(0), AreaId(2)).unwrap().areas;
-        let r = 0.15;
+        let r = claimnav_map::robot::RADIUS_M;
         assert_eq!(advance_index(&m, &route, 0, 2, Vec2::new(0.5, 0.4), r), 0);
         assert_eq!(advance_index(&m, &route, 0, 2, Vec2::new(1.5, 0.4), r), 1);
         assert_eq!(advance_index(&m, &route, 0, 2, Vec2::new(2.5, 0.4), r), 2);

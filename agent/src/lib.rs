@@ -10,4 +10,6 @@ pub mod config;
 pub mod mpc;
 
 pub use config::{ControllerConfig, Holding, configure};
-pub use mpc::{GroupMpc, Mpc, MpcInput, MpcOutput, MpcParams, MpcStatus, Wall, disc_wall};
+pub use mpc::{
+    GroupMpc, Mpc, MpcError, MpcInput, MpcOutput, MpcParams, MpcStatus, StepDetail, Wall, disc_wall,
+};

@@ -36,7 +36,7 @@ struct Run {
 
 fn run(params: MpcParams, start: [f64; 4], path: &[Vec2], limits: &[f64], seconds: f64) -> Run {
     let walls = l_corridor();
-    let mut mpc = Mpc::new(params);
+    let mut mpc = Mpc::new(params).unwrap();
     let mut x = start;
     let goal = *path.last().unwrap();
     let mut r = Run {
@@ -50,12 +50,14 @@ fn run(params: MpcParams, start: [f64; 4], path: &[Vec2], limits: &[f64], second
     let (mut v_cmd, mut w_cmd) = (0.0, 0.0);
     for tick in 0..(seconds / 0.02) as usize {
         if tick % 10 == 0 {
-            let out = mpc.step(&MpcInput {
-                state: x,
-                path,
-                speed_limit_mps: limits,
-                walls: &walls,
-            });
+            let out = mpc
+                .step(&MpcInput {
+                    state: x,
+                    path,
+                    speed_limit_mps: limits,
+                    walls: &walls,
+                })
+                .unwrap();
             r.statuses.push(out.status);
             r.solve_times_s.push(out.solve_time_s);
             (v_cmd, w_cmd) = (out.v_mps, out.omega_radps);
@@ -148,13 +150,15 @@ fn the_area_speed_limit_is_kept() {
 fn a_start_inside_the_robot_radius_of_a_wall_is_an_infeasible_outcome_with_a_stop() {
     let walls = l_corridor();
     let path = [v(0.4, 0.05), v(2.6, 0.05)];
-    let mut mpc = Mpc::new(MpcParams::default());
-    let out = mpc.step(&MpcInput {
-        state: [0.4, 0.05, 0.0, 0.3],
-        path: &path,
-        speed_limit_mps: &[0.5],
-        walls: &walls,
-    });
+    let mut mpc = Mpc::new(MpcParams::default()).unwrap();
+    let out = mpc
+        .step(&MpcInput {
+            state: [0.4, 0.05, 0.0, 0.3],
+            path: &path,
+            speed_limit_mps: &[0.5],
+            walls: &walls,
+        })
+        .unwrap();
     assert_eq!(out.status, MpcStatus::Infeasible);
     assert!(
         out.v_mps < 0.3 && out.omega_radps == 0.0,
@@ -190,7 +194,7 @@ fn a_warm_start_through_a_wall_does_not_pin_the_robot_to_it() {
         seg((7.2, 0.0), (7.2, 0.8)),
         seg((7.2, 0.8), (5.2, 0.8)),
     ];
-    let mut mpc = Mpc::new(MpcParams::default());
+    let mut mpc = Mpc::new(MpcParams::default()).unwrap();
     let mut x = [3.15, 0.42, -0.1, 0.32];
     let mut min_y = f64::INFINITY;
     for step in 0..20 {
@@ -204,12 +208,14 @@ fn a_warm_start_through_a_wall_does_not_pin_the_robot_to_it() {
             }
             path.extend([v(5.2, 0.4), v(6.96, 0.4)]);
         }
-        let out = mpc.step(&MpcInput {
-            state: x,
-            path: &path,
-            speed_limit_mps: &[0.5],
-            walls: if closed { &corridor } else { &open },
-        });
+        let out = mpc
+            .step(&MpcInput {
+                state: x,
+                path: &path,
+                speed_limit_mps: &[0.5],
+                walls: if closed { &corridor } else { &open },
+            })
+            .unwrap();
         assert_eq!(out.status, MpcStatus::Solved, "step {step}");
         // Exact unicycle over one control period.
         for _ in 0..10 {
@@ -248,8 +254,8 @@ fn a_joint_group_keeps_robots_apart_where_lone_plans_collide() {
     let goals = [v(3.5, 0.97), v(0.5, 1.03)];
     let simulate = |joint: bool| -> (f64, [[f64; 4]; 2]) {
         let params = MpcParams::default();
-        let mut mpcs = [Mpc::new(params), Mpc::new(params)];
-        let mut group = GroupMpc::new(params);
+        let mut mpcs = [Mpc::new(params).unwrap(), Mpc::new(params).unwrap()];
+        let mut group = GroupMpc::new(params).unwrap();
         let mut x = [
             [0.5, 0.97, 0.0, 0.0],
             [3.5, 1.03, std::f64::consts::PI, 0.0],
@@ -269,11 +275,11 @@ fn a_joint_group_keeps_robots_apart_where_lone_plans_collide() {
                 .collect();
             let outs = if joint {
                 let [a, b] = &mut mpcs;
-                group.step(&mut [a, b], &inputs)
+                group.step(&mut [a, b], &inputs).unwrap()
             } else {
                 mpcs.iter_mut()
                     .zip(&inputs)
-                    .map(|(m, i)| m.step(i))
+                    .map(|(m, i)| m.step(i).unwrap())
                     .collect()
             };
             for _ in 0..10 {
@@ -307,4 +313,23 @@ fn a_joint_group_keeps_robots_apart_where_lone_plans_collide() {
         gap_alone < 2.0 * r,
         "alone: discs never met ({gap_alone:.3} m)"
     );
+}
+
+/// Settings the solver would refuse are an error when the controller is made, never a silent
+/// fall back to the solver's defaults or a stream of "infeasible" steps.
+#[test]
+fn settings_the_solver_refuses_are_an_error_at_construction() {
+    for cap in [f64::NAN, 0.0, -1.0] {
+        let params = MpcParams {
+            time_cap_s: cap,
+            ..MpcParams::default()
+        };
+        let err = Mpc::new(params).unwrap_err();
+        assert!(
+            matches!(err, claimnav_agent::MpcError::Settings(_)),
+            "cap {cap}: {err}"
+        );
+        assert!(err.to_string().contains("time_cap_s"), "{err}");
+        assert!(claimnav_agent::GroupMpc::new(params).is_err());
+    }
 }

@@ -3,24 +3,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a failed setup should panic
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::PathBuf;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn claimnav(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_claimnav"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .expect("claimnav runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
+use claimnav_tests::{claimnav, json, repo, text};
 
 /// Every file under tests/maps/broken starts with `# expect: FILE:LINE: message`; `map check`
 /// must fail with exactly that located error.
@@ -112,7 +97,7 @@ fn verify_json_reports_the_documented_fields() {
         "--json",
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = json(&out);
     assert_eq!(v["instances"], 300);
     assert_eq!(v["safety_violations"], 0);
     assert_eq!(v["deadlocks"], 0);
@@ -141,7 +126,7 @@ fn verify_reports_a_counterexample_and_fails_when_the_policy_is_broken() {
         svg.to_str().unwrap(),
     ]);
     assert_eq!(out.status.code(), Some(1));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = json(&out);
     assert!(v["deadlocks"].as_u64().unwrap() > 0);
     assert_eq!(v["counterexample"]["kind"], "deadlock");
     assert_eq!(v["counterexample"]["routes"].as_array().unwrap().len(), 2);
@@ -234,16 +219,17 @@ fn sim_json_reports_one_run_in_the_benchmark_shape() {
         svg.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = json(&out);
     assert_eq!(v["runs"], 1);
     assert_eq!(v["method"], "claim");
     assert_eq!(v["success_pct"], 100.0);
     assert_eq!(v["collision_pct"], 0.0);
     assert_eq!(v["infeasible_pct"], 0.0);
-    for k in ["min", "avg", "median", "p99", "max"] {
-        assert!(v["t_mpc_ms"][k].is_number(), "t_mpc_ms.{k}");
-        assert!(v["t_total_ms"][k].is_number(), "t_total_ms.{k}");
-    }
+    assert_timing(&v["t_mpc_ms"], "t_mpc_ms");
+    assert_timing(&v["t_total_ms"], "t_total_ms");
+    // Configuration + MPC + claims: never less than the MPC alone.
+    assert!(v["t_total_ms"]["avg"].as_f64() >= v["t_mpc_ms"]["avg"].as_f64());
+    assert!(v["revision"].is_string() && v["machine"]["cores"].as_u64().unwrap() >= 1);
     for k in ["min", "avg", "max"] {
         assert!(v["t_task_s"][k].as_f64().unwrap() > 0.0, "t_task_s.{k}");
     }
@@ -254,6 +240,20 @@ fn sim_json_reports_one_run_in_the_benchmark_shape() {
         "a trajectory per robot"
     );
     let _ = std::fs::remove_file(&svg);
+}
+
+/// A timing statistic that was measured: every field a positive number, in order.
+fn assert_timing(t: &serde_json::Value, what: &str) {
+    let f = |k: &str| {
+        t[k].as_f64()
+            .unwrap_or_else(|| panic!("{what}.{k} is not a number: {t}"))
+    };
+    let (min, median, p99, max) = (f("min"), f("median"), f("p99"), f("max"));
+    assert!(
+        min > 0.0 && min <= median && median <= p99 && p99 <= max,
+        "{what}: {t}"
+    );
+    assert!(min <= f("avg") && f("avg") <= max, "{what}: {t}");
 }
 
 /// `bench --json`: per scenario and method the paper's metrics; the Markdown tables put the
@@ -276,25 +276,21 @@ fn bench_reports_every_scenario_and_method() {
         md.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", text(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = json(&out);
     assert_eq!(v["seed"], 5);
     for m in ["claim", "joint", "never"] {
         let r = &v["results"]["s1"][m];
         assert_eq!(r["runs"], 2, "{m}");
         assert_eq!(r["robots"], 3, "{m}");
-        for k in [
-            "success_pct",
-            "infeasible_pct",
-            "collision_pct",
-            "largest_group_mean",
-        ] {
-            assert!(r[k].is_number(), "{m}.{k}");
+        for k in ["success_pct", "infeasible_pct", "collision_pct"] {
+            let pct = r[k].as_f64().unwrap();
+            assert!((0.0..=100.0).contains(&pct), "{m}.{k} = {pct}");
         }
-        for k in ["min", "avg", "median", "p99", "max"] {
-            assert!(r["t_mpc_ms"][k].is_number(), "{m}.t_mpc_ms.{k}");
-            assert!(r["t_total_ms"][k].is_number(), "{m}.t_total_ms.{k}");
-        }
+        assert!(r["largest_group_mean"].as_f64().unwrap() >= 1.0, "{m}");
+        assert_timing(&r["t_mpc_ms"], &format!("{m}.t_mpc_ms"));
+        assert_timing(&r["t_total_ms"], &format!("{m}.t_total_ms"));
     }
+    assert!(v["revision"].is_string());
     let claim = &v["results"]["s1"]["claim"];
     assert_eq!(claim["success_pct"], 100.0);
     assert_eq!(claim["collision_pct"], 0.0);
@@ -323,5 +319,148 @@ fn bench_refuses_bad_arguments_with_a_clear_error() {
         text(&out.stderr).contains("--runs"),
         "{}",
         text(&out.stderr)
+    );
+}
+
+/// The sim process takes its map, robots and method from the coordinator: flags it would
+/// ignore are refused by name, before it connects anywhere.
+#[test]
+fn the_sim_process_refuses_flags_it_would_ignore() {
+    for extra in [
+        &["--svg", "x.svg"][..],
+        &["--method", "joint"],
+        &["--robots", "3"],
+        &["--scenario", "s1"],
+        &["--max-time-s", "10"],
+    ] {
+        let mut args = vec!["sim", "--connect", "tcp/127.0.0.1:9"];
+        args.extend_from_slice(extra);
+        let out = claimnav(&args);
+        assert_eq!(out.status.code(), Some(2), "{extra:?}");
+        let err = text(&out.stderr);
+        assert!(
+            err.contains(extra[0]) && err.contains("ignored"),
+            "{extra:?}: {err}"
+        );
+    }
+    // And the in-process sim refuses the process's own flags.
+    let out = claimnav(&["sim", "--scenario", "s1", "--realtime"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("--realtime"));
+}
+
+/// `run --method` offers only what runs as processes.
+#[test]
+fn run_offers_only_the_methods_it_runs() {
+    let help = text(&claimnav(&["run", "--help"]).stdout);
+    assert!(help.contains("claim") && help.contains("never"), "{help}");
+    assert!(
+        !help.contains("possible values: claim, never, joint"),
+        "{help}"
+    );
+    let out = claimnav(&["run", "--scenario", "s1", "--method", "joint"]);
+    assert_eq!(out.status.code(), Some(2));
+    for flag in ["--json", "--svg", "--max-time-s", "--mpc-iterations"] {
+        let line = help
+            .lines()
+            .find(|l| l.trim_start().starts_with(flag))
+            .unwrap_or_else(|| panic!("{flag} not in run --help"));
+        let described = line.trim_start().len() > flag.len() + 12
+            || help
+                .lines()
+                .skip_while(|l| !l.trim_start().starts_with(flag))
+                .nth(1)
+                .is_some_and(|next| !next.trim_start().starts_with('-'));
+        assert!(described, "{flag} has no help text: {line}");
+    }
+}
+
+/// A verification stopped by its time bound prints what it covered, says it stopped early and
+/// does not exit 0.
+#[test]
+fn a_verification_stopped_early_reports_what_it_covered() {
+    let out = claimnav(&[
+        "verify",
+        "--scenario",
+        "s4",
+        "--robots",
+        "12",
+        "--instances",
+        "100000000",
+        "--max-seconds",
+        "1",
+        "--json",
+    ]);
+    assert_eq!(out.status.code(), Some(3), "{}", text(&out.stderr));
+    let v = json(&out);
+    assert_eq!(v["complete"], false);
+    assert_eq!(v["planned"], 100_000_000u64);
+    let done = v["instances"].as_u64().unwrap();
+    assert!(done > 0 && done < 100_000_000, "{done}");
+    assert!(v["revision"].is_string() && v["machine"]["cores"].is_number());
+    // The summary line names its rejection reasons.
+    let out = claimnav(&[
+        "verify",
+        "--scenario",
+        "s2",
+        "--robots",
+        "6",
+        "--instances",
+        "300",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let line = text(&out.stdout);
+    assert!(
+        line.contains("rejected (") || line.contains(" 0 rejected,"),
+        "{line}"
+    );
+}
+
+/// `map info` lists every area with its kind, so a user can name areas in `map route`.
+#[test]
+fn map_info_lists_every_area() {
+    let out = claimnav(&["map", "info", "scenarios/s1.toml"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let table = text(&out.stdout);
+    let map = claimnav_tests::scenario("s1");
+    for a in &map.areas {
+        assert!(
+            table.lines().any(|l| l.starts_with(&a.name)),
+            "{} missing:\n{table}",
+            a.name
+        );
+    }
+    let v = json(&claimnav(&["map", "info", "scenarios/s1.toml", "--json"]));
+    assert_eq!(v["areas"].as_array().unwrap().len(), map.areas.len());
+    assert!(
+        v["areas"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|a| a["kind"] == "station")
+    );
+}
+
+/// A scenario is found from any directory (it is built in), and a missing map file's error
+/// names the OS error once.
+#[test]
+fn scenarios_are_built_in_and_read_errors_say_it_once() {
+    let out = claimnav_tests::command(&["map", "info", "nope.toml"])
+        .output()
+        .unwrap();
+    let err = text(&out.stderr);
+    assert_eq!(err.matches("No such file").count(), 1, "{err}");
+    let elsewhere = std::env::temp_dir();
+    let out = std::process::Command::new(claimnav_tests::exe())
+        .args(["verify", "--scenario", "s1", "--instances", "5"])
+        .current_dir(&elsewhere)
+        .env_remove("CLAIMNAV_SCENARIOS")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        text(&out.stdout).contains("(built in)"),
+        "{}",
+        text(&out.stdout)
     );
 }

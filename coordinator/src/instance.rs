@@ -158,6 +158,15 @@ pub enum DrawError {
         attempts: usize,
         seed: u64,
     },
+    /// The feasibility check passed but the route could not be found again (never expected:
+    /// both search the same topology). An error, never a route of the start area alone.
+    #[error("robot {robot}: no route from \"{from}\" to \"{to}\": {why}")]
+    NoRoute {
+        robot: usize,
+        from: String,
+        to: String,
+        why: String,
+    },
 }
 
 /// A drawn instance ready to run: the checked instance, each robot's route with its
@@ -207,12 +216,18 @@ pub fn draw_feasible(
         .starts
         .iter()
         .zip(&instance.goals)
-        .map(|(s, g)| {
+        .enumerate()
+        .map(|(robot, (s, g))| {
             map.route(*s, *g)
                 .map(|r| (r.areas, r.interfaces))
-                .unwrap_or_else(|_| (vec![*s], vec![]))
+                .map_err(|e| DrawError::NoRoute {
+                    robot,
+                    from: map.area(*s).name.clone(),
+                    to: map.area(*g).name.clone(),
+                    why: e.to_string(),
+                })
         })
-        .collect();
+        .collect::<Result<_, _>>()?;
     let start_poses = routes
         .iter()
         .map(|(areas, ifaces)| {

@@ -248,7 +248,50 @@ pub struct VerifyReport {
     pub states_explored: u64,
     pub seed: u64,
     pub elapsed_s: f64,
+    /// Whether every planned instance was covered (`false`: stopped early, by
+    /// [`Progress::stop`] or its deadline; the counts are then of what was covered).
+    pub complete: bool,
+    /// The instances (random mode) or start/goal combinations (exhaustive mode) planned.
+    pub planned: u64,
     pub counterexample: Option<Counterexample>,
+}
+
+/// Shared with a verification while it runs: how far it got, and a way to stop it early.
+#[derive(Debug, Default)]
+pub struct Progress {
+    /// Instances (random) or combinations (exhaustive) finished so far.
+    pub done: std::sync::atomic::AtomicU64,
+    /// Set to stop at the next instance; the report then covers what was done.
+    pub stop: std::sync::atomic::AtomicBool,
+    /// Stop by itself at this moment.
+    pub deadline: Option<Instant>,
+}
+
+impl Progress {
+    /// A progress that stops by itself after `max_s` seconds (if given).
+    pub fn with_deadline(max_s: Option<f64>) -> Self {
+        Self {
+            deadline: max_s
+                .map(|s| Instant::now() + std::time::Duration::from_secs_f64(s.max(0.0))),
+            ..Self::default()
+        }
+    }
+
+    fn stopped(&self) -> bool {
+        use std::sync::atomic::Ordering::Relaxed;
+        if self.stop.load(Relaxed) {
+            return true;
+        }
+        if self.deadline.is_some_and(|d| Instant::now() >= d) {
+            self.stop.store(true, Relaxed);
+            return true;
+        }
+        false
+    }
+
+    fn tick(&self) {
+        self.done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    }
 }
 
 impl VerifyReport {
@@ -351,12 +394,14 @@ pub fn verify_exhaustive(
     candidates: &[AreaId],
     n_robots: usize,
     params: ClaimParams,
+    progress: &Progress,
 ) -> VerifyReport {
     let started = Instant::now();
     if candidates.len() < n_robots {
         return VerifyReport {
             mode: "exhaustive".into(),
             robots: n_robots,
+            complete: true,
             ..Default::default()
         };
     }
@@ -365,6 +410,9 @@ pub fn verify_exhaustive(
     let mut report = parallel(total, |lo, hi| {
         let mut r = VerifyReport::default();
         for idx in lo..hi {
+            if progress.stopped() {
+                break;
+            }
             let s = nth_permutation(idx % per, candidates.len(), n_robots);
             let g = nth_permutation(idx / per, candidates.len(), n_robots);
             let starts: Vec<AreaId> = s.iter().map(|&x| candidates[x]).collect();
@@ -377,11 +425,14 @@ pub fn verify_exhaustive(
                     r.record(map, &inst, params, out);
                 }
             }
+            progress.tick();
         }
         r
     });
     report.mode = "exhaustive".into();
     report.robots = n_robots;
+    report.planned = total;
+    report.complete = progress.done.load(std::sync::atomic::Ordering::Relaxed) >= total;
     report.elapsed_s = started.elapsed().as_secs_f64();
     report
 }
@@ -395,11 +446,15 @@ pub fn verify_random(
     instances: u64,
     seed: u64,
     params: ClaimParams,
+    progress: &Progress,
 ) -> VerifyReport {
     let started = Instant::now();
     let mut report = parallel(instances, |lo, hi| {
         let mut r = VerifyReport::default();
         for t in lo..hi {
+            if progress.stopped() {
+                break;
+            }
             let mut rng = fastrand::Rng::with_seed(seed.wrapping_add(t));
             // Redraw until feasible; bounded so an impossible request terminates.
             for _attempt in 0..1000 {
@@ -416,12 +471,15 @@ pub fn verify_random(
                     }
                 }
             }
+            progress.tick();
         }
         r
     });
     report.mode = "random".into();
     report.robots = n_robots;
     report.seed = seed;
+    report.planned = instances;
+    report.complete = progress.done.load(std::sync::atomic::Ordering::Relaxed) >= instances;
     report.elapsed_s = started.elapsed().as_secs_f64();
     report
 }

@@ -153,6 +153,34 @@ fn segments_cross(p1: Vec2, p2: Vec2, q1: Vec2, q2: Vec2) -> bool {
         || on_segment(q2, p1, p2)
 }
 
+/// Distance between a convex polygon `poly` and a convex shape `other` (a polygon, or a
+/// segment given as its two end points), metres; 0 when they touch or overlap.
+pub fn convex_distance(poly: &[Vec2], other: &[Vec2]) -> f64 {
+    let edges = |s: &[Vec2]| -> Vec<(Vec2, Vec2)> {
+        match s.len() {
+            0 | 1 => Vec::new(),
+            2 => vec![(s[0], s[1])],
+            n => (0..n).map(|i| (s[i], s[(i + 1) % n])).collect(),
+        }
+    };
+    let (ep, eo) = (edges(poly), edges(other));
+    let inside = other.iter().any(|&q| convex_contains(poly, q))
+        || (other.len() > 2 && poly.iter().any(|&p| convex_contains(other, p)));
+    if inside
+        || ep
+            .iter()
+            .any(|&(a, b)| eo.iter().any(|&(c, d)| segments_cross(a, b, c, d)))
+    {
+        return 0.0;
+    }
+    let from = |pts: &[Vec2], es: &[(Vec2, Vec2)]| {
+        pts.iter()
+            .flat_map(|&p| es.iter().map(move |&(a, b)| distance_to_segment(p, a, b)))
+            .fold(f64::INFINITY, f64::min)
+    };
+    from(poly, &eo).min(from(other, &ep))
+}
+
 /// Distance from `p` to the closed segment `a`–`b`, metres.
 pub fn distance_to_segment(p: Vec2, a: Vec2, b: Vec2) -> f64 {
     let d = b - a;

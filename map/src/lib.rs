@@ -9,6 +9,7 @@
 mod area_set;
 pub mod geometry;
 mod load;
+pub mod robot;
 mod route;
 pub mod svg;
 pub mod synth;

@@ -22,6 +22,9 @@ pub const DEFAULT_SPEED_LIMIT_MPS: f64 = 0.5;
 /// Sibling areas may share edges; an overlap larger than this is an error, m².
 const OVERLAP_TOLERANCE_M2: f64 = 1e-6;
 
+/// A boundary must come at least this close to each area it names, m.
+pub const BOUNDARY_REACH_M: f64 = 0.5;
+
 /// One located problem in a map file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Diagnostic {
@@ -35,7 +38,7 @@ pub struct Diagnostic {
 /// Why a map could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum MapError {
-    #[error("{path}: cannot read the map file: {source}")]
+    #[error("{path}: cannot read the map file")]
     Read {
         path: String,
         #[source]
@@ -291,6 +294,13 @@ fn build(raw: RawMap, lines: &Lines) -> Result<SemanticMap, Vec<Diagnostic>> {
                 format!("speed_limit_mps must be a positive number, got {speed}"),
             );
         }
+        if a.station == Some(true) && a.wait == Some(false) {
+            d.at(
+                line,
+                el.clone(),
+                "a station must allow waiting (robots start, stop and end their tasks there): drop `wait = false` or `station = true`",
+            );
+        }
         let one_way = match a.one_way.map(v) {
             Some(dir) if !(dir.is_finite() && dir.norm() > geometry::EPS_M) => {
                 d.at(
@@ -540,7 +550,22 @@ fn build(raw: RawMap, lines: &Lines) -> Result<SemanticMap, Vec<Diagnostic>> {
                     d.at(line, el.clone(), defect.to_string());
                     continue;
                 }
-                BoundaryShape::Polygon(geometry::to_ccw(poly))
+                let poly = geometry::to_ccw(poly);
+                // What the simulator and the MPC build from it: refused here rather than lost
+                // there.
+                let points = poly
+                    .iter()
+                    .map(|q| parry2d_f64::math::Vector::new(q.x, q.y))
+                    .collect();
+                if parry2d_f64::shape::ConvexPolygon::from_convex_polyline(points).is_none() {
+                    d.at(
+                        line,
+                        el.clone(),
+                        "polygon is too thin for the collision checker (its vertices are nearly on one line): make it a segment",
+                    );
+                    continue;
+                }
+                BoundaryShape::Polygon(poly)
             }
             _ => {
                 d.at(
@@ -551,6 +576,26 @@ fn build(raw: RawMap, lines: &Lines) -> Result<SemanticMap, Vec<Diagnostic>> {
                 continue;
             }
         };
+        // A boundary limits the areas it names: one far from them is a typo (a wrong area or
+        // wrong coordinates), and as a wall it would constrain nothing.
+        let shape_pts: Vec<Vec2> = match &shape {
+            BoundaryShape::Segment(s) => s.to_vec(),
+            BoundaryShape::Polygon(p) => p.clone(),
+        };
+        for id in &ids {
+            let area = &areas[id.index()];
+            let gap = geometry::convex_distance(&area.polygon, &shape_pts);
+            if gap > BOUNDARY_REACH_M {
+                d.at(
+                    line,
+                    el.clone(),
+                    format!(
+                        "lies {gap:.2} m from area \"{}\", which it names: a boundary must touch (or come within {BOUNDARY_REACH_M} m of) each of its areas",
+                        area.name
+                    ),
+                );
+            }
+        }
         boundaries.push(Boundary {
             name: r.id.clone(),
             areas: ids,

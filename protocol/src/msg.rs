@@ -151,7 +151,8 @@ pub struct AgentReport {
     pub robot: u32,
     /// Wall-clock MPC time of each step that solved a QP, ms.
     pub t_mpc_ms: Vec<f64>,
-    /// Observation, configuration and MPC of each step, ms.
+    /// Observation, configuration and MPC of the same steps (those that solved a QP), ms;
+    /// the claim updates are the coordinator's (`CoordinatorReport::step_ms`).
     pub t_total_ms: Vec<f64>,
     pub infeasible_solves: u32,
     pub capped_solves: u32,
@@ -180,8 +181,8 @@ pub struct Finished {
 /// The coordinator's figures, sent when the run ends.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CoordinatorReport {
-    /// Mean over control steps of the largest coordinating group.
-    pub largest_group_mean: f64,
+    /// Mean over control steps of the largest coordinating group (`None`: no step decided).
+    pub largest_group_mean: Option<f64>,
     /// Claim updates run (one per crossing).
     pub updates: u64,
     /// Wall-clock time of each control step's crossings and updates, ms.

@@ -8,7 +8,7 @@ use anyhow::{Result, bail};
 use claimnav_agent::config::{StepInput, advance_index};
 use claimnav_agent::{Holding, Mpc, MpcParams, MpcStatus};
 use claimnav_map::geometry::disc_in_union;
-use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2};
+use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2, robot};
 use claimnav_protocol::PROTOCOL_VERSION;
 use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{
@@ -26,9 +26,6 @@ pub struct AgentConfig {
     /// How long to wait for the coordinator's setup, and for a grant, before giving up.
     pub patience: Duration,
 }
-
-/// Robot radius used for crossing detection (the sim's base radius), m.
-const RADIUS_M: f64 = 0.15;
 
 /// A pose farther than this from every area the robot holds is refused, m.
 const POSE_TOLERANCE_M: f64 = 0.5;
@@ -63,6 +60,12 @@ fn valid_pose(
 
 /// Runs the agent until the sim announces the end of the run (or Ctrl-C).
 pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
+    use tracing::Instrument as _;
+    let span = tracing::info_span!("agent", robot = cfg.robot, fleet = %cfg.fleet);
+    drive(cfg).instrument(span).await
+}
+
+async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
     let bus = Bus::open(&cfg.transport, &cfg.fleet).await?;
     let keys = bus.keys.clone();
     let id = cfg.robot;
@@ -96,8 +99,8 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
     }
     let last = route.len() - 1;
     let goal = Vec2::new(task.goal[0], task.goal[1]);
-    let clearance = cfg.mpc.r_soft_m + 0.05;
-    let mut mpc = Mpc::new(cfg.mpc);
+    let clearance = robot::PATH_CLEARANCE_M;
+    let mut mpc = Mpc::new(cfg.mpc)?;
 
     let hello = Hello {
         version: PROTOCOL_VERSION,
@@ -203,8 +206,8 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
         let began = Instant::now();
         let held_to = grant.map_or(0, |g| g.held_to as usize).max(k);
         let here = Vec2::new(pose.x_m, pose.y_m);
-        k = advance_index(&map, &route, k, held_to, here, RADIUS_M);
-        arrived |= k == last && here.distance(goal) < 0.15 && pose.v_mps.abs() < 0.05;
+        k = advance_index(&map, &route, k, held_to, here, robot::RADIUS_M);
+        arrived |= k == last && robot::at_goal(here, pose.v_mps, goal);
         seq += 1;
         let mut progress = Progress {
             step: pose.step,
@@ -258,11 +261,14 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
         if !disc_in_union(
             held.iter().map(|a| map.area(*a).polygon.as_slice()),
             here,
-            RADIUS_M,
+            robot::RADIUS_M,
         ) {
             report.left_held_steps += 1;
         }
         let compute_started = Instant::now();
+        // `t_total_ms` is sampled on the same steps as `t_mpc_ms` (those that solved a QP), so
+        // that the two compare: total = configuration + MPC on every such step.
+        let mut solved_qp = false;
         let command = if arrived {
             Command {
                 step: pose.step,
@@ -290,7 +296,7 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
                 clearance,
             );
             let mpc_started = Instant::now();
-            let out = mpc.step(&step.input());
+            let out = mpc.step(&step.input())?;
             let mpc_ms = mpc_started.elapsed().as_secs_f64() * 1e3;
             let outcome = match out.status {
                 MpcStatus::Solved if out.subproblems == 0 => SolveOutcome::Aligned,
@@ -303,9 +309,19 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
                 SolveOutcome::TimeCapped => report.capped_solves += 1,
                 _ => {}
             }
+            if matches!(outcome, SolveOutcome::Infeasible | SolveOutcome::TimeCapped) {
+                tracing::warn!(
+                    step = pose.step,
+                    ?outcome,
+                    detail = ?out.detail,
+                    mpc_ms,
+                    "safe stop: braking inside the held areas"
+                );
+            }
             if out.subproblems > 0 {
                 report.t_mpc_ms.push(mpc_ms);
             }
+            solved_qp = out.subproblems > 0;
             Command {
                 step: pose.step,
                 robot: id,
@@ -318,7 +334,9 @@ pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
             }
         };
         let total_ms = (prepare_s + compute_started.elapsed().as_secs_f64()) * 1e3;
-        report.t_total_ms.push(total_ms);
+        if solved_qp {
+            report.t_total_ms.push(total_ms);
+        }
         let command = Command {
             total_ms,
             ..command

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use claimnav_coordinator::{Blocked, ClaimParams, Claims, Ctx, instance, update};
-use claimnav_map::SemanticMap;
+use claimnav_map::{SemanticMap, robot};
 use claimnav_protocol::PROTOCOL_VERSION;
 use claimnav_protocol::codec::encode;
 use claimnav_protocol::keys::RobotTopic;
@@ -71,6 +71,21 @@ pub fn build_setup(cfg: &CoordinatorConfig, epoch: u64) -> Result<(SemanticMap, 
 
 /// Runs the coordinator until the sim announces the end of the run (or Ctrl-C).
 pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
+    use tracing::Instrument as _;
+    let span = tracing::info_span!("coordinator", fleet = %cfg.fleet);
+    let report = coordinate(cfg).instrument(span.clone()).await?;
+    span.in_scope(|| {
+        tracing::info!(
+            updates = report.updates,
+            largest_group_mean = ?report.largest_group_mean,
+            refused_reports = report.refused_reports,
+            "run over"
+        );
+    });
+    Ok(report)
+}
+
+async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     let epoch = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(1, |d| d.as_millis() as u64);
@@ -167,11 +182,11 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 // coordinator cut it: see below).
                 let end = match change {
                     Liveness::Gone(_) => {
-                        eprintln!("coordinator: agent {id} is gone; its robot keeps areas {}..={} of its route", c.k(i), c.held_to(i));
+                        tracing::info!(robot = id, k = c.k(i), held_to = c.held_to(i), "agent gone: its robot keeps what it holds and gets nothing new");
                         continue;
                     }
                     Liveness::Back(_) if last[i] == full_routes[i].len() - 1 => {
-                        eprintln!("coordinator: agent {id} is back at area {} of its route", c.k(i));
+                        tracing::info!(robot = id, k = c.k(i), "agent back");
                         continue;
                     }
                     Liveness::Back(_) => full_routes[i].len() - 1,
@@ -183,9 +198,9 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                         last[i] = end;
                         let k = restored.k(i);
                         claims = Some(restored);
-                        eprintln!("coordinator: agent {id} is back at area {k} of its route; its route is whole again");
+                        tracing::info!(robot = id, k, "agent back: its route is whole again");
                     }
-                    Err(e) => eprintln!("coordinator: agent {id} {change:?}; keeping its claims as they are ({e})"),
+                    Err(e) => tracing::warn!(robot = id, ?change, error = %e, "keeping its claims as they are"),
                 }
             }
             s = async {
@@ -206,7 +221,7 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             q = queryable.recv_async() => {
                 let Ok(q) = q else { break };
                 if let Err(e) = q.reply(keys.setup(), setup_bytes.clone()).await {
-                    eprintln!("coordinator: replying to a setup query: {e}");
+                    tracing::warn!(error = %e, "could not reply to a setup query");
                 }
             }
             s = progress_sub.recv_async() => {
@@ -306,14 +321,16 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     if r.2.is_none() {
                         liveness.mark_gone(i as u32);
                         last[i] = held[i];
-                        eprintln!(
-                            "coordinator: agent {i} is gone; its robot stays where it is, holding areas {}..={} of its route",
-                            k[i], held[i]
+                        tracing::info!(
+                            robot = i,
+                            k = k[i],
+                            held_to = held[i],
+                            "agent gone before the restart: its robot is taken from where the sim shows it"
                         );
                     }
                 }
                 if held.iter().zip(&k).any(|(h, k)| h > k) || k.iter().any(|&k| k > 0) {
-                    eprintln!("coordinator: restored what {n} robots hold (epoch {epoch})");
+                    tracing::info!(robots = n, epoch, "restored what every robot holds");
                 }
                 groups = update(&ctx, &mut restored).groups;
                 k_never = k.clone();
@@ -378,6 +395,14 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 grant_seq[i] += 1;
                 let g = grant_now(claims, &k_never, &last, grant_seq[i], next_step, p);
                 last_grant[i] = Some(g);
+                tracing::debug!(
+                    robot,
+                    step = g.step,
+                    k = g.k,
+                    held_to = g.held_to,
+                    reported_k = p.k,
+                    "granted: areas k..=held_to of its route (the claim policy's update after this step's crossings)"
+                );
                 bus.put(&keys.robot(robot, RobotTopic::Grant), &g).await?;
             }
             next_step += 1;
@@ -402,11 +427,8 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     let (messages_sent, bytes_sent) = bus.sent();
     let report = CoordinatorReport {
         robots,
-        largest_group_mean: if group_sizes.is_empty() {
-            1.0
-        } else {
-            group_sizes.iter().sum::<f64>() / group_sizes.len() as f64
-        },
+        largest_group_mean: (!group_sizes.is_empty())
+            .then(|| group_sizes.iter().sum::<f64>() / group_sizes.len() as f64),
         updates,
         step_ms,
         refused_reports: refused,
@@ -428,9 +450,6 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
 /// neither reports nor has a token as one whose agent is gone.
 const ABSENT_AFTER: Duration = Duration::from_millis(1500);
 
-/// A robot's body radius with a margin, m (the sim's base radius is 0.15 m).
-const BODY_RADIUS_M: f64 = 0.2;
-
 /// The first and last index of `route` whose area the robot's disc overlaps at `pose`: what a
 /// robot must be taken to hold when its agent cannot say (nothing else can be where it is).
 fn footprint(
@@ -443,7 +462,11 @@ fn footprint(
         .iter()
         .enumerate()
         .filter(|(_, a)| {
-            claimnav_map::geometry::disc_touches(&map.area(**a).polygon, c, BODY_RADIUS_M)
+            claimnav_map::geometry::disc_touches(
+                &map.area(**a).polygon,
+                c,
+                robot::RADIUS_M + robot::FOOTPRINT_MARGIN_M,
+            )
         })
         .map(|(q, _)| q);
     let first = on.next()?;

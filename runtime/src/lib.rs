@@ -14,6 +14,7 @@ pub mod agent;
 pub mod coordinator;
 pub mod faults;
 pub mod hostile;
+pub mod launch;
 pub mod monitor;
 pub mod sim;
 pub mod transport;

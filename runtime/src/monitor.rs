@@ -37,9 +37,6 @@ pub struct MonitorReport {
     pub malformed: u64,
 }
 
-/// Robot disc radius, m (the sim's base).
-const RADIUS_M: f64 = 0.15;
-
 /// Watches the fleet until the sim announces the end, or `stop` resolves.
 /// `ready`, when given, is told once the monitor listens and knows the run (start the agents
 /// and the sim after that, so it sees every grant). `sim_time_s`, when given, follows the newest pose's sim time (as `f64` bits), for whoever
@@ -127,7 +124,7 @@ pub async fn run(
                     for a in 0..n {
                         for b in a + 1..n {
                             let d = (at[a].x_m - at[b].x_m).hypot(at[a].y_m - at[b].y_m);
-                            if d < 2.0 * RADIUS_M {
+                            if d < 2.0 * claimnav_map::robot::RADIUS_M {
                                 r.physical_overlaps += 1;
                                 if r.examples.len() < 5 {
                                     r.examples.push(format!("step {}: robots {a} and {b} {d:.3} m apart", at[a].step));

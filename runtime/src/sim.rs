@@ -84,6 +84,12 @@ fn awaited<'a>(
 
 /// Runs the sim until every robot has arrived or the setup's time limit.
 pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
+    use tracing::Instrument as _;
+    let span = tracing::info_span!("sim", fleet = %cfg.fleet);
+    simulate(cfg).instrument(span).await
+}
+
+async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
     let wall = Instant::now();
     let bus = Bus::open(&cfg.transport, &cfg.fleet).await?;
     let keys = bus.keys.clone();
@@ -113,6 +119,11 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         .tasks
         .iter()
         .map(|t| area_name(t.route.last()))
+        .collect();
+    let goals: Vec<claimnav_map::Vec2> = setup
+        .tasks
+        .iter()
+        .map(|t| claimnav_map::Vec2::new(t.goal[0], t.goal[1]))
         .collect();
 
     // Everyone is there and speaks our protocol.
@@ -151,7 +162,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
                 agents_seen.insert(i);
             }
             Ok(_) => {}
-            Err(e) => eprintln!("sim: dropped: {e:#}"),
+            Err(e) => tracing::warn!(error = %format!("{e:#}"), "hello dropped"),
         }
     }
     // Hellos are not read from here on: an unread subscription would fill and stall the link
@@ -203,8 +214,8 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
             };
             tokio::select! {
                 change = liveness.next(&keys) => match change {
-                    Some(Liveness::Gone(id)) => eprintln!("sim: agent {id} is gone at {t:.1} s: its robot gets no more commands (the watchdog brakes it)"),
-                    Some(Liveness::Back(id)) => eprintln!("sim: agent {id} is back at {t:.1} s: its commands are waited for again"),
+                    Some(Liveness::Gone(id)) => tracing::info!(robot = id, sim_s = t, "agent {id} is gone: its robot gets no more commands (the watchdog brakes it)"),
+                    Some(Liveness::Back(id)) => tracing::info!(robot = id, sim_s = t, "agent {id} is back: its commands are waited for again"),
                     None => {}
                 },
                 s = cmd_sub.recv_async() => {
@@ -244,9 +255,6 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         }
         for (i, c) in got.iter().enumerate() {
             let Some(c) = c else { continue };
-            if c.arrived && arrival[i].is_none() {
-                arrival[i] = Some(t);
-            }
             let _ = world.command(
                 i,
                 claimnav_sim::Command {
@@ -271,6 +279,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
         }
         for _ in 0..ticks {
             world.step();
+            mark_arrivals(&world, &goals, &mut arrival);
         }
         for (i, traj) in trajectories.iter_mut().enumerate() {
             if let Ok(p) = world.pose(i) {
@@ -285,7 +294,7 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
             tokio::select! {
                 change = liveness.next(&keys) => {
                     if let Some(Liveness::Back(id)) = change {
-                        eprintln!("sim: agent {id} is back at {t:.1} s: its commands are waited for again");
+                        tracing::info!(robot = id, sim_s = t, "agent {id} is back: its commands are waited for again");
                     }
                 }
                 () = tokio::time::sleep(period) => {}
@@ -363,4 +372,92 @@ pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
     };
     bus.close().await;
     Ok(outcome)
+}
+
+/// Arrival is the sim's to decide, by the rule the in-process runner applies (at the goal
+/// point and nearly stopped, on every tick), from the robots' true poses: an agent's
+/// `arrived` only says it has parked, and nothing an agent sends can mark a robot arrived.
+fn mark_arrivals(world: &World<'_>, goals: &[claimnav_map::Vec2], arrival: &mut [Option<f64>]) {
+    for (i, (at, goal)) in arrival.iter_mut().zip(goals).enumerate() {
+        if at.is_none() && world.at_goal(i, *goal) {
+            *at = Some(world.time_s());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+
+    const CORRIDOR: &str = r#"
+name = "corridor"
+[[area]]
+id = "A"
+polygon = [[0, 0], [2, 0], [2, 1], [0, 1]]
+station = true
+[[area]]
+id = "B"
+polygon = [[2, 0], [4, 0], [4, 1], [2, 1]]
+station = true
+[[interface]]
+id = "AB"
+areas = ["A", "B"]
+segment = [[2, 0], [2, 1]]
+"#;
+
+    /// A robot stopped at its goal point arrives; one at its goal point but still driving, or
+    /// stopped anywhere else, does not: arrival is read off the world, not off any message.
+    #[test]
+    fn the_sim_decides_arrival_from_pose_and_speed() {
+        let map = SemanticMap::from_toml_str(CORRIDOR, "corridor.toml").unwrap();
+        let goals = [
+            claimnav_map::Vec2::new(1.0, 0.5),
+            claimnav_map::Vec2::new(3.0, 0.5),
+        ];
+        // Robot 0 stands on its goal; robot 1 stands at robot 0's goal, not its own.
+        let starts = [Pose2::new(1.0, 0.5, 0.0), Pose2::new(1.6, 0.5, 0.0)];
+        let mut world = World::new(&map, &starts, SimParams::default());
+        let mut arrival = vec![None; 2];
+        mark_arrivals(&world, &goals, &mut arrival);
+        assert!(arrival[0].is_some(), "stopped at its goal");
+        assert_eq!(arrival[1], None, "stopped, but not at its goal");
+        // Robot 1 driven through its goal point at speed: passing is not arriving.
+        let mut world2 = World::new(
+            &map,
+            &[starts[0], Pose2::new(2.3, 0.5, 0.0)],
+            SimParams::default(),
+        );
+        let mut arrival2 = vec![None; 2];
+        let mut passed = false;
+        for _ in 0..150 {
+            let t = world2.time_s();
+            world2
+                .command(
+                    1,
+                    claimnav_sim::Command {
+                        v_mps: 0.5,
+                        omega_radps: 0.0,
+                        stamp_s: t,
+                    },
+                )
+                .unwrap();
+            world2.step();
+            let near = world2.pose(1).unwrap().position().distance(goals[1]) < 0.1;
+            mark_arrivals(&world2, &goals, &mut arrival2);
+            if near {
+                passed = true;
+                assert!(world2.velocity(1).unwrap().0 > 0.1);
+                assert_eq!(arrival2[1], None, "passing through its goal at speed");
+            }
+        }
+        assert!(
+            passed && world2.pose(1).unwrap().x_m > 3.2,
+            "it drove past its goal"
+        );
+        assert_eq!(arrival2[1], None);
+        world.step();
+        assert!(arrival[0].is_some());
+    }
 }

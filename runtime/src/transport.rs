@@ -33,13 +33,14 @@ fn json_list(v: &[String]) -> String {
     format!("[{}]", items.join(","))
 }
 
-/// Sends Zenoh's own tracing to stderr when `RUST_LOG` is set (`RUST_LOG=zenoh=debug`
-/// shows links opening and closing, the first thing to look at when peers do not see each
-/// other); without it nothing is installed and nothing is printed.
+/// Sends the processes' diagnostics to stderr: claimnav's own events at `info` and above,
+/// every other crate's warnings, or what `RUST_LOG` says (`RUST_LOG=claimnav=debug` adds
+/// every grant and every refused message, each in its process's and robot's span;
+/// `RUST_LOG=zenoh=debug` shows Zenoh's links opening and closing, the first thing to look at
+/// when peers do not see each other).
 pub fn init_logs_from_env() {
-    let Ok(filter) = tracing_subscriber::EnvFilter::try_from_default_env() else {
-        return;
-    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,claimnav=info"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
@@ -393,10 +394,13 @@ pub struct Rejections {
 }
 
 impl Rejections {
+    /// Counts a refused message; the first few are described at `warn`, every one at `debug`.
     pub fn note(&mut self, who: &str, what: impl std::fmt::Display) {
         self.count += 1;
         if self.count <= 5 {
-            eprintln!("{who}: ignored: {what}");
+            tracing::warn!(process = who, "message ignored: {what}");
+        } else {
+            tracing::debug!(process = who, "message ignored: {what}");
         }
     }
 }

@@ -66,7 +66,7 @@ impl Default for BaseParams {
     fn default() -> Self {
         // A 0.3 m base that can do Table I's 0.5 m/s and 0.5 rad/s together.
         Self {
-            radius_m: 0.15,
+            radius_m: claimnav_map::robot::RADIUS_M,
             wheel_base_m: 0.25,
             wheel_speed_max_mps: 0.6,
             wheel_accel_max_mps2: 0.6,
@@ -255,6 +255,16 @@ impl<'m> World<'m> {
     }
 
     /// Linear and angular velocity of the base, m/s and rad/s.
+    /// Whether the robot is at `goal` by the arrival rule every runner applies
+    /// ([`claimnav_map::robot::at_goal`]: close to the goal point and nearly stopped), from
+    /// its true pose and speed. An unknown robot is not.
+    pub fn at_goal(&self, robot: usize, goal: Vec2) -> bool {
+        match (self.pose(robot), self.velocity(robot)) {
+            (Ok(p), Ok((v, _))) => claimnav_map::robot::at_goal(p.position(), v, goal),
+            _ => false,
+        }
+    }
+
     pub fn velocity(&self, robot: usize) -> Result<(f64, f64), SimError> {
         let r = self
             .robots

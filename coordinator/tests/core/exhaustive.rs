@@ -8,7 +8,13 @@ use crate::load;
 fn exhaustive_clean(rel: &str, robots: usize) -> verify::VerifyReport {
     let map = load(rel);
     let candidates = instance::wait_areas(&map);
-    let r = verify::verify_exhaustive(&map, &candidates, robots, ClaimParams::default());
+    let r = verify::verify_exhaustive(
+        &map,
+        &candidates,
+        robots,
+        ClaimParams::default(),
+        &verify::Progress::default(),
+    );
     assert!(
         r.instances > 0,
         "{rel}: no feasible instance for {robots} robots"
@@ -71,7 +77,9 @@ fn scenario_maps_random_interleavings_are_safe_and_deadlock_free() {
             150,
             42,
             ClaimParams::default(),
+            &verify::Progress::default(),
         );
+        assert!(r.complete && r.planned == 150, "{rel}");
         assert_eq!(r.instances, 150, "{rel}");
         assert_eq!(
             (r.safety_violations, r.deadlocks),

@@ -17,34 +17,11 @@ use claimnav_agent::{
 };
 use claimnav_coordinator::policy::groups_at;
 use claimnav_coordinator::{Blocked, ClaimParams, Claims, Ctx, instance, update};
+
+use crate::result::{Method, RunResult, Samples, Stats, Unfinished, mean};
 use claimnav_map::geometry::disc_in_union;
-use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2};
+use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2, robot};
 use claimnav_sim::{Command, Pose2, SimParams, World};
-use serde::Serialize;
-
-/// How robots are coordinated (paper, "Validation").
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Method {
-    /// The paper's method: a robot drives only into areas the claim policy granted it.
-    Claim,
-    /// No coordination: each robot plans as if alone, every interface of its route active.
-    Never,
-    /// The paper's earlier work: no claims; the robots of each coordinating group (grouped at
-    /// their physical areas) are planned together in one MPC with robot–robot collision
-    /// constraints, solved centrally.
-    Joint,
-}
-
-impl Method {
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Claim => "claim",
-            Self::Never => "never",
-            Self::Joint => "joint",
-        }
-    }
-}
 
 /// Parameters of one closed-loop run.
 #[derive(Debug, Clone, Copy)]
@@ -76,115 +53,16 @@ impl RunConfig {
     }
 }
 
-/// min / avg / median / p99 / max of a sample.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub struct Stats {
-    pub min: f64,
-    pub avg: f64,
-    pub median: f64,
-    pub p99: f64,
-    pub max: f64,
+/// Why a run could not be carried out.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// No feasible instance could be drawn.
+    #[error(transparent)]
+    Draw(#[from] instance::DrawError),
+    /// A controller could not run (bad settings, a QP the solver refused).
+    #[error(transparent)]
+    Mpc(#[from] claimnav_agent::MpcError),
 }
-
-impl Stats {
-    pub fn of(xs: &[f64]) -> Self {
-        if xs.is_empty() {
-            return Self::default();
-        }
-        let mut v = xs.to_vec();
-        v.sort_by(f64::total_cmp);
-        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
-        Self {
-            min: v[0],
-            avg: v.iter().sum::<f64>() / v.len() as f64,
-            median: at(0.5),
-            p99: at(0.99),
-            max: v[v.len() - 1],
-        }
-    }
-}
-
-/// The raw per-step timing samples of a run, ms.
-#[derive(Debug, Clone, Default)]
-pub struct Samples {
-    pub t_mpc_ms: Vec<f64>,
-    pub t_total_ms: Vec<f64>,
-    pub t_mpc_by_group_size_ms: BTreeMap<usize, Vec<f64>>,
-}
-
-/// Where a robot that did not reach its goal was left.
-#[derive(Debug, Clone, Serialize)]
-pub struct Unfinished {
-    pub robot: usize,
-    /// The area it was in (by the claims, or by its position for `never`/`joint`).
-    pub area: String,
-    /// The last area it held (its own area for `never`/`joint`).
-    /// `None` where the reporter does not know (a distributed run's sim sees no claims).
-    pub held_to: Option<String>,
-    pub goal: String,
-    pub x_m: f64,
-    pub y_m: f64,
-    pub heading_rad: Option<f64>,
-    /// Its agent process was gone at the end (killed, or unreachable for a whole lease).
-    pub agent_gone: bool,
-    /// Whether its route ahead needs an area a gone agent's robot holds (`directly`), or one
-    /// held by a robot so blocked (`behind`).
-    pub blocked_by_gone_agent: Blocked,
-}
-
-/// What one run did.
-#[derive(Debug, Clone, Serialize)]
-pub struct RunResult {
-    pub seed: u64,
-    pub method: Method,
-    pub robots: usize,
-    pub starts: Vec<String>,
-    pub goals: Vec<String>,
-    /// Every robot reached its goal, with no collision, before the deadline.
-    pub success: bool,
-    pub robots_done: usize,
-    /// Robot–robot contacts.
-    pub collisions: usize,
-    pub wall_contacts: usize,
-    pub infeasible_solves: usize,
-    pub capped_solves: usize,
-    /// Sim steps in which some robot's disc was outside the areas it held (must be 0).
-    pub left_held_areas: usize,
-    /// Mean over control cycles of the size of the largest coordinating group `|F|`: the claim
-    /// policy's groups (`claim`), the groups solved jointly (`joint`), 1 for `never` (nobody
-    /// coordinates).
-    pub largest_group_mean: f64,
-    /// MPC computation time per control step (wall clock), ms: one sample per robot step
-    /// (`claim`, `never`) or per group solve (`joint`, whose one QP serves the whole group).
-    pub t_mpc_ms: Stats,
-    /// `t_mpc_ms` by the number of robots in the QP.
-    pub t_mpc_by_group_size_ms: BTreeMap<usize, Stats>,
-    /// Clarabel's own `solve_time` summed over the step's subproblems, ms (reads higher than
-    /// `t_mpc_ms`, the wall clock around the whole step; kept for comparison).
-    pub t_solver_ms: Option<Stats>,
-    /// Configuration + MPC + the claim updates of the step, per robot control step, ms (`joint`:
-    /// grouping + the members' configuration + the joint MPC, per group solve).
-    pub t_total_ms: Stats,
-    /// Sim time at which each robot arrived, s.
-    pub arrival_s: Vec<Option<f64>>,
-    /// Sim time until the last robot arrived, s (`None` unless every robot arrived).
-    pub makespan_s: Option<f64>,
-    /// The robots that did not arrive, and where they were left.
-    pub unfinished: Vec<Unfinished>,
-    /// Robots that did not arrive although their agent was alive and nothing they needed was
-    /// held by a gone agent's robot: a deadlock or a stall (must be 0).
-    pub stranded: usize,
-    /// Every raw timing sample, for aggregating over runs.
-    #[serde(skip)]
-    pub samples: Samples,
-    #[serde(skip)]
-    pub trajectories: Vec<Vec<Vec2>>,
-    #[serde(skip)]
-    pub contact_points: Vec<Vec2>,
-}
-
-/// Why a run could not start.
-pub type RunError = instance::DrawError;
 
 /// One robot's MPC input for a control step, and the time it took to observe and configure.
 struct Prepared {
@@ -258,10 +136,12 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
         .map(|p| Pose2::new(p[0], p[1], p[2]))
         .collect();
     let mut world = World::new(map, &starts, cfg.sim);
-    let mut mpcs: Vec<Mpc> = (0..n).map(|_| Mpc::new(cfg.mpc)).collect();
-    let mut group_mpc = GroupMpc::new(cfg.mpc);
+    let mut mpcs: Vec<Mpc> = (0..n)
+        .map(|_| Mpc::new(cfg.mpc))
+        .collect::<Result<_, _>>()?;
+    let mut group_mpc = GroupMpc::new(cfg.mpc)?;
     let radius = cfg.sim.base.radius_m;
-    let clearance = cfg.mpc.r_soft_m + 0.05;
+    let clearance = robot::PATH_CLEARANCE_M;
     let ticks_per_control = (cfg.mpc.dt_s / cfg.sim.dt_s).round().max(1.0) as usize;
     let max_ticks = (cfg.max_time_s / cfg.sim.dt_s).ceil() as usize;
 
@@ -341,18 +221,18 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
                         .map(|(_, m)| m)
                         .collect();
                     let mpc_started = Instant::now();
-                    let outs = group_mpc.step(&mut members, &inputs);
+                    let outs = group_mpc.step(&mut members, &inputs)?;
                     let dt = mpc_started.elapsed().as_secs_f64() * 1e3;
                     (outs, vec![(prepared.len(), dt)])
                 } else {
-                    prepared
-                        .iter()
-                        .map(|(i, p)| {
-                            let mpc_started = Instant::now();
-                            let out = mpcs[*i].step(&p.input());
-                            (out, (1, mpc_started.elapsed().as_secs_f64() * 1e3))
-                        })
-                        .unzip()
+                    let mut outs = Vec::with_capacity(prepared.len());
+                    let mut per_qp = Vec::with_capacity(prepared.len());
+                    for (i, p) in &prepared {
+                        let mpc_started = Instant::now();
+                        outs.push(mpcs[*i].step(&p.input())?);
+                        per_qp.push((1, mpc_started.elapsed().as_secs_f64() * 1e3));
+                    }
+                    (outs, per_qp)
                 };
                 // Wall-clock time of the whole MPC step (linearisation, assembly, solves): the
                 // paper's T_mpc. (Clarabel's own `solve_time` reads higher than this.)
@@ -390,14 +270,22 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
                         },
                     );
                 }
+                // Sampled on the same steps as `t_mpc` (those that solved a QP), so the two
+                // compare: total = configuration + MPC + claims on every such step.
                 if joint {
-                    t_total.push((started.elapsed().as_secs_f64() + grouping_s) * 1e3);
+                    if solved_qp[0] {
+                        t_total.push((started.elapsed().as_secs_f64() + grouping_s) * 1e3);
+                    }
                 } else {
                     // Per robot: its observation and configuration, its MPC, and the claim
                     // updates its crossings caused since its last step.
-                    for ((i, p), &(_, mpc_ms)) in prepared.iter().zip(&per_qp) {
-                        t_total.push((p.prepare_s + claim_time_s[*i]) * 1e3 + mpc_ms);
-                        claim_time_s[*i] = 0.0;
+                    for (((i, p), &(_, mpc_ms)), &qp) in
+                        prepared.iter().zip(&per_qp).zip(&solved_qp)
+                    {
+                        if qp {
+                            t_total.push((p.prepare_s + claim_time_s[*i]) * 1e3 + mpc_ms);
+                            claim_time_s[*i] = 0.0;
+                        }
                     }
                 }
             }
@@ -413,8 +301,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
                 k_phys[i] = advance_index(map, route, k_phys[i], route.len() - 1, p, radius);
                 if arrival[i].is_none()
                     && k_phys[i] + 1 == route.len()
-                    && p.distance(goal_pt[i]) < 0.15
-                    && world.velocity(i).is_ok_and(|(v, _)| v.abs() < 0.05)
+                    && world.at_goal(i, goal_pt[i])
                 {
                     arrival[i] = Some(world.time_s());
                 }
@@ -443,11 +330,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
             ) {
                 left_held += 1;
             }
-            if arrival[i].is_none()
-                && claims.is_done(&ctx, i)
-                && p.distance(goal_pt[i]) < 0.15
-                && world.velocity(i).is_ok_and(|(v, _)| v.abs() < 0.05)
-            {
+            if arrival[i].is_none() && claims.is_done(&ctx, i) && world.at_goal(i, goal_pt[i]) {
                 arrival[i] = Some(world.time_s());
             }
         }
@@ -503,14 +386,11 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
         infeasible_solves: infeasible,
         capped_solves: capped,
         left_held_areas: left_held,
-        largest_group_mean: group_sizes.iter().sum::<f64>() / group_sizes.len().max(1) as f64,
+        largest_group_mean: mean(&group_sizes),
         t_mpc_ms: Stats::of(&t_mpc),
-        t_solver_ms: Some(Stats::of(&t_solver)),
+        t_solver_ms: Stats::of(&t_solver),
         t_total_ms: Stats::of(&t_total),
-        t_mpc_by_group_size_ms: t_mpc_by_size
-            .iter()
-            .map(|(k, v)| (*k, Stats::of(v)))
-            .collect(),
+        t_mpc_by_group_size_ms: Stats::of_each(&t_mpc_by_size),
         arrival_s: arrival,
         makespan_s,
         stranded: unfinished.len(),

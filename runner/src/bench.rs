@@ -11,7 +11,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use claimnav_map::SemanticMap;
 use serde::Serialize;
 
-use crate::closed_loop::{Method, RunConfig, RunError, RunResult, Stats, run};
+use crate::closed_loop::{RunConfig, RunError, run};
+use crate::result::{Method, RunResult, Stats, mean};
 
 /// min / avg / max of a sample (`None` when it is empty).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -23,8 +24,8 @@ pub struct Range {
 
 impl Range {
     pub fn of(xs: &[f64]) -> Option<Self> {
-        let s = Stats::of(xs);
-        (!xs.is_empty()).then_some(Self {
+        let s = Stats::of(xs)?;
+        Some(Self {
             min: s.min,
             avg: s.avg,
             max: s.max,
@@ -39,22 +40,24 @@ pub struct Summary {
     pub method: Method,
     pub robots: usize,
     pub runs: usize,
-    /// Runs in which every robot reached its goal with no robot–robot collision, %.
-    pub success_pct: f64,
+    /// Runs in which every robot reached its goal with no robot–robot collision, % (`None`
+    /// with no run: so for every percentage).
+    pub success_pct: Option<f64>,
     /// Runs with at least one infeasible or time-capped solve, %.
-    pub infeasible_pct: f64,
+    pub infeasible_pct: Option<f64>,
     /// Runs with at least one robot–robot collision, %.
-    pub collision_pct: f64,
+    pub collision_pct: Option<f64>,
     /// Runs in which a robot touched a wall or left the map, %.
-    pub wall_contact_pct: f64,
+    pub wall_contact_pct: Option<f64>,
     /// Sim steps, summed over runs, in which a robot's disc was outside the areas it held
     /// (`claim` only; must be 0).
     pub left_held_area_steps: usize,
-    /// Mean over runs of the run's mean largest coordinating group `|F|`.
-    pub largest_group_mean: f64,
-    /// Per control step over all runs (`joint`: per group solve), ms.
-    pub t_mpc_ms: Stats,
-    pub t_total_ms: Stats,
+    /// Mean over runs of the run's mean largest coordinating group `|F|` (runs that observed
+    /// no control cycle do not count; `None` if none did).
+    pub largest_group_mean: Option<f64>,
+    /// Per control step over all runs (`joint`: per group solve), ms; `None` with no sample.
+    pub t_mpc_ms: Option<Stats>,
+    pub t_total_ms: Option<Stats>,
     /// `t_mpc_ms` by the number of robots in the QP.
     pub t_mpc_by_group_size_ms: BTreeMap<usize, Stats>,
     /// Each robot's task completion time (its arrival), over the successful runs, s; `null`
@@ -64,12 +67,8 @@ pub struct Summary {
     pub failed_seeds: Vec<u64>,
 }
 
-fn pct(count: usize, of: usize) -> f64 {
-    if of == 0 {
-        0.0
-    } else {
-        100.0 * count as f64 / of as f64
-    }
+fn pct(count: usize, of: usize) -> Option<f64> {
+    (of > 0).then(|| 100.0 * count as f64 / of as f64)
 }
 
 impl Summary {
@@ -102,14 +101,15 @@ impl Summary {
             collision_pct: pct(count(&|r| r.collisions > 0), runs.len()),
             wall_contact_pct: pct(count(&|r| r.wall_contacts > 0), runs.len()),
             left_held_area_steps: runs.iter().map(|r| r.left_held_areas).sum(),
-            largest_group_mean: if runs.is_empty() {
-                0.0
-            } else {
-                runs.iter().map(|r| r.largest_group_mean).sum::<f64>() / runs.len() as f64
-            },
+            largest_group_mean: mean(
+                &runs
+                    .iter()
+                    .filter_map(|r| r.largest_group_mean)
+                    .collect::<Vec<_>>(),
+            ),
             t_mpc_ms: Stats::of(&all(&|r| &r.samples.t_mpc_ms)),
             t_total_ms: Stats::of(&all(&|r| &r.samples.t_total_ms)),
-            t_mpc_by_group_size_ms: by_size.iter().map(|(k, v)| (*k, Stats::of(v))).collect(),
+            t_mpc_by_group_size_ms: Stats::of_each(&by_size),
             t_task_s: Range::of(&arrivals),
             failed_seeds: runs.iter().filter(|r| !r.success).map(|r| r.seed).collect(),
         }
@@ -341,31 +341,37 @@ pub fn markdown(summaries: &[Summary]) -> String {
     };
     table(
         "Task outcome: runs succeeded, with an infeasible solve, with a collision",
-        "[succ., inf., coll.] %",
-        &|s| triple([s.success_pct, s.infeasible_pct, s.collision_pct], 0),
+        "scenario: [succ., inf., coll.] %",
+        &|s| match (s.success_pct, s.infeasible_pct, s.collision_pct) {
+            (Some(a), Some(b), Some(c)) => triple([a, b, c], 0),
+            _ => dash(),
+        },
         &|p| triple(p.outcome, 0),
     );
     table(
         "Largest coordinating group |F| (mean)",
-        "robots",
-        &|s| format!("{:.2}", s.largest_group_mean),
+        "scenario",
+        &|s| {
+            s.largest_group_mean
+                .map_or_else(dash, |g| format!("{g:.2}"))
+        },
         &|p| format!("{:.2}", p.largest_group),
     );
     table(
         "T_mpc per control step: ours [min, avg, median, p99, max], the paper's [min, avg, max]",
-        "ms",
-        &|s| stats5(&s.t_mpc_ms),
+        "scenario (ms)",
+        &|s| s.t_mpc_ms.as_ref().map_or_else(dash, stats5),
         &|p| triple(p.t_mpc_ms, 0),
     );
     table(
         "T_total per control cycle: ours [min, avg, median, p99, max], the paper's [min, avg, max]",
-        "ms",
-        &|s| stats5(&s.t_total_ms),
+        "scenario (ms)",
+        &|s| s.t_total_ms.as_ref().map_or_else(dash, stats5),
         &|p| triple(p.t_total_ms, 0),
     );
     table(
         "Task completion time T_1 of each robot, successful runs [min, avg, max]",
-        "s",
+        "scenario (s)",
         &|s| {
             s.t_task_s
                 .map_or_else(dash, |r| triple([r.min, r.avg, r.max], 1))

@@ -1,6 +1,7 @@
-//! The distributed runtime from the command line: the process subcommands (`coordinator`,
-//! `agent`, `sim --connect`) and `claimnav run`, which starts one coordinator, one sim and one
-//! agent process per robot on this host, waits for the run, and stops every process it started.
+//! The launcher behind `claimnav run`: starts one coordinator, one sim and one agent process
+//! per robot on this host (each the `claimnav` binary with its process subcommand), the
+//! independent safety monitor and, on request, a hostile peer; injects process faults at given
+//! sim times; waits for the sim's outcome and stops every process it started.
 
 use std::io::Read as _;
 use std::path::{Path, PathBuf};
@@ -8,16 +9,14 @@ use std::process::{Child, Command as Proc, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, anyhow, bail};
-use claimnav_coordinator::Blocked;
-use claimnav_map::{SemanticMap, Vec2};
-use claimnav_protocol::msg::Method as WireMethod;
-use claimnav_runtime::Transport;
-use claimnav_runtime::monitor::MonitorReport;
-use claimnav_runtime::sim::SimOutcome;
 use std::sync::atomic::AtomicU64;
 
-use crate::closed_loop::{Method, RunResult, Samples, Stats, Unfinished};
+use anyhow::{Context, Result, anyhow, bail};
+use claimnav_protocol::msg::Method as WireMethod;
+
+use crate::Transport;
+use crate::monitor::MonitorReport;
+use crate::sim::SimOutcome;
 
 /// The processes a launcher started: killed and reaped on every way out.
 #[derive(Debug, Default)]
@@ -45,11 +44,17 @@ impl Children {
 
     /// Waits up to `grace` for every child to exit by itself, then kills the rest. Returns
     /// the names of those that had to be killed or exited with failure.
-    fn finish(&self, grace: Duration) -> Vec<String> {
+    /// Those in `on_purpose` (killed by a process fault) are not counted.
+    fn finish(&self, grace: Duration, on_purpose: &[String]) -> Vec<String> {
         let deadline = Instant::now() + grace;
         let mut bad = Vec::new();
         if let Ok(mut v) = self.0.lock() {
             for (name, c) in v.iter_mut() {
+                if on_purpose.contains(name) {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                    continue;
+                }
                 loop {
                     match c.try_wait() {
                         Ok(Some(status)) => {
@@ -121,18 +126,25 @@ pub fn free_ports(n: usize) -> Result<Vec<u16>> {
 /// What `claimnav run` starts.
 #[derive(Debug, Clone)]
 pub struct Launch {
-    pub map_path: PathBuf,
+    /// The `claimnav` binary every process is started from.
+    pub exe: PathBuf,
+    /// How the coordinator finds the map: `--scenario NAME` or `--map FILE`.
+    pub map_args: Vec<String>,
     pub robots: usize,
     pub seed: u64,
     pub method: WireMethod,
     pub max_time_s: f64,
-    pub mpc_iterations: usize,
+    /// The agents' MPC: its iterations and time cap are passed on.
+    pub mpc: claimnav_agent::MpcParams,
     pub realtime: bool,
-    pub faults: Option<claimnav_runtime::faults::FaultSpec>,
+    pub faults: Option<crate::faults::FaultSpec>,
     /// Process faults at given sim times.
     pub events: Vec<ProcessFault>,
     /// Hostile messages per second published onto every key during the run (0: none).
     pub hostile_hz: f64,
+    /// Where the safety monitor connects (default, `None`: the coordinator and the sim).
+    /// A run whose monitor cannot start is not started.
+    pub monitor_connect: Option<Vec<String>>,
 }
 
 /// A process fault during a run, at (the first control step at or after) a sim time.
@@ -174,7 +186,7 @@ fn log_tail(path: &Path) -> String {
 #[derive(Debug)]
 pub struct Launched {
     pub outcome: SimOutcome,
-    pub monitor: Option<MonitorReport>,
+    pub monitor: MonitorReport,
     /// Hostile messages published during the run.
     pub hostile_sent: u64,
     /// Each coordinator restart: (sim time, s of wall time from the new coordinator's start
@@ -185,7 +197,7 @@ pub struct Launched {
 /// Starts the run's processes and the safety monitor, waits for the sim's outcome, stops
 /// everything.
 pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
-    let exe = std::env::current_exe().context("locating the claimnav binary")?;
+    let exe = &l.exe;
     // Every process listens on a known endpoint. The agents and the monitor connect to the
     // coordinator and the sim, the sim to the coordinator (the lockstep's links, each a
     // configured one that Zenoh re-opens whenever it closes: see `Transport`); the hostile
@@ -218,7 +230,7 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         };
         args.extend(faults_for(index));
         let log = std::fs::File::create(logs.join(format!("{name}.log")))?;
-        Proc::new(&exe)
+        Proc::new(exe)
             .args(&args)
             .stdin(Stdio::null())
             .stdout(stdout)
@@ -227,10 +239,9 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
             .with_context(|| format!("starting {name}"))
     };
     let s = |x: &str| x.to_owned();
-    let coordinator_args = vec![
-        s("coordinator"),
-        s("--map"),
-        l.map_path.display().to_string(),
+    let mut coordinator_args = vec![s("coordinator")];
+    coordinator_args.extend(l.map_args.iter().cloned());
+    coordinator_args.extend([
         s("--robots"),
         l.robots.to_string(),
         s("--seed"),
@@ -243,7 +254,7 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         endpoint.clone(),
         s("--fleet"),
         fleet.clone(),
-    ];
+    ]);
     let coordinator = spawn(s("coordinator"), coordinator_args.clone(), Stdio::null())?;
     children.push(s("coordinator"), coordinator);
     // The independent safety monitor: a session of its own in this process.
@@ -253,28 +264,43 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     let monitor = {
         let transport = Transport {
             listen: vec![],
-            connect: both.clone(),
+            connect: l.monitor_connect.clone().unwrap_or_else(|| both.clone()),
             faults: None,
         };
         let (fleet, sim_time) = (fleet.clone(), sim_time.clone());
-        std::thread::spawn(move || -> Option<MonitorReport> {
-            let rt = claimnav_runtime::transport::runtime(1).ok()?;
+        std::thread::spawn(move || -> Result<MonitorReport> {
+            let rt = crate::transport::runtime(1)?;
             let stop = async {
                 let _ = stop_rx.await;
             };
-            rt.block_on(claimnav_runtime::monitor::run(
+            rt.block_on(crate::monitor::run(
                 transport,
                 fleet,
                 stop,
                 Some(sim_time),
                 Some(ready_tx),
             ))
-            .map_err(|e| eprintln!("monitor: {e:#}"))
-            .ok()
         })
     };
-    if ready_rx.recv_timeout(Duration::from_secs(30)).is_err() {
-        eprintln!("warning: the safety monitor is not ready; starting the run without waiting");
+    // No run without its monitor: process faults are timed off the monitor's clock, and a run
+    // it did not watch has no safety verdict.
+    match ready_rx.recv_timeout(Duration::from_secs(30)) {
+        Ok(()) => {}
+        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+            children.kill_all();
+            bail!(
+                "the safety monitor was not ready within 30 s (no setup from the coordinator?): the run is not started without it"
+            );
+        }
+        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+            children.kill_all();
+            let why = match monitor.join() {
+                Ok(Err(e)) => format!("{e:#}"),
+                Ok(Ok(_)) => "it ended before the run".to_owned(),
+                Err(_) => "it panicked".to_owned(),
+            };
+            bail!("the safety monitor could not start ({why}): the run is not started without it");
+        }
     }
     for (i, agent_endpoint) in agent_endpoints.iter().enumerate() {
         let agent = spawn(
@@ -292,7 +318,9 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
                 s("--fleet"),
                 fleet.clone(),
                 s("--mpc-iterations"),
-                l.mpc_iterations.to_string(),
+                l.mpc.iterations.to_string(),
+                s("--mpc-time-cap-s"),
+                l.mpc.time_cap_s.to_string(),
             ],
             Stdio::null(),
         )?;
@@ -331,13 +359,13 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         };
         let (fleet, robots, rate, seed) = (fleet.clone(), l.robots as u32, l.hostile_hz, l.seed);
         std::thread::spawn(move || -> u64 {
-            let Ok(rt) = claimnav_runtime::transport::runtime(1) else {
+            let Ok(rt) = crate::transport::runtime(1) else {
                 return 0;
             };
             let stop = async {
                 let _ = hostile_rx.await;
             };
-            rt.block_on(claimnav_runtime::hostile::run(
+            rt.block_on(crate::hostile::run(
                 transport, fleet, robots, rate, seed, stop,
             ))
             .unwrap_or(0)
@@ -352,6 +380,8 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     // Coordinator restarts: (new one started, sim time then) until the sim moves again.
     let mut restarting: Vec<(Instant, f64)> = Vec::new();
     let mut restarts: Vec<(f64, f64)> = Vec::new();
+    // Processes a fault ended on purpose: their end is no failure.
+    let mut ended: Vec<String> = Vec::new();
     let sim_status = loop {
         let t = f64::from_bits(sim_time.load(std::sync::atomic::Ordering::Relaxed));
         while pending.first().is_some_and(|e| e.at_s() <= t) {
@@ -371,9 +401,8 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
                         let _ = c.kill();
                         let _ = c.wait();
                     }
-                    eprintln!(
-                        "run: coordinator killed at {t:.1} s of sim time; starting a new one"
-                    );
+                    ended.push(s("coordinator"));
+                    tracing::info!(sim_s = t, "fault: coordinator killed; starting a new one");
                     let fresh = spawn(s("coordinator-2"), coordinator_args.clone(), Stdio::null())?;
                     children.push(s("coordinator-2"), fresh);
                     restarting.push((Instant::now(), t));
@@ -381,16 +410,15 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
                 ProcessFault::KillAgent { robot, .. } => {
                     if let Some(pid) = pid_of(&format!("agent-{robot}")) {
                         signal(pid, "-KILL");
-                        eprintln!("run: agent {robot} killed at {t:.1} s of sim time");
+                        ended.push(format!("agent-{robot}"));
+                        tracing::info!(robot, sim_s = t, "fault: agent killed");
                     }
                 }
                 ProcessFault::PauseAgent { robot, for_s, .. } => {
                     if let Some(pid) = pid_of(&format!("agent-{robot}")) {
                         signal(pid, "-STOP");
                         resume.push((Instant::now() + Duration::from_secs_f64(for_s), pid));
-                        eprintln!(
-                            "run: agent {robot} paused at {t:.1} s of sim time for {for_s} s"
-                        );
+                        tracing::info!(robot, sim_s = t, for_s, "fault: agent paused");
                     }
                 }
             }
@@ -438,9 +466,13 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     let text = reader.join().unwrap_or_default();
     let _ = stop_tx.send(());
     let _ = hostile_stop.send(());
-    let monitor = monitor.join().ok().flatten();
+    let monitor = match monitor.join() {
+        Ok(Ok(report)) => report,
+        Ok(Err(e)) => bail!("the safety monitor failed during the run: {e:#}"),
+        Err(_) => bail!("the safety monitor panicked during the run"),
+    };
     let hostile_sent = hostile.and_then(|h| h.join().ok()).unwrap_or(0);
-    let bad = children.finish(Duration::from_secs(10));
+    let bad = children.finish(Duration::from_secs(10), &ended);
     if !sim_status.success() {
         bail!(
             "the sim failed ({sim_status}):\n{}\nlogs in {}",
@@ -449,13 +481,13 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         );
     }
     if !bad.is_empty() {
-        eprintln!(
-            "warning: processes that did not end cleanly: {}; logs in {}",
+        tracing::warn!(
+            "processes that did not end cleanly: {}; logs in {}",
             bad.join(", "),
             logs.display()
         );
     } else if std::env::var_os("CLAIMNAV_KEEP_LOGS").is_some() {
-        eprintln!("run: logs in {}", logs.display());
+        tracing::info!("logs in {}", logs.display());
     } else {
         let _ = std::fs::remove_dir_all(&logs);
     }
@@ -466,161 +498,6 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         hostile_sent,
         restarts,
     })
-}
-
-/// The distributed run in the in-process runner's terms, so both report through one code path.
-pub fn to_run_result(map: &SemanticMap, o: &SimOutcome) -> RunResult {
-    let agents: Vec<_> = o.agents.iter().flatten().collect();
-    let t_mpc: Vec<f64> = agents
-        .iter()
-        .flat_map(|a| a.t_mpc_ms.iter().copied())
-        .collect();
-    let t_total: Vec<f64> = agents
-        .iter()
-        .flat_map(|a| a.t_total_ms.iter().copied())
-        .collect();
-    let robots_done = o.arrival_s.iter().filter(|a| a.is_some()).count();
-    let makespan_s = (robots_done == o.robots)
-        .then(|| o.arrival_s.iter().flatten().copied().reduce(f64::max))
-        .flatten();
-    let trajectories: Vec<Vec<Vec2>> = o
-        .trajectories
-        .iter()
-        .map(|t| t.iter().map(|p| Vec2::new(p[0], p[1])).collect())
-        .collect();
-    // Where each robot ended by the coordinator's claims, if its report came.
-    let ends = o
-        .coordinator
-        .as_ref()
-        .map(|c| c.robots.as_slice())
-        .unwrap_or_default();
-    let name = |a: u32| map.areas.get(a as usize).map(|x| x.name.clone());
-    let unfinished: Vec<Unfinished> = (0..o.robots)
-        .filter(|&i| o.arrival_s[i].is_none())
-        .filter_map(|i| {
-            let p = *trajectories.get(i)?.last()?;
-            let end = ends.get(i);
-            let area = end.and_then(|e| name(e.area)).unwrap_or_else(|| {
-                map.areas
-                    .iter()
-                    .filter(|a| claimnav_map::geometry::convex_contains(&a.polygon, p))
-                    .map(|a| a.name.clone())
-                    .next_back()
-                    .unwrap_or_default()
-            });
-            Some(Unfinished {
-                robot: i,
-                held_to: end.and_then(|e| name(e.held_to_area)),
-                area,
-                goal: o.goals.get(i).cloned().unwrap_or_default(),
-                x_m: p.x,
-                y_m: p.y,
-                heading_rad: None,
-                agent_gone: o.dead_agents.contains(&(i as u32)),
-                blocked_by_gone_agent: match end {
-                    Some(e) if e.needs_gone => Blocked::Directly,
-                    Some(e) if e.behind_gone => Blocked::Behind,
-                    _ => Blocked::No,
-                },
-            })
-        })
-        .collect();
-    let stranded = unfinished
-        .iter()
-        .filter(|u| !u.agent_gone && u.blocked_by_gone_agent == Blocked::No)
-        .count();
-    let mut by_size = std::collections::BTreeMap::new();
-    by_size.insert(1, t_mpc.clone());
-    RunResult {
-        seed: o.seed,
-        method: match o.method {
-            WireMethod::Claim => Method::Claim,
-            WireMethod::Never => Method::Never,
-        },
-        robots: o.robots,
-        starts: o.starts.clone(),
-        goals: o.goals.clone(),
-        success: robots_done == o.robots && o.robot_contacts == 0,
-        robots_done,
-        collisions: o.robot_contacts,
-        wall_contacts: o.wall_contacts,
-        infeasible_solves: agents.iter().map(|a| a.infeasible_solves as usize).sum(),
-        capped_solves: agents.iter().map(|a| a.capped_solves as usize).sum(),
-        left_held_areas: if o.method == WireMethod::Claim {
-            agents.iter().map(|a| a.left_held_steps as usize).sum()
-        } else {
-            0
-        },
-        largest_group_mean: o.coordinator.as_ref().map_or(1.0, |c| c.largest_group_mean),
-        t_mpc_ms: Stats::of(&t_mpc),
-        // The agents report wall-clock MPC time only.
-        t_solver_ms: None,
-        t_total_ms: Stats::of(&t_total),
-        t_mpc_by_group_size_ms: by_size.iter().map(|(k, v)| (*k, Stats::of(v))).collect(),
-        arrival_s: o.arrival_s.clone(),
-        makespan_s,
-        unfinished,
-        stranded,
-        samples: Samples {
-            t_mpc_ms: t_mpc,
-            t_total_ms: t_total,
-            t_mpc_by_group_size_ms: by_size,
-        },
-        trajectories,
-        contact_points: o
-            .contact_points
-            .iter()
-            .map(|p| Vec2::new(p[0], p[1]))
-            .collect(),
-    }
-}
-
-/// Transport figures of a distributed run.
-pub fn transport_json(o: &SimOutcome) -> serde_json::Value {
-    let agents: Vec<_> = o.agents.iter().flatten().collect();
-    let messages = o.sim_messages_sent
-        + o.coordinator.as_ref().map_or(0, |c| c.messages_sent)
-        + agents.iter().map(|a| a.messages_sent).sum::<u64>();
-    let bytes = o.sim_bytes_sent
-        + o.coordinator.as_ref().map_or(0, |c| c.bytes_sent)
-        + agents.iter().map(|a| a.bytes_sent).sum::<u64>();
-    let cpu: Vec<f64> = agents.iter().filter_map(|a| a.cpu_s).collect();
-    let lat = Stats::of(&o.latency_ms);
-    serde_json::json!({
-        "processes": 2 + o.robots,
-        "messages": messages,
-        "bytes": bytes,
-        "pose_to_command_ms": { "p50": lat.median, "p99": lat.p99, "max": lat.max },
-        "agent_cpu_s": Stats::of(&cpu),
-        "agent_cpu_pct_of_wall": Stats::of(&cpu.iter().map(|c| 100.0 * c / o.wall_time_s.max(1e-9)).collect::<Vec<_>>()),
-        "coordinator_cpu_s": o.coordinator.as_ref().and_then(|c| c.cpu_s),
-        "sim_cpu_s": o.sim_cpu_s,
-        "reports_missing": o.agents.iter().filter(|a| a.is_none()).count() + usize::from(o.coordinator.is_none()),
-        "late_commands": o.late_commands,
-        "dead_agents": o.dead_agents,
-        "revived_agents": o.revived_agents,
-        "rejected_messages": o.sim_rejected_messages
-            + o.coordinator.as_ref().map_or(0, |c| c.rejected_messages)
-            + agents.iter().map(|a| a.rejected_messages).sum::<u64>(),
-        "faults_dropped": o.sim_faults_dropped
-            + o.coordinator.as_ref().map_or(0, |c| c.faults_dropped)
-            + agents.iter().map(|a| a.faults_dropped).sum::<u64>(),
-        "wall_time_s": o.wall_time_s,
-        "sim_time_s": o.t_end_s,
-    })
-}
-
-/// The transport shared by the process subcommands.
-pub fn transport(
-    listen: &[String],
-    connect: &[String],
-    faults: Option<claimnav_runtime::faults::FaultSpec>,
-) -> Transport {
-    Transport {
-        listen: listen.to_vec(),
-        connect: connect.to_vec(),
-        faults,
-    }
 }
 
 /// Parses `ID@S` (kill) or `ID@S:FOR` (pause) of `--kill-agent` / `--pause-agent`.

@@ -2,16 +2,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code
 
-use claimnav::closed_loop::{RunConfig, run};
-use claimnav_map::SemanticMap;
-
-fn scenario(name: &str) -> SemanticMap {
-    SemanticMap::load(format!(
-        "{}/../scenarios/{name}.toml",
-        env!("CARGO_MANIFEST_DIR")
-    ))
-    .unwrap()
-}
+use claimnav_runner::{RunConfig, run};
+use claimnav_tests::scenario;
 
 /// Every robot reaches its goal, nobody collides, no solve is infeasible, and no robot's disc is
 /// ever outside the areas it holds.
@@ -42,7 +34,7 @@ fn s4_twelve_robots_complete() {
     let r = run(&scenario("s4"), &RunConfig::new(12, 1)).unwrap();
     assert!(r.success, "{}/{} home", r.robots_done, r.robots);
     assert_eq!((r.collisions, r.left_held_areas), (0, 0));
-    assert!(r.largest_group_mean >= 1.0);
+    assert!(r.largest_group_mean.unwrap() >= 1.0);
 }
 
 /// Same seed, same run: identical instance, trajectories and arrival times.
@@ -63,7 +55,7 @@ fn a_seed_reproduces_a_run() {
 /// same instance has none.
 #[test]
 fn never_collides_where_claim_does_not() {
-    use claimnav::closed_loop::Method;
+    use claimnav_runner::Method;
     let map = scenario("s2");
     let never = run(
         &map,
@@ -89,7 +81,7 @@ fn never_collides_where_claim_does_not() {
 /// and are solved jointly.
 #[test]
 fn joint_groups_plan_together_without_collisions() {
-    use claimnav::closed_loop::Method;
+    use claimnav_runner::Method;
     let r = run(
         &scenario("s2"),
         &RunConfig {
@@ -100,7 +92,8 @@ fn joint_groups_plan_together_without_collisions() {
     .unwrap();
     assert_eq!(r.collisions, 0);
     assert!(r.success, "{}/{} home", r.robots_done, r.robots);
-    assert!(r.largest_group_mean > 1.0, "{}", r.largest_group_mean);
+    let g = r.largest_group_mean.unwrap();
+    assert!(g > 1.0, "{g}");
     assert!(
         r.t_mpc_by_group_size_ms.keys().any(|&size| size > 1),
         "no joint QP was solved: {:?}",

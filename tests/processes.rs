@@ -4,56 +4,13 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn claimnav(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_claimnav"))
-        .args(args)
-        .current_dir(repo())
-        .output()
-        .expect("claimnav runs")
-}
-
-fn json(out: &Output) -> serde_json::Value {
-    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
-        panic!(
-            "{e}: stdout {:?}, stderr {}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        )
-    })
-}
-
-/// Processes (other than `parent`) whose command line names the fleet `run<parent>`.
-fn processes_of(parent: u32) -> Vec<String> {
-    let fleet = format!("run{parent}");
-    let mut found = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        if pid == parent {
-            continue;
-        }
-        let Ok(cmd) = std::fs::read(entry.path().join("cmdline")) else {
-            continue;
-        };
-        let args: Vec<String> = cmd
-            .split(|b| *b == 0)
-            .map(|a| String::from_utf8_lossy(a).into_owned())
-            .collect();
-        if args.contains(&fleet) {
-            found.push(args.join(" "));
-        }
-    }
-    found
-}
+use claimnav_tests::{
+    Procs, assert_safe, assert_success, claimnav, command, free_port, json, processes_of, run_json,
+    spawn, text,
+};
 
 /// S1 and S2 as separate processes: every robot home, no collision, no robot ever outside the
 /// areas it holds, and the same outcome as the in-process runner for the same seeds.
@@ -61,26 +18,10 @@ fn processes_of(parent: u32) -> Vec<String> {
 fn s1_and_s2_over_processes_match_the_in_process_runner() {
     for (scenario, robots) in [("s1", 3), ("s2", 6)] {
         for seed in ["1", "2"] {
-            let dist = json(&claimnav(&[
-                "run",
-                "--scenario",
-                scenario,
-                "--seed",
-                seed,
-                "--json",
-            ]));
-            let local = json(&claimnav(&[
-                "sim",
-                "--scenario",
-                scenario,
-                "--seed",
-                seed,
-                "--json",
-            ]));
+            let dist = run_json(&["run", "--scenario", scenario, "--seed", seed]);
+            let local = run_json(&["sim", "--scenario", scenario, "--seed", seed]);
             let at = format!("{scenario} seed {seed}");
-            assert_eq!(dist["success_pct"], 100.0, "{at}: {dist}");
-            assert_eq!(dist["collision_pct"], 0.0, "{at}");
-            assert_eq!(dist["left_held_areas"], 0, "{at}");
+            assert_success(&dist, &at);
             assert_eq!(dist["robots_done"], robots, "{at}");
             assert_eq!(dist["starts"], local["starts"], "{at}: same instance");
             assert_eq!(dist["goals"], local["goals"], "{at}: same instance");
@@ -102,9 +43,7 @@ fn s1_and_s2_over_processes_match_the_in_process_runner() {
 /// returns, none of the processes it started is left.
 #[test]
 fn every_robot_is_a_process_and_none_is_left_after_the_run() {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_claimnav"))
-        .args(["run", "--scenario", "s2", "--seed", "3", "--json"])
-        .current_dir(repo())
+    let mut child = command(&["run", "--scenario", "s2", "--seed", "3", "--json"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -132,9 +71,7 @@ fn every_robot_is_a_process_and_none_is_left_after_the_run() {
 /// Ctrl-C (SIGINT) to `claimnav run` mid-run stops every process it started.
 #[test]
 fn an_interrupted_run_stops_every_process() {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_claimnav"))
-        .args(["run", "--scenario", "s4", "--seed", "1", "--realtime"])
-        .current_dir(repo())
+    let mut child = command(&["run", "--scenario", "s4", "--seed", "1", "--realtime"])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -159,11 +96,7 @@ fn an_interrupted_run_stops_every_process() {
 /// An agent with nobody to talk to gives up with a clear error, not a hang or a panic.
 #[test]
 fn an_agent_without_a_coordinator_fails_clearly() {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = free_port();
     let out = claimnav(&[
         "agent",
         "--id",
@@ -176,7 +109,7 @@ fn an_agent_without_a_coordinator_fails_clearly() {
         "1",
     ]);
     assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = text(&out.stderr);
     assert!(err.contains("no coordinator answered"), "{err}");
 }
 
@@ -184,14 +117,7 @@ fn an_agent_without_a_coordinator_fails_clearly() {
 /// says which link is missing instead of waiting forever.
 #[test]
 fn an_agent_that_cannot_reach_the_sim_names_the_missing_link() {
-    let listen = format!(
-        "tcp/127.0.0.1:{}",
-        std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    );
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
     let fleet = format!("nosim{}", std::process::id());
     let _coordinator = Procs(vec![spawn(
         &[
@@ -217,31 +143,9 @@ fn an_agent_that_cannot_reach_the_sim_names_the_missing_link() {
         "5",
     ]);
     assert_eq!(out.status.code(), Some(2));
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = text(&out.stderr);
     assert!(err.contains("no pose from the sim"), "{err}");
     assert!(err.contains("--connect"), "{err}");
-}
-
-/// Children killed on drop, so a failing test leaves no process behind.
-struct Procs(Vec<std::process::Child>);
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-fn spawn(args: &[&str], stdout: Stdio) -> std::process::Child {
-    Command::new(env!("CARGO_BIN_EXE_claimnav"))
-        .args(args)
-        .current_dir(repo())
-        .stdout(stdout)
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap()
 }
 
 /// The coordinator dies mid-run (SIGKILL) and a new one starts on the same endpoint: it first
@@ -250,7 +154,7 @@ fn spawn(args: &[&str], stdout: Stdio) -> std::process::Child {
 #[test]
 fn a_restarted_coordinator_rebuilds_the_holdings_and_the_run_completes() {
     // The coordinator's port and the sim's, picked as `claimnav run` picks them.
-    let ports = claimnav::launch::free_ports(2).unwrap();
+    let ports = claimnav_runtime::launch::free_ports(2).unwrap();
     let [listen, sim_listen] = [0, 1].map(|i| format!("tcp/127.0.0.1:{}", ports[i]));
     let fleet = format!("restart{}", std::process::id());
     let coordinator = [
@@ -328,38 +232,41 @@ fn a_restarted_coordinator_rebuilds_the_holdings_and_the_run_completes() {
 /// lockstep protocol resends until answered, so the run is the fault-free run, step for step.
 #[test]
 fn a_run_survives_dropped_duplicated_and_reordered_messages() {
-    let clean = json(&claimnav(&[
+    // The MPC's wall-clock cap is the one thing in a lockstep run that depends on the clock:
+    // lifted here, the two runs must be the same run however loaded the machine is.
+    let base = [
         "run",
         "--scenario",
         "s1",
         "--seed",
         "4",
-        "--json",
-    ]));
-    let faulty = json(&claimnav(&[
-        "run",
-        "--scenario",
-        "s1",
-        "--seed",
-        "4",
-        "--faults",
-        "drop=0.2,dup=0.05,reorder=0.1,seed=7",
-        "--json",
-    ]));
-    assert_eq!(faulty["success_pct"], 100.0, "{faulty}");
-    assert_eq!(faulty["collisions"], 0);
-    assert_eq!(faulty["left_held_areas"], 0);
+        "--mpc-time-cap-s",
+        "30",
+    ];
+    let clean = run_json(&base);
+    let faulty = run_json(
+        &[
+            &base[..],
+            &["--faults", "drop=0.2,dup=0.05,reorder=0.1,seed=7"],
+        ]
+        .concat(),
+    );
+    assert_success(&faulty, "20 % drop");
     assert!(faulty["transport"]["faults_dropped"].as_u64().unwrap() > 50);
-    // Step for step, unless the MPC's wall-clock cap cut a solve short on a loaded machine.
-    if faulty["capped_solves"] == 0 && clean["capped_solves"] == 0 {
-        assert_eq!(
-            faulty["arrival_s"], clean["arrival_s"],
-            "same run, step for step"
-        );
-    }
+    assert_eq!(
+        (
+            clean["capped_solves"].clone(),
+            faulty["capped_solves"].clone()
+        ),
+        (0.into(), 0.into())
+    );
+    assert_eq!(
+        faulty["arrival_s"], clean["arrival_s"],
+        "same run, step for step"
+    );
     let bad = claimnav(&["run", "--scenario", "s1", "--faults", "drop=1.5"]);
     assert_eq!(bad.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("drop=1.5"));
+    assert!(text(&bad.stderr).contains("drop=1.5"));
 }
 
 /// The safety monitor sees what it must: nothing under the claim policy, and the overlapping
@@ -406,10 +313,7 @@ fn a_killed_or_paused_agent_breaks_nothing() {
         "2@10",
         "--json",
     ]));
-    assert_eq!(killed["collisions"], 0, "{killed}");
-    assert_eq!(killed["double_grants"], 0);
-    assert_eq!(killed["physical_overlaps"], 0);
-    assert_eq!(killed["left_held_areas"], 0);
+    assert_safe(&killed, "killed");
     assert_eq!(killed["transport"]["dead_agents"], serde_json::json!([2]));
     assert!(
         killed["arrival_s"][2].is_null(),
@@ -434,8 +338,7 @@ fn a_killed_or_paused_agent_breaks_nothing() {
         "1@3:1",
         "--json",
     ]));
-    assert_eq!(paused["success_pct"], 100.0, "{paused}");
-    assert_eq!(paused["double_grants"], 0);
+    assert_success(&paused, "paused");
 }
 
 /// A coordinator restarted after an agent died cannot hear that robot's holdings: it takes
@@ -460,10 +363,7 @@ fn a_coordinator_restarted_after_an_agent_died_takes_its_robot_from_the_sim() {
         serde_json::json!([2]),
         "{out}"
     );
-    assert_eq!(out["collisions"], 0, "{out}");
-    assert_eq!(out["double_grants"], 0);
-    assert_eq!(out["physical_overlaps"], 0);
-    assert_eq!(out["left_held_areas"], 0);
+    assert_safe(&out, "out");
     assert_eq!(out["stranded"], 0, "{out}");
     assert!(out["robots_done"].as_u64().unwrap() >= 4, "{out}");
     let restarts = out["transport"]["coordinator_restarts"].as_array().unwrap();
@@ -494,9 +394,7 @@ fn an_agent_back_after_its_lease_expired_rejoins_the_run() {
         "{out}"
     );
     assert_eq!(out["transport"]["dead_agents"], serde_json::json!([]));
-    assert_eq!(out["success_pct"], 100.0, "{out}");
-    assert_eq!(out["double_grants"], 0);
-    assert_eq!(out["left_held_areas"], 0);
+    assert_success(&out, "back after its lease");
 }
 
 /// A hostile peer floods every key with junk and wrong messages during a run: every process
@@ -505,7 +403,7 @@ fn an_agent_back_after_its_lease_expired_rejoins_the_run() {
 fn hostile_messages_are_ignored_and_counted() {
     // A paused agent holds the lockstep for 2 s of wall time (the run is the same run), so the
     // hostile peer gets to send however loaded the machine is.
-    let clean = json(&claimnav(&[
+    let base = [
         "run",
         "--scenario",
         "s1",
@@ -513,30 +411,52 @@ fn hostile_messages_are_ignored_and_counted() {
         "3",
         "--pause-agent",
         "0@2:2",
-        "--json",
-    ]));
-    let attacked = json(&claimnav(&[
-        "run",
-        "--scenario",
-        "s1",
-        "--seed",
-        "3",
-        "--pause-agent",
-        "0@2:2",
-        "--hostile",
-        "300",
-        "--json",
-    ]));
-    assert_eq!(attacked["success_pct"], 100.0, "{attacked}");
-    assert_eq!(attacked["collisions"], 0);
-    assert_eq!(attacked["double_grants"], 0);
-    assert_eq!(attacked["left_held_areas"], 0);
+        "--mpc-time-cap-s",
+        "30",
+    ];
+    let clean = run_json(&base);
+    let attacked = run_json(&[&base[..], &["--hostile", "300"]].concat());
+    assert_success(&attacked, "hostile peer");
     let t = &attacked["transport"];
     assert!(t["hostile_sent"].as_u64().unwrap() > 20, "{t}");
     assert!(t["rejected_messages"].as_u64().unwrap() > 0, "{t}");
-    // The same run, step for step, unless the MPC's wall-clock cap cut a solve short (a
-    // loaded machine), which is the one thing in a lockstep run that depends on the clock.
-    if attacked["capped_solves"] == 0 && clean["capped_solves"] == 0 {
-        assert_eq!(attacked["arrival_s"], clean["arrival_s"], "the same run");
-    }
+    // The same run, step for step (the MPC's wall-clock cap lifted: nothing else in a
+    // lockstep run depends on the clock).
+    assert_eq!(attacked["capped_solves"], 0);
+    assert_eq!(clean["capped_solves"], 0);
+    assert_eq!(attacked["arrival_s"], clean["arrival_s"], "the same run");
+}
+
+/// A run does not start without its independent safety monitor: the launcher gives up, stops
+/// every process it started and says why (`claimnav run` then exits 1). Process faults are
+/// timed off the monitor's clock, so a run without it would also silently skip them.
+#[test]
+fn a_run_is_refused_without_its_safety_monitor() {
+    let l = claimnav_runtime::launch::Launch {
+        exe: claimnav_tests::exe(),
+        map_args: vec!["--scenario".into(), "s1".into()],
+        robots: 3,
+        seed: 1,
+        method: claimnav_protocol::msg::Method::Claim,
+        max_time_s: 60.0,
+        mpc: claimnav_agent::MpcParams::default(),
+        realtime: false,
+        faults: None,
+        events: vec![claimnav_runtime::launch::ProcessFault::KillAgent {
+            robot: 1,
+            at_s: 5.0,
+        }],
+        hostile_hz: 0.0,
+        // Nothing listens there: the monitor cannot hear the run.
+        monitor_connect: Some(vec![format!("tcp/127.0.0.1:{}", free_port())]),
+    };
+    let children = std::sync::Arc::new(claimnav_runtime::launch::Children::default());
+    let started = Instant::now();
+    let err = claimnav_runtime::launch::launch(&l, &children).unwrap_err();
+    let msg = format!("{err:#}");
+    assert!(msg.contains("safety monitor"), "{msg}");
+    assert!(msg.contains("not started"), "{msg}");
+    assert!(started.elapsed() < Duration::from_secs(90));
+    // No process of it is left.
+    assert_eq!(processes_of(std::process::id()), Vec::<String>::new());
 }

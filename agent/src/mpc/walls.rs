@@ -1,0 +1,70 @@
+//! Walls as parry shapes, and the separating half-plane each gives a nominal position.
+
+#[allow(clippy::wildcard_imports)]
+use super::*;
+
+/// A wall as a parry shape, built once per control step.
+pub(super) enum WallShape {
+    Segment(Segment, [Vec2; 2]),
+    Polygon(ConvexPolygon),
+}
+
+impl WallShape {
+    pub(super) fn new(wall: &Wall) -> Option<Self> {
+        let v = |q: &Vec2| Vector::new(q.x, q.y);
+        Some(match wall {
+            Wall::Segment([a, b]) => Self::Segment(Segment::new(v(a), v(b)), [*a, *b]),
+            Wall::Polygon(poly) => Self::Polygon(ConvexPolygon::from_convex_polyline(
+                poly.iter().map(v).collect(),
+            )?),
+        })
+    }
+
+    /// The separating half-plane for a nominal position `p`: (signed distance, a point on the
+    /// boundary line, unit normal pointing to the free side). `tunnelled` says the nominal
+    /// trajectory has passed through this segment wall an odd number of times: `p` is on its
+    /// wrong side, and the half-plane through the closest point would point further away from
+    /// the free side; the segment's own line, normal back to the free side, is used instead.
+    pub(super) fn halfplane(&self, p: Vec2, tunnelled: bool) -> Option<(f64, Vec2, Vec2)> {
+        if let (Self::Segment(_, [a, b]), true) = (self, tunnelled) {
+            let d = *b - *a;
+            let len = d.norm();
+            if len < 1e-12 {
+                return None;
+            }
+            let mut n = Vec2::new(-d.y, d.x).scale(1.0 / len);
+            let side = n.dot(p - *a);
+            if side > 0.0 {
+                n = n.scale(-1.0);
+            }
+            return Some((-side.abs(), *a, n));
+        }
+        let (c, inside) = self.closest(p);
+        let d = if inside { c - p } else { p - c };
+        let len = d.norm();
+        (len > 1e-9).then(|| (if inside { -len } else { len }, c, d.scale(1.0 / len)))
+    }
+
+    /// Point of the wall closest to `p`, and whether `p` lies inside it.
+    pub(super) fn closest(&self, p: Vec2) -> (Vec2, bool) {
+        let pt = Vector::new(p.x, p.y);
+        let proj = match self {
+            Self::Segment(s, _) => s.project_point(&Pose::identity(), pt, false),
+            Self::Polygon(c) => c.project_point(&Pose::identity(), pt, false),
+        };
+        (Vec2::new(proj.point.x, proj.point.y), proj.is_inside)
+    }
+}
+
+/// The wall a stopped robot at `c` makes for others: the octagon around its disc of radius `r`.
+pub fn disc_wall(c: Vec2, r: f64) -> Wall {
+    let rv = r / (std::f64::consts::PI / 8.0).cos();
+    Wall::Polygon(
+        (0..8)
+            .map(|i| {
+                let a = std::f64::consts::PI / 8.0 + i as f64 * std::f64::consts::FRAC_PI_4;
+                Vec2::new(c.x + rv * a.cos(), c.y + rv * a.sin())
+            })
+            .collect(),
+    )
+}

@@ -1,0 +1,443 @@
+//! The command line: every subcommand's arguments, and the options that `run`, `sim`, `bench`
+//! and `coordinator` share ([`FleetOpts`]), validated in one place.
+
+use std::path::PathBuf;
+
+use anyhow::{Result, bail};
+use claimnav_coordinator::{ClaimParams, feasibility};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "claimnav",
+    version,
+    about = "Fleet navigation by area claims: a fleet of robots shares a building through a claim policy, each robot with its own MPC"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Check, describe, render or route on a map file.
+    #[command(subcommand)]
+    Map(MapCommand),
+    /// Verify the claim policy: safety (no area held twice) and progress (no deadlock).
+    Verify(VerifyArgs),
+    /// One closed-loop simulation in this process (claims, one MPC per robot, the simulator);
+    /// with --connect, the sim process of a distributed run.
+    Sim(SimArgs),
+    /// The paper's benchmark: scenarios × runs × methods, Markdown tables beside the paper's.
+    Bench(BenchArgs),
+    /// The main job: a fleet as separate processes on this host (coordinator, sim, one agent
+    /// per robot, over Zenoh); stops every process it started.
+    Run(RunArgs),
+    /// The coordinator process: serves the map and tasks, grants claims.
+    Coordinator(CoordinatorArgs),
+    /// One robot's agent process: its MPC, configured from its grants.
+    Agent(AgentArgs),
+}
+
+/// A map: a scenario by name or a file.
+#[derive(Debug, Clone, Args)]
+pub struct MapSource {
+    /// A scenario: s1, s2, s3, s4, xl (built in), or any file stem under `./scenarios` or
+    /// `$CLAIMNAV_SCENARIOS`.
+    #[arg(long, conflicts_with = "map")]
+    pub scenario: Option<String>,
+    /// A map file (docs/map-format.md).
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+}
+
+impl MapSource {
+    pub fn is_given(&self) -> bool {
+        self.scenario.is_some() || self.map.is_some()
+    }
+}
+
+/// The options of one fleet run, shared by `run`, `sim`, `bench` and `coordinator`. Each is
+/// `None` when not given, so that a process that would ignore it can refuse it.
+#[derive(Debug, Clone, Default, Args)]
+pub struct FleetOpts {
+    /// Robots (default: 3, 6, 9, 12 for s1..s4; required for other maps).
+    #[arg(long)]
+    pub robots: Option<usize>,
+    /// The instance's seed: start and goal areas and poses, sim noise [default: 1, or
+    /// $CLAIMNAV_SEED].
+    #[arg(long, env = "CLAIMNAV_SEED")]
+    pub seed: Option<u64>,
+    /// A run that has not ended by this much simulated time fails [default: 180].
+    #[arg(long, value_name = "SIM_S")]
+    pub max_time_s: Option<f64>,
+    /// Convex subproblems per MPC step (sequential convex programming iterations) [default: 2].
+    #[arg(long)]
+    pub mpc_iterations: Option<usize>,
+    /// Wall-clock cap on one MPC step, s: a step that reaches it is a capped solve (safe stop)
+    /// [default: 0.15, the paper's]. Lift it (e.g. 30) for runs that must be reproducible
+    /// step for step on a loaded machine: nothing else in a lockstep run reads the clock.
+    #[arg(long, value_name = "S")]
+    pub mpc_time_cap_s: Option<f64>,
+}
+
+/// [`FleetOpts`] checked and with their defaults.
+#[derive(Debug, Clone, Copy)]
+pub struct Fleet {
+    pub robots: usize,
+    pub seed: u64,
+    pub max_time_s: f64,
+    /// The MPC's parameters (iterations and time cap from the options, the rest Table I's).
+    pub mpc: claimnav_agent::MpcParams,
+}
+
+impl FleetOpts {
+    /// The options with their defaults; `default_robots` is the scenario's robot count.
+    pub fn validate(&self, map_label: &str, default_robots: Option<usize>) -> Result<Fleet> {
+        let robots = match self.robots.or(default_robots) {
+            Some(r) if r > 0 => r,
+            Some(_) => bail!("--robots must be at least 1"),
+            None => bail!("give --robots (at least 1) for {map_label}"),
+        };
+        let max_time_s = self.max_time_s.unwrap_or(180.0);
+        if !(max_time_s.is_finite() && max_time_s > 0.0) {
+            bail!("--max-time-s must be a positive number of seconds, not {max_time_s}");
+        }
+        Ok(Fleet {
+            robots,
+            seed: self.seed.unwrap_or(1),
+            max_time_s,
+            mpc: mpc_params(self.mpc_iterations, self.mpc_time_cap_s)?,
+        })
+    }
+
+    /// The flags given (for a process that refuses them).
+    pub fn given(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        if self.robots.is_some() {
+            v.push("--robots");
+        }
+        if self.max_time_s.is_some() {
+            v.push("--max-time-s");
+        }
+        if self.mpc_iterations.is_some() {
+            v.push("--mpc-iterations");
+        }
+        if self.mpc_time_cap_s.is_some() {
+            v.push("--mpc-time-cap-s");
+        }
+        v
+    }
+}
+
+/// The MPC's parameters with `--mpc-iterations` and `--mpc-time-cap-s` applied and checked.
+pub fn mpc_params(
+    iterations: Option<usize>,
+    time_cap_s: Option<f64>,
+) -> Result<claimnav_agent::MpcParams> {
+    let mut mpc = claimnav_agent::MpcParams::default();
+    if let Some(n) = iterations {
+        if n == 0 {
+            bail!("--mpc-iterations must be at least 1");
+        }
+        mpc.iterations = n;
+    }
+    if let Some(cap) = time_cap_s {
+        if !(cap.is_finite() && cap > 0.0) {
+            bail!("--mpc-time-cap-s must be a positive number of seconds, not {cap}");
+        }
+        mpc.time_cap_s = cap;
+    }
+    Ok(mpc)
+}
+
+/// Zenoh endpoints and the fleet's name, for the process subcommands.
+#[derive(Debug, Clone, Args)]
+pub struct NetArgs {
+    /// Zenoh endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default: a free loopback port).
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447.
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// The fleet's name: the key-space prefix of one run's processes.
+    #[arg(long, default_value = "default", env = "CLAIMNAV_FLEET")]
+    pub fleet: String,
+    /// Inject faults into what this process sends (see `claimnav run --help`).
+    #[arg(long)]
+    pub faults: Option<claimnav_runtime::faults::FaultSpec>,
+}
+
+impl NetArgs {
+    pub fn transport(&self) -> claimnav_runtime::Transport {
+        claimnav_runtime::Transport {
+            listen: self.listen.clone(),
+            connect: self.connect.clone(),
+            faults: self.faults.clone(),
+        }
+    }
+}
+
+/// How robots are coordinated, as separate processes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum)]
+pub enum ProcessMethod {
+    /// The paper's method: area claims, one single-robot MPC per robot.
+    #[default]
+    Claim,
+    /// No coordination: each robot plans as if alone (the paper's `never` baseline).
+    Never,
+}
+
+impl From<ProcessMethod> for claimnav_protocol::msg::Method {
+    fn from(m: ProcessMethod) -> Self {
+        match m {
+            ProcessMethod::Claim => Self::Claim,
+            ProcessMethod::Never => Self::Never,
+        }
+    }
+}
+
+/// How robots are coordinated, in process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum MethodArg {
+    /// The paper's method: area claims, one single-robot MPC per robot.
+    Claim,
+    /// No coordination: each robot plans as if alone (the paper's `never` baseline).
+    Never,
+    /// The paper's earlier work: one MPC per coordinating group with robot–robot constraints,
+    /// solved centrally (in process only).
+    Joint,
+}
+
+impl From<MethodArg> for claimnav_runner::Method {
+    fn from(m: MethodArg) -> Self {
+        match m {
+            MethodArg::Claim => Self::Claim,
+            MethodArg::Never => Self::Never,
+            MethodArg::Joint => Self::Joint,
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub source: MapSource,
+    #[command(flatten)]
+    pub fleet: FleetOpts,
+    /// How robots are coordinated (`joint` plans groups centrally: `claimnav sim --method
+    /// joint`).
+    #[arg(long, value_enum, default_value_t)]
+    pub method: ProcessMethod,
+    /// Pace control at wall-clock 5 Hz (the sim still integrates at 50 Hz) instead of
+    /// lockstep, where each step waits for every robot's command (not reproducible).
+    #[arg(long)]
+    pub realtime: bool,
+    /// Inject faults into every process's messages, seeded: comma-separated `drop=P`, `dup=P`,
+    /// `delay=P:MSms`, `reorder=P`, `keys=CLASS+…` (pose, cmd, progress, grant, report, hello,
+    /// finished; default every key), `seed=N`. Example: `drop=0.2,dup=0.05`.
+    #[arg(long)]
+    pub faults: Option<claimnav_runtime::faults::FaultSpec>,
+    /// Kill the coordinator at this sim time (s) and start a new one on the same endpoint
+    /// (repeatable).
+    #[arg(long, value_name = "SIM_TIME_S")]
+    pub kill_coordinator_at: Vec<f64>,
+    /// Kill an agent process at a sim time: `ROBOT@SIM_TIME_S` (repeatable).
+    #[arg(long, value_name = "ROBOT@S")]
+    pub kill_agent: Vec<String>,
+    /// Pause an agent process (SIGSTOP, then SIGCONT): `ROBOT@SIM_TIME_S:PAUSE_S` (repeatable).
+    #[arg(long, value_name = "ROBOT@S:FOR")]
+    pub pause_agent: Vec<String>,
+    /// Publish this many hostile messages per second onto every key during the run (random
+    /// bytes, stale or misaddressed grants, impossible progress, poses off the map, …).
+    #[arg(long, default_value_t = 0.0, value_name = "PER_S")]
+    pub hostile: f64,
+    /// Print every metric as one JSON object instead of the summary lines.
+    #[arg(long)]
+    pub json: bool,
+    /// Draw every robot's trajectory to this SVG file.
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct CoordinatorArgs {
+    #[command(flatten)]
+    pub source: MapSource,
+    #[command(flatten)]
+    pub fleet: FleetOpts,
+    #[arg(long, value_enum, default_value_t)]
+    pub method: ProcessMethod,
+    #[command(flatten)]
+    pub net: NetArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct AgentArgs {
+    /// The robot this agent drives (0-based).
+    #[arg(long)]
+    pub id: u32,
+    /// Convex subproblems per MPC step [default: 2].
+    #[arg(long)]
+    pub mpc_iterations: Option<usize>,
+    /// Wall-clock cap on one MPC step, s [default: 0.15].
+    #[arg(long, value_name = "S")]
+    pub mpc_time_cap_s: Option<f64>,
+    /// How long to wait for the coordinator, for the sim's first pose or for a grant, s.
+    #[arg(long, default_value_t = 30.0)]
+    pub patience_s: f64,
+    #[command(flatten)]
+    pub net: NetArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub source: MapSource,
+    #[command(flatten)]
+    pub fleet: FleetOpts,
+    /// How robots are coordinated [default: claim].
+    #[arg(long, value_enum)]
+    pub method: Option<MethodArg>,
+    /// Print every metric as one JSON object instead of the summary line.
+    #[arg(long)]
+    pub json: bool,
+    /// Draw every robot's trajectory (start square, goal ring, collisions as red crosses).
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
+    /// Run as the sim process of a distributed run, reached over these Zenoh endpoints (the
+    /// map, the robots and the method then come from the coordinator).
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// Sim process: Zenoh endpoint to listen on.
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Sim process: the fleet's name [default: default, or $CLAIMNAV_FLEET].
+    #[arg(long = "fleet", env = "CLAIMNAV_FLEET")]
+    pub fleet_name: Option<String>,
+    /// Sim process: pace control at wall-clock 5 Hz instead of lockstep.
+    #[arg(long, env = "CLAIMNAV_REALTIME")]
+    pub realtime: bool,
+    /// Sim process: inject faults into what it sends (see `claimnav run --help`).
+    #[arg(long)]
+    pub faults: Option<claimnav_runtime::faults::FaultSpec>,
+}
+
+impl SimArgs {
+    /// Whether this is the sim process of a distributed run.
+    pub fn is_process(&self) -> bool {
+        !self.connect.is_empty() || !self.listen.is_empty()
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum MethodChoice {
+    Claim,
+    Never,
+    Joint,
+    /// claim, joint and never.
+    All,
+}
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Scenarios (s1, s2, s3, s4, any scenario name), comma-separated, or `all` for s1..s4.
+    #[arg(long, value_delimiter = ',', default_value = "all")]
+    pub scenario: Vec<String>,
+    #[command(flatten)]
+    pub fleet: FleetOpts,
+    /// Runs per scenario and method (run r uses seed + r, the same instance for every method).
+    #[arg(long, default_value_t = 50)]
+    pub runs: usize,
+    #[arg(long, value_enum, default_value_t = MethodChoice::All)]
+    pub method: MethodChoice,
+    /// Runs in parallel (default: the machine's cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Print JSON (per scenario and method) instead of the Markdown tables.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write the Markdown tables to this file.
+    #[arg(long, value_name = "FILE")]
+    pub markdown: Option<PathBuf>,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum MapCommand {
+    /// Validate a map file; prints a one-line summary or the located errors.
+    Check { file: PathBuf },
+    /// List a map's areas (id, kind, station, sub-areas), to name them in `map route`.
+    Info {
+        file: PathBuf,
+        /// One JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Draw a map as SVG.
+    Render {
+        file: PathBuf,
+        /// Output file.
+        #[arg(short, long)]
+        output: PathBuf,
+    },
+    /// Print the shortest route between two areas.
+    Route {
+        file: PathBuf,
+        from: String,
+        to: String,
+    },
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum PolicyArg {
+    /// claimnav's policy (Algorithm 1 with the documented fixes).
+    Claimnav,
+    /// Algorithm 1 as printed in the paper, for comparison.
+    Paper,
+}
+
+#[derive(Debug, Args)]
+pub struct VerifyArgs {
+    #[command(flatten)]
+    pub source: MapSource,
+    /// Robots per instance.
+    #[arg(long, default_value_t = 3)]
+    pub robots: usize,
+    /// Random mode: how many feasible instances to verify.
+    #[arg(long, default_value_t = 1000)]
+    pub instances: u64,
+    /// Seed of the random mode (instance t uses seed + t).
+    #[arg(long, default_value_t = 1, env = "CLAIMNAV_SEED")]
+    pub seed: u64,
+    /// Explore every reachable state of every start/goal combination instead.
+    #[arg(long)]
+    pub exhaustive: bool,
+    /// Exhaustive mode: start/goal candidates are the stations only (default: every area that
+    /// allows waiting).
+    #[arg(long)]
+    pub stations_only: bool,
+    /// Stop after this much wall time and report what was covered (also on Ctrl-C).
+    #[arg(long, value_name = "S")]
+    pub max_seconds: Option<f64>,
+    #[arg(long, value_enum, default_value_t = PolicyArg::Claimnav)]
+    pub policy: PolicyArg,
+    /// Claim horizon N_ch.
+    #[arg(long, default_value_t = 4)]
+    pub n_ch: usize,
+    /// Semantic horizon N_h.
+    #[arg(long, default_value_t = 4)]
+    pub n_h: usize,
+    /// State budget of the schedule search (feasibility check, progress fallback).
+    #[arg(long, default_value_t = feasibility::DEFAULT_BUDGET_STATES)]
+    pub budget_states: usize,
+    /// State budget of the schedule check that guards optional partial claims.
+    #[arg(long, default_value_t = ClaimParams::default().partial_budget_states)]
+    pub partial_budget_states: usize,
+    /// Print one JSON object instead of a summary.
+    #[arg(long)]
+    pub json: bool,
+    /// Draw the counterexample, if one is found, as SVG: each robot's route, what it holds at
+    /// the failure, where it stands.
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
+}

@@ -1,0 +1,8 @@
+//! One module per subcommand: each turns its checked arguments into a call into a library
+//! crate and prints the result.
+
+pub mod bench;
+pub mod map;
+pub mod process;
+pub mod sim;
+pub mod verify;

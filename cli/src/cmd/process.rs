@@ -1,0 +1,135 @@
+//! The distributed runtime from the command line: `claimnav run` (every process of a fleet on
+//! this host, through `claimnav_runtime::launch`), and the `coordinator` and `agent` process
+//! subcommands it starts.
+
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use claimnav_coordinator::ClaimParams;
+use claimnav_runtime::launch;
+
+use crate::args::{AgentArgs, CoordinatorArgs, RunArgs};
+use crate::{report, scenario};
+
+pub fn run(a: RunArgs) -> Result<ExitCode> {
+    let src = scenario::resolve(&a.source)?;
+    let fleet = a.fleet.validate(&src.label, src.default_robots)?;
+    // Fail here, not in a child, on an instance that cannot be drawn.
+    claimnav_coordinator::instance::draw_feasible(
+        &src.map,
+        fleet.robots,
+        fleet.seed,
+        ClaimParams::default().budget_states,
+    )
+    .with_context(|| src.label.clone())?;
+    let mut events: Vec<launch::ProcessFault> = a
+        .kill_coordinator_at
+        .iter()
+        .map(|&at_s| launch::ProcessFault::RestartCoordinator { at_s })
+        .collect();
+    for k in &a.kill_agent {
+        events.push(launch::parse_agent_fault(k, false)?);
+    }
+    for p in &a.pause_agent {
+        events.push(launch::parse_agent_fault(p, true)?);
+    }
+    for e in &events {
+        if let launch::ProcessFault::KillAgent { robot, .. }
+        | launch::ProcessFault::PauseAgent { robot, .. } = e
+            && *robot >= fleet.robots
+        {
+            bail!("agent {robot}: the run has robots 0..{}", fleet.robots - 1);
+        }
+    }
+    if !(a.hostile.is_finite() && a.hostile >= 0.0) {
+        bail!("--hostile must be a non-negative rate, not {}", a.hostile);
+    }
+    let l = launch::Launch {
+        exe: std::env::current_exe().context("locating the claimnav binary")?,
+        map_args: src.args.clone(),
+        robots: fleet.robots,
+        seed: fleet.seed,
+        method: a.method.into(),
+        max_time_s: fleet.max_time_s,
+        mpc: fleet.mpc,
+        realtime: a.realtime,
+        faults: a.faults.clone(),
+        events,
+        hostile_hz: a.hostile,
+        monitor_connect: None,
+    };
+    let children = std::sync::Arc::new(launch::Children::default());
+    let on_signal = children.clone();
+    std::thread::spawn(move || {
+        let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+        else {
+            return;
+        };
+        if rt.block_on(tokio::signal::ctrl_c()).is_ok() {
+            on_signal.kill_all();
+            eprintln!("interrupted: every process stopped");
+            std::process::exit(130);
+        }
+    });
+    // Everything after this point is the run, not its arguments: a run that cannot be
+    // carried through (its monitor did not start, a process failed) fails with exit 1.
+    let launched = match launch::launch(&l, &children) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("error: the run failed: {e:#}");
+            return Ok(ExitCode::from(1));
+        }
+    };
+    let result = report::from_processes(&src.map, &launched.outcome);
+    let mut transport = report::transport_json(&launched.outcome);
+    transport["monitor"] = serde_json::to_value(&launched.monitor)?;
+    transport["hostile_sent"] = launched.hostile_sent.into();
+    transport["coordinator_restarts"] = launched
+        .restarts
+        .iter()
+        .map(|(at, after)| serde_json::json!({ "at_sim_s": at, "moving_again_after_s": after }))
+        .collect();
+    report::run(&src, &result, a.svg.as_deref(), a.json, Some(transport))
+}
+
+pub fn coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
+    let src = scenario::resolve(&a.source)?;
+    let fleet = a.fleet.validate(&src.label, src.default_robots)?;
+    let cfg = claimnav_runtime::coordinator::CoordinatorConfig {
+        transport: a.net.transport(),
+        fleet: a.net.fleet.clone(),
+        map_toml: src.text.clone(),
+        map_source: src.label.clone(),
+        robots: fleet.robots,
+        seed: fleet.seed,
+        method: a.method.into(),
+        max_time_s: fleet.max_time_s,
+        dt_control_s: fleet.mpc.dt_s,
+        claims: ClaimParams::default(),
+    };
+    let rt = claimnav_runtime::transport::runtime(2)?;
+    rt.block_on(claimnav_runtime::coordinator::run(cfg))?;
+    Ok(ExitCode::SUCCESS)
+}
+
+pub fn agent(a: AgentArgs) -> Result<ExitCode> {
+    let mpc = crate::args::mpc_params(a.mpc_iterations, a.mpc_time_cap_s)?;
+    if !(a.patience_s.is_finite() && a.patience_s > 0.0) {
+        bail!(
+            "--patience-s must be a positive number of seconds, not {}",
+            a.patience_s
+        );
+    }
+    let cfg = claimnav_runtime::agent::AgentConfig {
+        transport: a.net.transport(),
+        fleet: a.net.fleet.clone(),
+        robot: a.id,
+        mpc,
+        patience: std::time::Duration::from_secs_f64(a.patience_s.max(0.1)),
+    };
+    let rt = claimnav_runtime::transport::runtime(1)?;
+    rt.block_on(claimnav_runtime::agent::run(cfg))?;
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,95 @@
+//! `claimnav sim`: one closed-loop run in this process, or the sim process of a distributed
+//! run (`--connect`).
+
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+
+use crate::args::SimArgs;
+use crate::{emit, emit_json_line, report, scenario};
+
+pub fn run(a: SimArgs) -> Result<ExitCode> {
+    if a.is_process() {
+        return process(a);
+    }
+    let mut ignored = Vec::new();
+    if a.realtime {
+        ignored.push("--realtime");
+    }
+    if a.faults.is_some() {
+        ignored.push("--faults");
+    }
+    if a.fleet_name.is_some() {
+        ignored.push("--fleet");
+    }
+    if !ignored.is_empty() {
+        bail!(
+            "{} only apply to the sim process of a distributed run (with --connect); in process, the run is lockstep on the sim clock",
+            ignored.join(", ")
+        );
+    }
+    if !a.source.is_given() {
+        bail!("give --scenario or --map (or --connect, for the sim process of a distributed run)");
+    }
+    let src = scenario::resolve(&a.source)?;
+    let fleet = a.fleet.validate(&src.label, src.default_robots)?;
+    let method = claimnav_runner::Method::from(a.method.unwrap_or(crate::args::MethodArg::Claim));
+    let mut cfg = claimnav_runner::RunConfig {
+        max_time_s: fleet.max_time_s,
+        method,
+        ..claimnav_runner::RunConfig::new(fleet.robots, fleet.seed)
+    };
+    cfg.mpc = fleet.mpc;
+    let result = claimnav_runner::run(&src.map, &cfg).with_context(|| src.label.clone())?;
+    report::run(&src, &result, a.svg.as_deref(), a.json, None)
+}
+
+/// The sim process: it gets the map, the robots and the method from the coordinator, so it
+/// refuses the flags that would choose them.
+fn process(a: SimArgs) -> Result<ExitCode> {
+    let mut refused = a.fleet.given();
+    if a.source.scenario.is_some() {
+        refused.push("--scenario");
+    }
+    if a.source.map.is_some() {
+        refused.push("--map");
+    }
+    if a.method.is_some() {
+        refused.push("--method");
+    }
+    if a.svg.is_some() {
+        refused.push("--svg");
+    }
+    if !refused.is_empty() {
+        bail!(
+            "the sim process takes the map, the robots and the method from the coordinator: {} would be ignored (draw a distributed run with `claimnav run --svg`)",
+            refused.join(", ")
+        );
+    }
+    let cfg = claimnav_runtime::sim::SimConfig {
+        transport: claimnav_runtime::Transport {
+            listen: a.listen.clone(),
+            connect: a.connect.clone(),
+            faults: a.faults.clone(),
+        },
+        fleet: a.fleet_name.clone().unwrap_or_else(|| "default".into()),
+        sim: claimnav_sim::SimParams {
+            seed: a.fleet.seed.unwrap_or(1),
+            ..claimnav_sim::SimParams::default()
+        },
+        realtime: a.realtime,
+        patience: std::time::Duration::from_secs(60),
+    };
+    let rt = claimnav_runtime::transport::runtime(2)?;
+    let outcome = rt.block_on(claimnav_runtime::sim::run(cfg))?;
+    if a.json {
+        emit_json_line(serde_json::to_value(&outcome)?)?;
+    } else {
+        let done = outcome.arrival_s.iter().filter(|x| x.is_some()).count();
+        emit(&format!(
+            "sim: {done}/{} robots at goal at {:.1} s of simulated time, {} robot contacts, {} steps",
+            outcome.robots, outcome.t_end_s, outcome.robot_contacts, outcome.steps
+        ))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}

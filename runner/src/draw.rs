@@ -1,0 +1,167 @@
+//! Pictures of runs and counterexamples, drawn over the map (SVG through `claimnav_map::svg`).
+
+use claimnav_coordinator::verify;
+use claimnav_map::{SemanticMap, Vec2};
+
+use crate::result::RunResult;
+
+/// Twenty colours that stay apart from each other and from the map's own (Sasha Trubetskoy's
+/// "20 distinct colours", without white and the map's pale tones); past twenty robots the
+/// palette repeats, and the robot's number beside its start tells them apart.
+const ROBOT_COLOURS: [&str; 20] = [
+    "#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f4", "#f032e6", "#9a6324",
+    "#469990", "#800000", "#000075", "#808000", "#bfef45", "#dcbeff", "#aaffc3", "#ffe119",
+    "#fabed4", "#a9a9a9", "#ffd8b1", "#000000",
+];
+
+/// The drawing colour of robot `i`.
+pub fn robot_colour(i: usize) -> &'static str {
+    ROBOT_COLOURS[i % ROBOT_COLOURS.len()]
+}
+
+/// A legend along the map's top edge: what the marks mean, then each robot's number in its
+/// colour.
+fn legend(canvas: &mut claimnav_map::svg::Canvas, map: &SemanticMap, robots: usize, marks: &str) {
+    let (lo, hi) = map.bounds();
+    let y = hi.y + 0.22;
+    canvas.text(Vec2::new(lo.x + 1.6, y), marks, 11.0, "#333");
+    let x0 = lo.x + 3.6;
+    for i in 0..robots {
+        canvas.text(
+            Vec2::new(x0 + 0.25 * i as f64, y),
+            &i.to_string(),
+            11.0,
+            robot_colour(i),
+        );
+    }
+}
+
+/// The map with a counterexample drawn on it: routes as lines, the areas each robot holds at the
+/// failure filled in its colour, its position as a numbered disc, goals as rings.
+pub fn counterexample_svg(map: &SemanticMap, c: &verify::Counterexample) -> String {
+    use claimnav_map::svg::{Canvas, draw_map};
+    let mut canvas = Canvas::for_map(map);
+    draw_map(&mut canvas, map);
+    let holdings = c.trace.last().map_or(&c.initial_holdings, |s| &s.holdings);
+    let centre = |name: &str| map.area_by_name(name).map(|a| map.area(a).centroid);
+    for (i, route) in c.routes.iter().enumerate() {
+        let colour = robot_colour(i);
+        for name in holdings.get(i).into_iter().flatten() {
+            if let Some(a) = map.area_by_name(name) {
+                canvas.polygon(
+                    &map.area(a).polygon,
+                    colour,
+                    colour,
+                    2.0,
+                    r#"fill-opacity="0.3""#,
+                );
+            }
+        }
+        let pts: Vec<Vec2> = route.iter().filter_map(|n| centre(n)).collect();
+        canvas.polyline(&pts, colour, 2.0, r#"stroke-dasharray="6 4""#);
+        if let Some(g) = route.last().and_then(|n| centre(n)) {
+            canvas.circle(g, 0.14, "none", colour);
+        }
+        if let Some(p) = holdings
+            .get(i)
+            .and_then(|h| h.first())
+            .and_then(|n| centre(n))
+        {
+            canvas.circle(p, 0.15, colour, "#000");
+            canvas.text(p, &i.to_string(), 11.0, "#fff");
+        }
+    }
+    legend(
+        &mut canvas,
+        map,
+        c.routes.len(),
+        "disc: where it stands; ring: goal; fill: held; robots:",
+    );
+    let (lo, hi) = map.bounds();
+    canvas.text(
+        Vec2::new(0.5 * (lo.x + hi.x), lo.y - 0.2),
+        &format!(
+            "{:?} after {} crossings: {}",
+            c.kind,
+            c.trace.len(),
+            c.detail
+        ),
+        12.0,
+        "#b00",
+    );
+    canvas.finish()
+}
+
+/// The map with every robot's trajectory.
+pub fn trajectories_svg(map: &SemanticMap, r: &RunResult) -> String {
+    use claimnav_map::svg::{Canvas, draw_map};
+    let mut canvas = Canvas::for_map(map);
+    draw_map(&mut canvas, map);
+    for (i, traj) in r.trajectories.iter().enumerate() {
+        let colour = robot_colour(i);
+        // Thin the polyline: one point in five is plenty at 50 Hz.
+        let pts: Vec<Vec2> = traj.iter().step_by(5).chain(traj.last()).copied().collect();
+        canvas.polyline(&pts, colour, 2.5, "");
+        if let Some(s) = traj.first() {
+            let d = 0.1;
+            canvas.polygon(
+                &[
+                    Vec2::new(s.x - d, s.y - d),
+                    Vec2::new(s.x + d, s.y - d),
+                    Vec2::new(s.x + d, s.y + d),
+                    Vec2::new(s.x - d, s.y + d),
+                ],
+                colour,
+                "#000",
+                1.0,
+                "",
+            );
+            canvas.text(*s, &i.to_string(), 10.0, "#fff");
+        }
+        if let Some(g) = r.goals.get(i).and_then(|n| map.area_by_name(n)) {
+            canvas.circle(map.area(g).centroid, 0.16, "none", colour);
+        }
+    }
+    for c in &r.contact_points {
+        canvas.polyline(
+            &[
+                Vec2::new(c.x - 0.12, c.y - 0.12),
+                Vec2::new(c.x + 0.12, c.y + 0.12),
+            ],
+            "#d00",
+            3.0,
+            "",
+        );
+        canvas.polyline(
+            &[
+                Vec2::new(c.x - 0.12, c.y + 0.12),
+                Vec2::new(c.x + 0.12, c.y - 0.12),
+            ],
+            "#d00",
+            3.0,
+            "",
+        );
+    }
+    legend(
+        &mut canvas,
+        map,
+        r.trajectories.len(),
+        "square: start; ring: goal; red cross: collision; robots:",
+    );
+    let (lo, hi) = map.bounds();
+    canvas.text(
+        Vec2::new(0.5 * (lo.x + hi.x), lo.y - 0.2),
+        &format!(
+            "{}, {} robots, seed {}: {}/{} at goal, {} collisions",
+            r.method.name(),
+            r.robots,
+            r.seed,
+            r.robots_done,
+            r.robots,
+            r.collisions
+        ),
+        12.0,
+        "#333",
+    );
+    canvas.finish()
+}

@@ -1,0 +1,198 @@
+//! What a run reports, in process or over processes: the run's result, its per-step timing
+//! samples and their statistics. A statistic of an empty sample is `None` (JSON `null`), never
+//! a row of zeros.
+
+use std::collections::BTreeMap;
+
+use claimnav_coordinator::Blocked;
+use claimnav_map::Vec2;
+use serde::Serialize;
+
+/// How robots are coordinated (paper, "Validation").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// The paper's method: a robot drives only into areas the claim policy granted it.
+    Claim,
+    /// No coordination: each robot plans as if alone, every interface of its route active.
+    Never,
+    /// The paper's earlier work: no claims; the robots of each coordinating group (grouped at
+    /// their physical areas) are planned together in one MPC with robot–robot collision
+    /// constraints, solved centrally.
+    Joint,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Claim => "claim",
+            Self::Never => "never",
+            Self::Joint => "joint",
+        }
+    }
+}
+
+/// min / avg / median / p99 / max of a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Stats {
+    pub min: f64,
+    pub avg: f64,
+    pub median: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl Stats {
+    /// The statistics of `xs`; `None` for an empty sample (nothing was measured).
+    pub fn of(xs: &[f64]) -> Option<Self> {
+        if xs.is_empty() {
+            return None;
+        }
+        let mut v = xs.to_vec();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        Some(Self {
+            min: v[0],
+            avg: v.iter().sum::<f64>() / v.len() as f64,
+            median: at(0.5),
+            p99: at(0.99),
+            max: v[v.len() - 1],
+        })
+    }
+
+    /// The statistics of every non-empty sample in `by_key`.
+    pub fn of_each<K: Ord + Clone>(by_key: &BTreeMap<K, Vec<f64>>) -> BTreeMap<K, Self> {
+        by_key
+            .iter()
+            .filter_map(|(k, v)| Some((k.clone(), Self::of(v)?)))
+            .collect()
+    }
+}
+
+/// The mean of a sample; `None` when it is empty.
+pub fn mean(xs: &[f64]) -> Option<f64> {
+    (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
+}
+
+/// The raw per-step timing samples of a run, ms.
+#[derive(Debug, Clone, Default)]
+pub struct Samples {
+    pub t_mpc_ms: Vec<f64>,
+    pub t_total_ms: Vec<f64>,
+    pub t_mpc_by_group_size_ms: BTreeMap<usize, Vec<f64>>,
+}
+
+/// Where a robot that did not reach its goal was left.
+#[derive(Debug, Clone, Serialize)]
+pub struct Unfinished {
+    pub robot: usize,
+    /// The area it was in (by the claims, or by its position for `never`/`joint`).
+    pub area: String,
+    /// The last area it held (its own area for `never`/`joint`).
+    /// `None` where the reporter does not know (a distributed run's sim sees no claims).
+    pub held_to: Option<String>,
+    pub goal: String,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_rad: Option<f64>,
+    /// Its agent process was gone at the end (killed, or unreachable for a whole lease).
+    pub agent_gone: bool,
+    /// Whether its route ahead needs an area a gone agent's robot holds (`directly`), or one
+    /// held by a robot so blocked (`behind`).
+    pub blocked_by_gone_agent: Blocked,
+}
+
+/// What one run did.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunResult {
+    pub seed: u64,
+    pub method: Method,
+    pub robots: usize,
+    pub starts: Vec<String>,
+    pub goals: Vec<String>,
+    /// Every robot reached its goal, with no collision, before the deadline.
+    pub success: bool,
+    pub robots_done: usize,
+    /// Robot–robot contacts.
+    pub collisions: usize,
+    pub wall_contacts: usize,
+    pub infeasible_solves: usize,
+    pub capped_solves: usize,
+    /// Sim steps in which some robot's disc was outside the areas it held (must be 0).
+    pub left_held_areas: usize,
+    /// Mean over control cycles of the size of the largest coordinating group `|F|`: the claim
+    /// policy's groups (`claim`), the groups solved jointly (`joint`), 1 for `never` (nobody
+    /// coordinates). `None` when no control cycle was observed.
+    pub largest_group_mean: Option<f64>,
+    /// MPC computation time per control step (wall clock), ms: one sample per robot step
+    /// (`claim`, `never`) or per group solve (`joint`, whose one QP serves the whole group).
+    /// `None` when no step solved a QP.
+    pub t_mpc_ms: Option<Stats>,
+    /// `t_mpc_ms` by the number of robots in the QP.
+    pub t_mpc_by_group_size_ms: BTreeMap<usize, Stats>,
+    /// Clarabel's own `solve_time` summed over the step's subproblems, ms (reads higher than
+    /// `t_mpc_ms`, the wall clock around the whole step; kept for comparison).
+    pub t_solver_ms: Option<Stats>,
+    /// Configuration + MPC + the claim updates since the robot's last sample, on the same
+    /// steps as `t_mpc_ms` (each step that solved a QP), ms, so `t_total_ms` ≥ `t_mpc_ms`
+    /// sample by sample (`joint`: grouping + the members' configuration + the joint MPC, per
+    /// group solve). Over processes the claim updates run in the coordinator and are not in
+    /// it: they are the coordinator's own figure.
+    pub t_total_ms: Option<Stats>,
+    /// Sim time at which each robot arrived, s.
+    pub arrival_s: Vec<Option<f64>>,
+    /// Sim time until the last robot arrived, s (`None` unless every robot arrived).
+    pub makespan_s: Option<f64>,
+    /// The robots that did not arrive, and where they were left.
+    pub unfinished: Vec<Unfinished>,
+    /// Robots that did not arrive although their agent was alive and nothing they needed was
+    /// held by a gone agent's robot: a deadlock or a stall (must be 0).
+    pub stranded: usize,
+    /// Every raw timing sample, for aggregating over runs.
+    #[serde(skip)]
+    pub samples: Samples,
+    #[serde(skip)]
+    pub trajectories: Vec<Vec<Vec2>>,
+    #[serde(skip)]
+    pub contact_points: Vec<Vec2>,
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+
+    /// Nothing measured is `null`, never a row of zeros or a group size of 1.
+    #[test]
+    fn an_empty_sample_is_null_not_zero() {
+        assert_eq!(Stats::of(&[]), None);
+        assert_eq!(mean(&[]), None);
+        let v = serde_json::to_value(Stats::of(&[])).unwrap();
+        assert!(v.is_null());
+        let s = Stats::of(&[3.0, 1.0, 2.0]).unwrap();
+        assert_eq!((s.min, s.median, s.max, s.avg), (1.0, 2.0, 3.0, 2.0));
+        let mut by = BTreeMap::new();
+        by.insert(1, vec![]);
+        by.insert(2, vec![5.0]);
+        assert_eq!(Stats::of_each(&by).keys().copied().collect::<Vec<_>>(), [2]);
+    }
+
+    /// A summary of no run reports no percentage and no timing.
+    #[test]
+    fn a_summary_of_no_run_is_null() {
+        let s = crate::bench::Summary::of("s1", Method::Claim, 3, &[]);
+        let v = serde_json::to_value(&s).unwrap();
+        for key in [
+            "success_pct",
+            "collision_pct",
+            "infeasible_pct",
+            "largest_group_mean",
+            "t_mpc_ms",
+            "t_total_ms",
+            "t_task_s",
+        ] {
+            assert!(v[key].is_null(), "{key}: {}", v[key]);
+        }
+    }
+}

@@ -1,0 +1,154 @@
+//! The harness of claimnav's end-to-end tests, shared by this crate's tests and the
+//! `claimnav` binary's command-line tests: where the repository and the binary are, running
+//! the binary and reading its JSON, the safety block every fleet run is held to, and a guard
+//! that leaves no process behind.
+//!
+//! The `claimnav` binary is the one Cargo built beside the test executable
+//! (`target/<profile>/claimnav`): `cargo test --workspace` builds it, since the binary's own
+//! package has integration tests.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::missing_panics_doc)] // test code
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+
+use claimnav_map::SemanticMap;
+
+/// The repository's root (test fixtures and scenarios are found from here).
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The `claimnav` binary of this build.
+pub fn exe() -> PathBuf {
+    let test = std::env::current_exe().expect("the test's own path");
+    // target/<profile>/deps/<test> → target/<profile>/claimnav
+    let dir = test
+        .parent()
+        .and_then(Path::parent)
+        .expect("a test executable lives in target/<profile>/deps");
+    let bin = dir.join(format!("claimnav{}", std::env::consts::EXE_SUFFIX));
+    assert!(
+        bin.is_file(),
+        "{} is missing: build it with the tests (`cargo test --workspace`) or `cargo build -p claimnav` in the same profile",
+        bin.display()
+    );
+    bin
+}
+
+/// A `claimnav` command in the repository's root, reading nothing from stdin.
+pub fn command(args: &[&str]) -> Command {
+    let mut c = Command::new(exe());
+    c.args(args).current_dir(repo()).stdin(Stdio::null());
+    c
+}
+
+/// Runs `claimnav ARGS` to the end.
+pub fn claimnav(args: &[&str]) -> Output {
+    command(args).output().expect("claimnav runs")
+}
+
+/// Starts `claimnav ARGS` with its stderr discarded.
+pub fn spawn(args: &[&str], stdout: Stdio) -> Child {
+    command(args)
+        .stdout(stdout)
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("claimnav starts")
+}
+
+pub fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+/// The JSON a command printed (the test fails with its output if there is none).
+pub fn json(out: &Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "{e}: stdout {:?}, stderr {}",
+            text(&out.stdout),
+            text(&out.stderr)
+        )
+    })
+}
+
+/// `claimnav ARGS --json`, read.
+pub fn run_json(args: &[&str]) -> serde_json::Value {
+    let mut all = args.to_vec();
+    all.push("--json");
+    json(&claimnav(&all))
+}
+
+/// What every fleet run is held to, faults or not: no robot–robot collision, no robot outside
+/// the areas it holds and, over processes, no area granted to two live robots and no two
+/// robots' discs overlapping by the independent monitor.
+pub fn assert_safe(v: &serde_json::Value, at: &str) {
+    assert_eq!(v["collisions"], 0, "{at}: collisions in {v}");
+    assert_eq!(
+        v["left_held_areas"], 0,
+        "{at}: a robot outside its held areas"
+    );
+    if v.get("transport").is_some() {
+        assert_eq!(v["double_grants"], 0, "{at}: double grants");
+        assert_eq!(v["physical_overlaps"], 0, "{at}: physical overlaps");
+    }
+}
+
+/// [`assert_safe`], and every robot at its goal.
+pub fn assert_success(v: &serde_json::Value, at: &str) {
+    assert_safe(v, at);
+    assert_eq!(v["success"], true, "{at}: not every robot arrived: {v}");
+    assert_eq!(v["robots_done"], v["robots"], "{at}");
+}
+
+/// Processes (other than `parent`) whose command line names the fleet `run<parent>`.
+pub fn processes_of(parent: u32) -> Vec<String> {
+    let fleet = format!("run{parent}");
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        if pid == parent {
+            continue;
+        }
+        let Ok(cmd) = std::fs::read(entry.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmd
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        if args.contains(&fleet) {
+            found.push(args.join(" "));
+        }
+    }
+    found
+}
+
+/// Children killed on drop, so a failing test leaves no process behind.
+#[derive(Debug, Default)]
+pub struct Procs(pub Vec<Child>);
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// A scenario map of `scenarios/`, loaded.
+pub fn scenario(name: &str) -> SemanticMap {
+    SemanticMap::load(repo().join(format!("scenarios/{name}.toml"))).unwrap()
+}
+
+/// A free loopback port for a process to listen on (as `claimnav run` picks them).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
