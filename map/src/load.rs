@@ -790,7 +790,8 @@ mod fuzz {
 
     use crate::SemanticMap;
 
-    const VALID: &str = include_str!("../../tests/maps/two_lane.toml");
+    /// The format's worked example (docs/map-format.md): every kind of element.
+    const VALID: &str = include_str!("../../docs/example-map.toml");
 
     proptest! {
         #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]

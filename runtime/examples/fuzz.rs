@@ -166,11 +166,22 @@ fn main() {
             }
         }
         "map" => {
-            let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios");
-            let bases: Vec<String> = ["s1", "s2", "s3", "s4"]
-                .iter()
-                .map(|s| std::fs::read_to_string(format!("{dir}/{s}.toml")).unwrap_or_default())
-                .collect();
+            // The scenario maps, from the working directory (the repository's root) or
+            // $CLAIMNAV_SCENARIOS: fuzzing an empty text would test nothing.
+            let dir = std::env::var("CLAIMNAV_SCENARIOS").unwrap_or_else(|_| "scenarios".into());
+            let mut bases: Vec<String> = Vec::new();
+            for s in ["s1", "s2", "s3", "s4"] {
+                let path = format!("{dir}/{s}.toml");
+                match std::fs::read_to_string(&path) {
+                    Ok(text) => bases.push(text),
+                    Err(e) => {
+                        eprintln!(
+                            "fuzz map: cannot read {path}: {e} (run from the repository's root)"
+                        );
+                        std::process::exit(2);
+                    }
+                }
+            }
             for _ in 0..inputs {
                 let pick = rng.usize(..bases.len());
                 let text = mutate_text(&mut rng, &bases[pick]);

@@ -12,7 +12,7 @@ use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2, robot};
 use claimnav_protocol::PROTOCOL_VERSION;
 use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{
-    AgentReport, Command, Finished, Grant, Hello, Pose, Progress, Role, SolveOutcome,
+    AgentReport, Command, Finished, Grant, Hello, Pose, Progress, Role, Setup, SolveOutcome,
 };
 
 use crate::transport::{Bus, Transport, cpu_time_s, decode_sample};
@@ -81,26 +81,7 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
     let finished_sub = bus.subscribe(&keys.finished()).await?;
     let _alive = bus.alive(Role::Agent, Some(id)).await?;
     let setup = bus.fetch_setup(cfg.patience).await?;
-    let Some(task) = setup.tasks.get(id as usize).cloned() else {
-        bail!(
-            "no task for robot {id}: the run has {} robots",
-            setup.tasks.len()
-        );
-    };
-    let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
-    let route: Vec<AreaId> = task.route.iter().map(|&a| AreaId(a)).collect();
-    let interfaces: Vec<InterfaceId> = task.interfaces.iter().map(|&f| InterfaceId(f)).collect();
-    if route.is_empty()
-        || route.iter().any(|a| a.index() >= map.areas.len())
-        || interfaces.iter().any(|f| f.index() >= map.interfaces.len())
-        || interfaces.len() + 1 != route.len()
-    {
-        bail!("robot {id}: the task's route does not fit the map");
-    }
-    let last = route.len() - 1;
-    let goal = Vec2::new(task.goal[0], task.goal[1]);
-    let clearance = robot::PATH_CLEARANCE_M;
-    let mut mpc = Mpc::new(cfg.mpc)?;
+    let mut core = AgentCore::new(id, &setup, cfg.mpc)?;
 
     let hello = Hello {
         version: PROTOCOL_VERSION,
@@ -112,28 +93,10 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
     let mut hello_tick = tokio::time::interval(Duration::from_millis(250));
     let mut heartbeat = tokio::time::interval(Duration::from_millis(500));
     let mut first_pose = crate::transport::Patience::new(cfg.patience);
-    let mut last_progress: Option<Progress> = None;
     let mut started = false;
-    let mut k = 0usize;
-    let mut arrived = false;
-    let mut seq = 0u64;
-    let mut grant: Option<Grant> = None;
-    let mut cached: Option<Command> = None;
-    let mut report = AgentReport {
-        robot: id,
-        t_mpc_ms: vec![],
-        t_total_ms: vec![],
-        infeasible_solves: 0,
-        capped_solves: 0,
-        left_held_steps: 0,
-        cpu_s: None,
-        messages_sent: 0,
-        bytes_sent: 0,
-        faults_dropped: 0,
-        rejected_messages: 0,
-    };
 
     'run: loop {
+        // Wait for a pose (saying hello until the first, repeating the progress between).
         let pose: Pose = tokio::select! {
             _ = hello_tick.tick(), if !started => {
                 if first_pose.expired() {
@@ -142,14 +105,11 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                 bus.put(&keys.hello(Role::Agent, Some(id)), &hello).await?;
                 continue;
             }
-            _ = heartbeat.tick(), if last_progress.is_some() => {
+            _ = heartbeat.tick(), if core.has_reported() => {
                 // Between poses: repeat where we are and what we hold (a restarted
                 // coordinator rebuilds its state from these before granting anything).
-                if let Some(p) = last_progress.as_mut() {
-                    seq += 1;
-                    p.seq = seq;
-                    p.held_to = grant.map_or(0, |g| g.held_to).max(p.k);
-                    bus.put(&keys.robot(id, RobotTopic::Progress), &*p).await?;
+                if let Some(p) = core.repeat_progress() {
+                    bus.put(&keys.robot(id, RobotTopic::Progress), &p).await?;
                 }
                 continue;
             }
@@ -176,63 +136,34 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
             }
             _ = tokio::signal::ctrl_c() => break,
         };
-        // A robot is always inside what it holds: a pose far from every held area is a fault
-        // or a forgery, not where the robot is.
-        let held_now = &route[k.min(last)..=grant.map_or(0, |g| g.held_to as usize).clamp(k, last)];
-        let here_now = Vec2::new(pose.x_m, pose.y_m);
-        if !held_now.iter().any(|a| {
-            claimnav_map::geometry::disc_touches(&map.area(*a).polygon, here_now, POSE_TOLERANCE_M)
-        }) {
-            rejected.note(
-                &who,
-                format_args!(
-                    "pose ({:.2}, {:.2}) far from every area robot {id} holds",
-                    pose.x_m, pose.y_m
-                ),
-            );
-            continue;
-        }
-        started = true;
-        // A pose the sim sent again (our command was lost): repeat the command.
-        if let Some(c) = cached {
-            if pose.step == c.step {
+        let began = Instant::now();
+        let progress = match core.observe(&pose) {
+            Observed::Refused(why) => {
+                rejected.note(&who, why);
+                continue;
+            }
+            Observed::Repeat(c) => {
+                started = true;
                 bus.put(&keys.robot(id, RobotTopic::Cmd), &c).await?;
                 continue;
             }
-            if pose.step < c.step {
-                continue;
-            }
-        }
-        let began = Instant::now();
-        let held_to = grant.map_or(0, |g| g.held_to as usize).max(k);
-        let here = Vec2::new(pose.x_m, pose.y_m);
-        k = advance_index(&map, &route, k, held_to, here, robot::RADIUS_M);
-        arrived |= k == last && robot::at_goal(here, pose.v_mps, goal);
-        seq += 1;
-        let mut progress = Progress {
-            step: pose.step,
-            robot: id,
-            seq,
-            k: k as u32,
-            held_to: held_to as u32,
-            arrived,
+            Observed::Stale => continue,
+            Observed::Report(p) => p,
         };
+        started = true;
         bus.put(&keys.robot(id, RobotTopic::Progress), &progress)
             .await?;
         let prepare_s = began.elapsed().as_secs_f64();
         // Wait for this step's grant, repeating the report while it does not come.
         let mut patience = crate::transport::Patience::new(cfg.patience);
-        while grant.is_none_or(|g| g.step < pose.step) {
+        while !core.granted(pose.step) {
             tokio::select! {
                 s = grant_sub.recv_async() => {
                     let Ok(s) = s else { break 'run };
                     match decode_sample::<Grant>(&s) {
-                        Ok(g) if g.robot == id && g.epoch >= setup.epoch => {
-                            if grant.is_none_or(|old| g.newer_than(&old)) {
-                                grant = Some(g);
-                            }
-                        }
-                        Ok(g) => rejected.note(&who, format_args!("grant for robot {} of epoch {} (ours: {}, epoch {})", g.robot, g.epoch, id, setup.epoch)),
+                        Ok(g) => if let Err(why) = core.receive_grant(g) {
+                            rejected.note(&who, why);
+                        },
                         Err(e) => rejected.note(&who, format_args!("{e:#}")),
                     }
                 }
@@ -240,10 +171,9 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                     if patience.expired() {
                         bail!("agent {id}: no grant for step {} within {:?}", pose.step, cfg.patience);
                     }
-                    seq += 1;
-                    progress.seq = seq;
-                    progress.held_to = grant.map_or(0, |g| g.held_to).max(progress.k);
-                    bus.put(&keys.robot(id, RobotTopic::Progress), &progress).await?;
+                    if let Some(p) = core.repeat_progress() {
+                        bus.put(&keys.robot(id, RobotTopic::Progress), &p).await?;
+                    }
                 }
                 f = finished_sub.recv_async() => {
                     if f.is_err() || f.is_ok_and(|s| decode_sample::<Finished>(&s).is_ok()) {
@@ -253,97 +183,11 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                 _ = tokio::signal::ctrl_c() => break 'run,
             }
         }
-        last_progress = Some(progress);
         heartbeat.reset();
-        let Some(g) = grant else { continue };
-        // The safety rule, checked where it matters: the disc lies in what this robot holds.
-        let held = &route[k.min(last)..=(g.held_to as usize).clamp(k, last)];
-        if !disc_in_union(
-            held.iter().map(|a| map.area(*a).polygon.as_slice()),
-            here,
-            robot::RADIUS_M,
-        ) {
-            report.left_held_steps += 1;
-        }
-        let compute_started = Instant::now();
-        // `t_total_ms` is sampled on the same steps as `t_mpc_ms` (those that solved a QP), so
-        // that the two compare: total = configuration + MPC on every such step.
-        let mut solved_qp = false;
-        let command = if arrived {
-            Command {
-                step: pose.step,
-                robot: id,
-                v_mps: 0.0,
-                omega_radps: 0.0,
-                arrived: true,
-                outcome: SolveOutcome::Parked,
-                mpc_ms: 0.0,
-                total_ms: 0.0,
-            }
-        } else {
-            // Only granted areas: from where the robot is to the end of its grant.
-            let holding = Holding {
-                route: &route,
-                interfaces: &interfaces,
-                k,
-                held_to: (g.held_to as usize).clamp(k, last),
-            };
-            let step = StepInput::new(
-                &map,
-                holding,
-                [pose.x_m, pose.y_m, pose.heading_rad, pose.v_mps],
-                goal,
-                clearance,
-            );
-            let mpc_started = Instant::now();
-            let out = mpc.step(&step.input())?;
-            let mpc_ms = mpc_started.elapsed().as_secs_f64() * 1e3;
-            let outcome = match out.status {
-                MpcStatus::Solved if out.subproblems == 0 => SolveOutcome::Aligned,
-                MpcStatus::Solved => SolveOutcome::Solved,
-                MpcStatus::Infeasible => SolveOutcome::Infeasible,
-                MpcStatus::TimeCapped => SolveOutcome::TimeCapped,
-            };
-            match outcome {
-                SolveOutcome::Infeasible => report.infeasible_solves += 1,
-                SolveOutcome::TimeCapped => report.capped_solves += 1,
-                _ => {}
-            }
-            if matches!(outcome, SolveOutcome::Infeasible | SolveOutcome::TimeCapped) {
-                tracing::warn!(
-                    step = pose.step,
-                    ?outcome,
-                    detail = ?out.detail,
-                    mpc_ms,
-                    "safe stop: braking inside the held areas"
-                );
-            }
-            if out.subproblems > 0 {
-                report.t_mpc_ms.push(mpc_ms);
-            }
-            solved_qp = out.subproblems > 0;
-            Command {
-                step: pose.step,
-                robot: id,
-                v_mps: out.v_mps,
-                omega_radps: out.omega_radps,
-                arrived: false,
-                outcome,
-                mpc_ms,
-                total_ms: 0.0,
-            }
-        };
-        let total_ms = (prepare_s + compute_started.elapsed().as_secs_f64()) * 1e3;
-        if solved_qp {
-            report.t_total_ms.push(total_ms);
-        }
-        let command = Command {
-            total_ms,
-            ..command
-        };
+        let command = core.act(&pose, prepare_s)?;
         bus.put(&keys.robot(id, RobotTopic::Cmd), &command).await?;
-        cached = Some(command);
     }
+    let mut report = core.into_report();
     report.cpu_s = cpu_time_s();
     let (m, b) = bus.sent();
     report.messages_sent = m + 1;
@@ -358,4 +202,466 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
     }
     bus.close().await;
     Ok(report)
+}
+
+/// What to do with a pose ([`AgentCore::observe`]).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Observed {
+    /// Refused and counted: far from every area the robot holds (a fault or a forgery, not
+    /// where the robot is).
+    Refused(String),
+    /// The sim sent this step's pose again (our command was lost): send the command again.
+    Repeat(Command),
+    /// Older than our last command: nothing to do.
+    Stale,
+    /// A new step: report this progress, then wait for the step's grant.
+    Report(Progress),
+}
+
+/// The agent's decisions, without Zenoh: one robot's route and claims as it knows them (only
+/// from its grants), its MPC, and the named steps of a control cycle — [`observe`] a pose,
+/// [`receive_grant`] until [`granted`], then [`act`]; [`repeat_progress`] between.
+///
+/// [`observe`]: Self::observe
+/// [`receive_grant`]: Self::receive_grant
+/// [`granted`]: Self::granted
+/// [`act`]: Self::act
+/// [`repeat_progress`]: Self::repeat_progress
+pub struct AgentCore {
+    id: u32,
+    map: SemanticMap,
+    route: Vec<AreaId>,
+    interfaces: Vec<InterfaceId>,
+    goal: Vec2,
+    /// Grants of an older epoch are a previous coordinator's.
+    epoch: u64,
+    mpc: Mpc,
+    /// The index of the area the robot is in.
+    k: usize,
+    arrived: bool,
+    seq: u64,
+    grant: Option<Grant>,
+    /// The last command sent, for a pose the sim sends again.
+    cached: Option<Command>,
+    last_progress: Option<Progress>,
+    report: AgentReport,
+}
+
+impl std::fmt::Debug for AgentCore {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AgentCore")
+            .field("id", &self.id)
+            .field("k", &self.k)
+            .field("arrived", &self.arrived)
+            .field("grant", &self.grant)
+            .finish_non_exhaustive()
+    }
+}
+
+impl AgentCore {
+    /// Robot `id`'s agent for the run `setup` describes; a task that does not fit the map is
+    /// an error.
+    pub fn new(id: u32, setup: &Setup, mpc: MpcParams) -> Result<Self> {
+        let Some(task) = setup.tasks.get(id as usize).cloned() else {
+            bail!(
+                "no task for robot {id}: the run has {} robots",
+                setup.tasks.len()
+            );
+        };
+        let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
+        let route: Vec<AreaId> = task.route.iter().map(|&a| AreaId(a)).collect();
+        let interfaces: Vec<InterfaceId> =
+            task.interfaces.iter().map(|&f| InterfaceId(f)).collect();
+        if route.is_empty()
+            || route.iter().any(|a| a.index() >= map.areas.len())
+            || interfaces.iter().any(|f| f.index() >= map.interfaces.len())
+            || interfaces.len() + 1 != route.len()
+        {
+            bail!("robot {id}: the task's route does not fit the map");
+        }
+        Ok(Self {
+            id,
+            goal: Vec2::new(task.goal[0], task.goal[1]),
+            map,
+            route,
+            interfaces,
+            epoch: setup.epoch,
+            mpc: Mpc::new(mpc)?,
+            k: 0,
+            arrived: false,
+            seq: 0,
+            grant: None,
+            cached: None,
+            last_progress: None,
+            report: AgentReport {
+                robot: id,
+                t_mpc_ms: vec![],
+                t_total_ms: vec![],
+                infeasible_solves: 0,
+                capped_solves: 0,
+                left_held_steps: 0,
+                cpu_s: None,
+                messages_sent: 0,
+                bytes_sent: 0,
+                faults_dropped: 0,
+                rejected_messages: 0,
+            },
+        })
+    }
+
+    fn last(&self) -> usize {
+        self.route.len() - 1
+    }
+
+    /// The last area the newest grant lets the robot drive in (its own area without one).
+    fn held_to(&self) -> usize {
+        self.grant
+            .map_or(0, |g| g.held_to as usize)
+            .clamp(self.k, self.last())
+    }
+
+    /// Whether the robot has reported at least once (so there is something to repeat).
+    pub fn has_reported(&self) -> bool {
+        self.last_progress.is_some()
+    }
+
+    /// Step 1: a pose. A robot is always inside what it holds, so a pose far from every held
+    /// area is refused; a pose sent again gets the command again; a new one advances the
+    /// robot's area index (a crossing needs the disc clear of the area left, and never goes
+    /// past the grant) and gives the progress to report.
+    pub fn observe(&mut self, pose: &Pose) -> Observed {
+        let here = Vec2::new(pose.x_m, pose.y_m);
+        let held = &self.route[self.k.min(self.last())..=self.held_to()];
+        if !held.iter().any(|a| {
+            claimnav_map::geometry::disc_touches(&self.map.area(*a).polygon, here, POSE_TOLERANCE_M)
+        }) {
+            return Observed::Refused(format!(
+                "pose ({:.2}, {:.2}) far from every area robot {} holds",
+                pose.x_m, pose.y_m, self.id
+            ));
+        }
+        if let Some(c) = self.cached {
+            if pose.step == c.step {
+                return Observed::Repeat(c);
+            }
+            if pose.step < c.step {
+                return Observed::Stale;
+            }
+        }
+        let held_to = self.held_to();
+        self.k = advance_index(
+            &self.map,
+            &self.route,
+            self.k,
+            held_to,
+            here,
+            robot::RADIUS_M,
+        );
+        self.arrived |= self.k == self.last() && robot::at_goal(here, pose.v_mps, self.goal);
+        self.seq += 1;
+        let progress = Progress {
+            step: pose.step,
+            robot: self.id,
+            seq: self.seq,
+            k: self.k as u32,
+            held_to: held_to as u32,
+            arrived: self.arrived,
+        };
+        self.last_progress = Some(progress);
+        Observed::Report(progress)
+    }
+
+    /// Step 2: a grant. One for another robot or of an older epoch is refused (the reason
+    /// returned, to be counted); an older one than we have is ignored; a newer one is adopted.
+    pub fn receive_grant(&mut self, g: Grant) -> Result<(), String> {
+        if g.robot != self.id || g.epoch < self.epoch {
+            return Err(format!(
+                "grant for robot {} of epoch {} (ours: {}, epoch {})",
+                g.robot, g.epoch, self.id, self.epoch
+            ));
+        }
+        if self.grant.is_none_or(|old| g.newer_than(&old)) {
+            self.grant = Some(g);
+        }
+        Ok(())
+    }
+
+    /// Whether the grant answering `step` (or a later one) is in.
+    pub fn granted(&self, step: u64) -> bool {
+        self.grant.is_some_and(|g| g.step >= step)
+    }
+
+    /// The last progress again, with a new sequence number and what the newest grant holds:
+    /// repeated while a grant is awaited and between poses.
+    pub fn repeat_progress(&mut self) -> Option<Progress> {
+        let held_to = self.grant.map_or(0, |g| g.held_to);
+        let p = self.last_progress.as_mut()?;
+        self.seq += 1;
+        p.seq = self.seq;
+        p.held_to = held_to.max(p.k);
+        Some(*p)
+    }
+
+    /// Step 3: the command for `pose`'s step, from the granted areas only (parked once
+    /// arrived). Checks the safety rule where it matters (the disc inside what the robot
+    /// holds) and keeps the timing samples.
+    pub fn act(&mut self, pose: &Pose, prepare_s: f64) -> Result<Command> {
+        let here = Vec2::new(pose.x_m, pose.y_m);
+        let held_to = self.held_to();
+        let held = &self.route[self.k.min(self.last())..=held_to];
+        if !disc_in_union(
+            held.iter().map(|a| self.map.area(*a).polygon.as_slice()),
+            here,
+            robot::RADIUS_M,
+        ) {
+            self.report.left_held_steps += 1;
+        }
+        let compute_started = Instant::now();
+        let mut solved_qp = false;
+        let command = if self.arrived {
+            Command {
+                step: pose.step,
+                robot: self.id,
+                v_mps: 0.0,
+                omega_radps: 0.0,
+                arrived: true,
+                outcome: SolveOutcome::Parked,
+                mpc_ms: 0.0,
+                total_ms: 0.0,
+            }
+        } else {
+            let holding = Holding {
+                route: &self.route,
+                interfaces: &self.interfaces,
+                k: self.k,
+                held_to,
+            };
+            let step = StepInput::new(
+                &self.map,
+                holding,
+                [pose.x_m, pose.y_m, pose.heading_rad, pose.v_mps],
+                self.goal,
+                robot::PATH_CLEARANCE_M,
+            );
+            let mpc_started = Instant::now();
+            let out = self.mpc.step(&step.input())?;
+            let mpc_ms = mpc_started.elapsed().as_secs_f64() * 1e3;
+            solved_qp = out.subproblems > 0;
+            let outcome = match out.status {
+                MpcStatus::Solved if out.subproblems == 0 => SolveOutcome::Aligned,
+                MpcStatus::Solved => SolveOutcome::Solved,
+                MpcStatus::Infeasible => SolveOutcome::Infeasible,
+                MpcStatus::TimeCapped => SolveOutcome::TimeCapped,
+            };
+            match outcome {
+                SolveOutcome::Infeasible => self.report.infeasible_solves += 1,
+                SolveOutcome::TimeCapped => self.report.capped_solves += 1,
+                _ => {}
+            }
+            if matches!(outcome, SolveOutcome::Infeasible | SolveOutcome::TimeCapped) {
+                tracing::warn!(
+                    step = pose.step,
+                    ?outcome,
+                    detail = ?out.detail,
+                    mpc_ms,
+                    "safe stop: braking inside the held areas"
+                );
+            }
+            Command {
+                step: pose.step,
+                robot: self.id,
+                v_mps: out.v_mps,
+                omega_radps: out.omega_radps,
+                arrived: false,
+                outcome,
+                mpc_ms,
+                total_ms: 0.0,
+            }
+        };
+        let total_ms = (prepare_s + compute_started.elapsed().as_secs_f64()) * 1e3;
+        // `t_total_ms` is sampled on the same steps as `t_mpc_ms` (those that solved a QP), so
+        // that the two compare: total = configuration + MPC on every such step.
+        if solved_qp {
+            self.report.t_mpc_ms.push(command.mpc_ms);
+            self.report.t_total_ms.push(total_ms);
+        }
+        let command = Command {
+            total_ms,
+            ..command
+        };
+        self.cached = Some(command);
+        Ok(command)
+    }
+
+    /// The run's figures so far (the shell adds CPU and traffic).
+    pub fn into_report(self) -> AgentReport {
+        self.report
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use claimnav_protocol::msg::{Method, Task};
+
+    use super::*;
+
+    const CORRIDOR: &str = r#"
+name = "corridor"
+[[area]]
+id = "A"
+polygon = [[0, 0], [2, 0], [2, 1], [0, 1]]
+station = true
+[[area]]
+id = "B"
+polygon = [[2, 0], [4, 0], [4, 1], [2, 1]]
+[[area]]
+id = "C"
+polygon = [[4, 0], [6, 0], [6, 1], [4, 1]]
+station = true
+[[interface]]
+id = "AB"
+areas = ["A", "B"]
+segment = [[2, 0], [2, 1]]
+[[interface]]
+id = "BC"
+areas = ["B", "C"]
+segment = [[4, 0], [4, 1]]
+"#;
+
+    fn core() -> AgentCore {
+        let setup = Setup {
+            version: PROTOCOL_VERSION,
+            epoch: 7,
+            map_toml: CORRIDOR.into(),
+            map_source: "corridor.toml".into(),
+            seed: 1,
+            method: Method::Claim,
+            tasks: vec![Task {
+                robot: 0,
+                route: vec![0, 1, 2],
+                interfaces: vec![0, 1],
+                start: [1.0, 0.5, 0.0],
+                goal: [5.0, 0.5],
+            }],
+            dt_control_s: 0.2,
+            max_time_s: 60.0,
+        };
+        AgentCore::new(0, &setup, MpcParams::default()).unwrap()
+    }
+
+    fn pose(step: u64, x_m: f64, v_mps: f64) -> Pose {
+        Pose {
+            step,
+            t_s: 0.2 * step as f64,
+            robot: 0,
+            x_m,
+            y_m: 0.5,
+            heading_rad: 0.0,
+            v_mps,
+        }
+    }
+
+    fn grant(seq: u64, step: u64, k: u32, held_to: u32) -> Grant {
+        Grant {
+            epoch: 7,
+            seq,
+            step,
+            robot: 0,
+            k,
+            held_to,
+            progress_seen: 0,
+        }
+    }
+
+    /// A robot never reports an area it was not granted, nor crosses past its grant, whatever
+    /// its pose says; it refuses a pose far from what it holds.
+    #[test]
+    fn progress_never_runs_ahead_of_the_grant() {
+        let mut a = core();
+        // No grant yet: only the start area is held. A pose in C is far from it: refused.
+        assert!(matches!(
+            a.observe(&pose(0, 5.0, 0.0)),
+            Observed::Refused(_)
+        ));
+        let Observed::Report(p) = a.observe(&pose(0, 1.0, 0.0)) else {
+            panic!("a pose in the start area is reported")
+        };
+        assert_eq!((p.k, p.held_to, p.arrived), (0, 0, false));
+        // Granted A..=B; the robot is across into B: it advances to B, not beyond.
+        a.receive_grant(grant(1, 0, 0, 1)).unwrap();
+        assert!(a.granted(0) && !a.granted(1));
+        let Observed::Report(p) = a.observe(&pose(1, 2.5, 0.3)) else {
+            panic!()
+        };
+        assert_eq!((p.k, p.held_to), (1, 1));
+        // Its disc at the edge of C without a grant for C: still B.
+        let Observed::Report(p) = a.observe(&pose(2, 3.9, 0.3)) else {
+            panic!()
+        };
+        assert_eq!(p.k, 1, "no crossing into an area it does not hold");
+    }
+
+    /// Grants of another robot or an older coordinator are refused; an older grant never
+    /// replaces a newer one.
+    #[test]
+    fn only_this_robots_current_grants_count() {
+        let mut a = core();
+        assert!(
+            a.receive_grant(Grant {
+                robot: 1,
+                ..grant(1, 0, 0, 2)
+            })
+            .is_err()
+        );
+        assert!(
+            a.receive_grant(Grant {
+                epoch: 6,
+                ..grant(1, 0, 0, 2)
+            })
+            .is_err()
+        );
+        assert!(!a.granted(0));
+        a.receive_grant(grant(5, 3, 0, 1)).unwrap();
+        a.receive_grant(grant(4, 2, 0, 2)).unwrap();
+        assert_eq!(a.held_to(), 1, "the older grant did not replace the newer");
+    }
+
+    /// A pose sent again gets the same command; an older one nothing; the heartbeat repeats
+    /// the last progress with a new sequence number and the newest grant's holding.
+    #[test]
+    fn repeats_are_answered_from_what_was_sent() {
+        let mut a = core();
+        let Observed::Report(p) = a.observe(&pose(0, 1.0, 0.0)) else {
+            panic!()
+        };
+        a.receive_grant(grant(1, 0, 0, 2)).unwrap();
+        let c = a.act(&pose(0, 1.0, 0.0), 0.0).unwrap();
+        assert_eq!(a.observe(&pose(0, 1.0, 0.0)), Observed::Repeat(c));
+        let Observed::Report(_) = a.observe(&pose(1, 1.05, 0.1)) else {
+            panic!()
+        };
+        a.act(&pose(1, 1.05, 0.1), 0.0).unwrap();
+        assert_eq!(a.observe(&pose(0, 1.0, 0.0)), Observed::Stale);
+        let r = a.repeat_progress().unwrap();
+        assert!(r.seq > p.seq);
+        assert_eq!(r.held_to, 2);
+    }
+
+    /// At its goal and stopped, the robot parks and says so; it solves nothing more.
+    #[test]
+    fn at_its_goal_the_robot_parks() {
+        let mut a = core();
+        a.receive_grant(grant(1, 0, 0, 2)).unwrap();
+        let _ = a.observe(&pose(0, 1.0, 0.0));
+        let _ = a.observe(&pose(1, 3.0, 0.3));
+        let Observed::Report(p) = a.observe(&pose(2, 5.0, 0.0)) else {
+            panic!()
+        };
+        assert!(p.arrived && p.k == 2);
+        let c = a.act(&pose(2, 5.0, 0.0), 0.0).unwrap();
+        assert!(c.arrived && c.v_mps == 0.0 && c.outcome == SolveOutcome::Parked);
+        assert!(a.into_report().t_mpc_ms.is_empty());
+    }
 }

@@ -231,16 +231,11 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     Err(e) => { rejected.note("coordinator", format_args!("{e:#}")); continue; }
                 };
                 let from_key = keys.parse_robot(s.key_expr().as_str()).map(|(id, _)| id);
-                if from_key != Some(p.robot) || p.robot as usize >= n {
-                    rejected.note("coordinator", format_args!("progress of robot {} on {}", p.robot, s.key_expr()));
+                if let Err(why) = admit_progress(&p, from_key, &last) {
+                    rejected.note("coordinator", why);
                     continue;
                 }
                 let i = p.robot as usize;
-                // What a restore would be built from must at least fit the robot's route.
-                if p.k > p.held_to || p.held_to as usize > last[i] {
-                    rejected.note("coordinator", format_args!("robot {i} reports area {} held to {}: not on its route", p.k, p.held_to));
-                    continue;
-                }
                 if latest[i].is_none_or(|old| p.seq > old.seq) {
                     latest[i] = Some(p);
                 }
@@ -363,25 +358,17 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 let periods = decided_step[i].map_or(1, |d| next_step.saturating_sub(d).max(1));
                 decided_step[i] = Some(next_step);
                 match setup.method {
-                    Method::Claim => {
-                        // A robot cannot be beyond its grant, nor cross more than two
-                        // areas per control period: such a report is refused whole,
-                        // so nothing it holds is released on its word.
-                        if target > claims.held_to(i)
-                            || target as u64 > claims.k(i) as u64 + 2 * periods
-                        {
+                    Method::Claim => match apply_crossings(&ctx, claims, i, target, periods) {
+                        Ok(Some(g)) => {
+                            groups = g.0;
+                            updates += g.1;
+                        }
+                        Ok(None) => {}
+                        Err(why) => {
                             refused += 1;
-                            rejected.note("coordinator", format_args!("robot {i} reports area index {target} (at {}, held to {}): refused", claims.k(i), claims.held_to(i)));
-                            continue;
+                            rejected.note("coordinator", why);
                         }
-                        while claims.k(i) < target {
-                            if claims.cross(&ctx, i).is_err() {
-                                break;
-                            }
-                            groups = update(&ctx, claims).groups;
-                            updates += 1;
-                        }
-                    }
+                    },
                     Method::Never => k_never[i] = k_never[i].max(target),
                 }
             }
@@ -512,4 +499,139 @@ fn reroute<'m>(
     let cut = Ctx::new(map, routes, params);
     let restored = Claims::restore(&cut, &k, &held)?;
     Ok((cut, restored))
+}
+
+/// Whether a progress report may be looked at: it names the robot whose key it came on, a
+/// robot of the run, and a holding that fits its route (what a restore would be built from).
+/// The reason otherwise, to be counted.
+fn admit_progress(p: &Progress, from_key: Option<u32>, last: &[usize]) -> Result<(), String> {
+    if from_key != Some(p.robot) || p.robot as usize >= last.len() {
+        return Err(format!(
+            "progress of robot {} on the key of robot {from_key:?}",
+            p.robot
+        ));
+    }
+    if p.k > p.held_to || p.held_to as usize > last[p.robot as usize] {
+        return Err(format!(
+            "robot {} reports area {} held to {}: not on its route",
+            p.robot, p.k, p.held_to
+        ));
+    }
+    Ok(())
+}
+
+/// Robot `i` reports being in area `target` of its route, `periods` control periods after
+/// its last decided report: the crossings up to there, each followed by the claim update.
+/// A robot cannot be beyond its grant, nor cross more than two areas per control period: such
+/// a report is refused whole (the reason returned), so nothing it holds is released on its
+/// word. `Ok(Some((groups, updates)))` after crossings, `Ok(None)` when there were none.
+fn apply_crossings(
+    ctx: &Ctx<'_>,
+    claims: &mut Claims,
+    i: usize,
+    target: usize,
+    periods: u64,
+) -> Result<Option<(Vec<Vec<usize>>, u64)>, String> {
+    if target > claims.held_to(i) || target as u64 > claims.k(i) as u64 + 2 * periods {
+        return Err(format!(
+            "robot {i} reports area index {target} (at {}, held to {}): refused",
+            claims.k(i),
+            claims.held_to(i)
+        ));
+    }
+    let mut done = None;
+    while claims.k(i) < target {
+        if claims.cross(ctx, i).is_err() {
+            break;
+        }
+        let groups = update(ctx, claims).groups;
+        let updates = done.map_or(0, |(_, u)| u) + 1;
+        done = Some((groups, updates));
+    }
+    Ok(done)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use claimnav_map::AreaId;
+
+    use super::*;
+
+    const CORRIDOR: &str = r#"
+name = "corridor"
+[[area]]
+id = "A"
+polygon = [[0, 0], [2, 0], [2, 1], [0, 1]]
+station = true
+[[area]]
+id = "B"
+polygon = [[2, 0], [4, 0], [4, 1], [2, 1]]
+[[area]]
+id = "C"
+polygon = [[4, 0], [6, 0], [6, 1], [4, 1]]
+[[area]]
+id = "D"
+polygon = [[6, 0], [8, 0], [8, 1], [6, 1]]
+station = true
+[[interface]]
+id = "AB"
+areas = ["A", "B"]
+segment = [[2, 0], [2, 1]]
+[[interface]]
+id = "BC"
+areas = ["B", "C"]
+segment = [[4, 0], [4, 1]]
+[[interface]]
+id = "CD"
+areas = ["C", "D"]
+segment = [[6, 0], [6, 1]]
+"#;
+
+    fn progress(robot: u32, k: u32, held_to: u32) -> Progress {
+        Progress {
+            step: 3,
+            robot,
+            seq: 1,
+            k,
+            held_to,
+            arrived: false,
+        }
+    }
+
+    /// A report on another robot's key, of a robot not in the run, or of a holding off its
+    /// route is not looked at.
+    #[test]
+    fn forged_or_impossible_progress_is_not_admitted() {
+        let last = [3, 3];
+        assert!(admit_progress(&progress(0, 1, 2), Some(0), &last).is_ok());
+        assert!(admit_progress(&progress(0, 1, 2), Some(1), &last).is_err());
+        assert!(admit_progress(&progress(5, 0, 0), Some(5), &last).is_err());
+        assert!(admit_progress(&progress(1, 2, 1), Some(1), &last).is_err());
+        assert!(admit_progress(&progress(1, 0, 4), Some(1), &last).is_err());
+    }
+
+    /// Crossings are applied only within the grant and at a plausible pace; a report beyond
+    /// either is refused whole and releases nothing.
+    #[test]
+    fn crossings_beyond_the_grant_or_too_fast_are_refused_whole() {
+        let map = SemanticMap::from_toml_str(CORRIDOR, "corridor.toml").unwrap();
+        let route: Vec<AreaId> = (0..4).map(AreaId).collect();
+        let ctx = Ctx::new(&map, vec![route], ClaimParams::default());
+        let mut claims = Claims::new(&ctx);
+        update(&ctx, &mut claims);
+        let held = claims.held_to(0);
+        assert_eq!(held, 3, "a lone robot is granted its whole route");
+        // Three areas in one period: refused, still in A.
+        assert!(apply_crossings(&ctx, &mut claims, 0, 3, 1).is_err());
+        assert_eq!(claims.k(0), 0);
+        // Two areas in one period: applied.
+        let (_, updates) = apply_crossings(&ctx, &mut claims, 0, 2, 1)
+            .unwrap()
+            .unwrap();
+        assert_eq!((claims.k(0), updates), (2, 2));
+        // Nothing to cross: nothing done.
+        assert_eq!(apply_crossings(&ctx, &mut claims, 0, 2, 1).unwrap(), None);
+    }
 }
