@@ -359,9 +359,9 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 decided_step[i] = Some(next_step);
                 match setup.method {
                     Method::Claim => match apply_crossings(&ctx, claims, i, target, periods) {
-                        Ok(Some(g)) => {
-                            groups = g.0;
-                            updates += g.1;
+                        Ok(Some(c)) => {
+                            groups = c.groups;
+                            updates += c.updates;
                         }
                         Ok(None) => {}
                         Err(why) => {
@@ -520,18 +520,25 @@ fn admit_progress(p: &Progress, from_key: Option<u32>, last: &[usize]) -> Result
     Ok(())
 }
 
+/// What [`apply_crossings`] did: the groups after the last claim update, and how many updates.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct Crossed {
+    groups: Vec<Vec<usize>>,
+    updates: u64,
+}
+
 /// Robot `i` reports being in area `target` of its route, `periods` control periods after
 /// its last decided report: the crossings up to there, each followed by the claim update.
 /// A robot cannot be beyond its grant, nor cross more than two areas per control period: such
 /// a report is refused whole (the reason returned), so nothing it holds is released on its
-/// word. `Ok(Some((groups, updates)))` after crossings, `Ok(None)` when there were none.
+/// word. `Ok(None)` when there was nothing to cross.
 fn apply_crossings(
     ctx: &Ctx<'_>,
     claims: &mut Claims,
     i: usize,
     target: usize,
     periods: u64,
-) -> Result<Option<(Vec<Vec<usize>>, u64)>, String> {
+) -> Result<Option<Crossed>, String> {
     if target > claims.held_to(i) || target as u64 > claims.k(i) as u64 + 2 * periods {
         return Err(format!(
             "robot {i} reports area index {target} (at {}, held to {}): refused",
@@ -545,8 +552,8 @@ fn apply_crossings(
             break;
         }
         let groups = update(ctx, claims).groups;
-        let updates = done.map_or(0, |(_, u)| u) + 1;
-        done = Some((groups, updates));
+        let updates = done.as_ref().map_or(0, |d: &Crossed| d.updates) + 1;
+        done = Some(Crossed { groups, updates });
     }
     Ok(done)
 }
@@ -627,10 +634,10 @@ segment = [[6, 0], [6, 1]]
         assert!(apply_crossings(&ctx, &mut claims, 0, 3, 1).is_err());
         assert_eq!(claims.k(0), 0);
         // Two areas in one period: applied.
-        let (_, updates) = apply_crossings(&ctx, &mut claims, 0, 2, 1)
+        let crossed = apply_crossings(&ctx, &mut claims, 0, 2, 1)
             .unwrap()
             .unwrap();
-        assert_eq!((claims.k(0), updates), (2, 2));
+        assert_eq!((claims.k(0), crossed.updates), (2, 2));
         // Nothing to cross: nothing done.
         assert_eq!(apply_crossings(&ctx, &mut claims, 0, 2, 1).unwrap(), None);
     }
