@@ -4,7 +4,7 @@
 
 use std::time::{Duration, Instant};
 
-use anyhow::{Result, bail};
+use crate::error::{Error, Result};
 use claimnav_agent::config::{StepInput, advance_index};
 use claimnav_agent::{Holding, Mpc, MpcParams, MpcStatus};
 use claimnav_map::geometry::disc_in_union;
@@ -100,7 +100,11 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
         let pose: Pose = tokio::select! {
             _ = hello_tick.tick(), if !started => {
                 if first_pose.expired() {
-                    bail!("agent {id}: no pose from the sim within {:?} (the coordinator answered): is this agent connected to the sim's endpoint too (a second --connect)?", cfg.patience);
+                    return Err(Error::Timeout {
+                        what: format!("agent {id}: no pose from the sim"),
+                        after: cfg.patience,
+                        hint: " (the coordinator answered): is this agent connected to the sim's endpoint too (a second --connect)?".into(),
+                    });
                 }
                 bus.put(&keys.hello(Role::Agent, Some(id)), &hello).await?;
                 continue;
@@ -169,7 +173,11 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                 }
                 _ = tokio::time::sleep(Duration::from_millis(20)) => {
                     if patience.expired() {
-                        bail!("agent {id}: no grant for step {} within {:?}", pose.step, cfg.patience);
+                        return Err(Error::Timeout {
+                            what: format!("agent {id}: no grant for step {}", pose.step),
+                            after: cfg.patience,
+                            hint: String::new(),
+                        });
                     }
                     if let Some(p) = core.repeat_progress() {
                         bus.put(&keys.robot(id, RobotTopic::Progress), &p).await?;
@@ -263,10 +271,10 @@ impl AgentCore {
     /// an error.
     pub fn new(id: u32, setup: &Setup, mpc: MpcParams) -> Result<Self> {
         let Some(task) = setup.tasks.get(id as usize).cloned() else {
-            bail!(
+            return Err(Error::Protocol(format!(
                 "no task for robot {id}: the run has {} robots",
                 setup.tasks.len()
-            );
+            )));
         };
         let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
         let route: Vec<AreaId> = task.route.iter().map(|&a| AreaId(a)).collect();
@@ -277,7 +285,9 @@ impl AgentCore {
             || interfaces.iter().any(|f| f.index() >= map.interfaces.len())
             || interfaces.len() + 1 != route.len()
         {
-            bail!("robot {id}: the task's route does not fit the map");
+            return Err(Error::Protocol(format!(
+                "robot {id}: the task's route does not fit the map"
+            )));
         }
         Ok(Self {
             id,

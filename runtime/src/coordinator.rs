@@ -9,7 +9,7 @@
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result};
+use crate::error::{Error, Result};
 use claimnav_coordinator::{Blocked, ClaimParams, Claims, Ctx, instance, update};
 use claimnav_map::{SemanticMap, robot};
 use claimnav_protocol::PROTOCOL_VERSION;
@@ -41,8 +41,7 @@ pub struct CoordinatorConfig {
 /// draws it ([`instance::draw_feasible`]).
 pub fn build_setup(cfg: &CoordinatorConfig, epoch: u64) -> Result<(SemanticMap, Setup)> {
     let map = SemanticMap::from_toml_str(&cfg.map_toml, &cfg.map_source)?;
-    let drawn = instance::draw_feasible(&map, cfg.robots, cfg.seed, cfg.claims.budget_states)
-        .with_context(|| cfg.map_source.clone())?;
+    let drawn = instance::draw_feasible(&map, cfg.robots, cfg.seed, cfg.claims.budget_states)?;
     let tasks = drawn
         .routes
         .iter()
@@ -98,7 +97,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         .session
         .declare_queryable(keys.setup())
         .await
-        .map_err(|e| anyhow::anyhow!("declaring {}: {e}", keys.setup()))?;
+        .map_err(|e| Error::zenoh(format!("declaring {}", keys.setup()), e))?;
     let progress_sub = bus.subscribe(&keys.robot_all(RobotTopic::Progress)).await?;
     // Until the claims are rebuilt: where the sim shows each robot (for one whose agent is gone).
     let mut pose_sub = Some(bus.subscribe(&keys.robot_all(RobotTopic::Pose)).await?);
@@ -307,9 +306,9 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     .collect();
                 let cut = Ctx::new(&map, routes, cfg.claims);
                 let mut restored = Claims::restore(&cut, &k, &held).map_err(|e| {
-                    anyhow::anyhow!(
+                    Error::Protocol(format!(
                         "the robots' reported holdings cannot be restored: {e}; granting nothing"
-                    )
+                    ))
                 })?;
                 ctx = cut;
                 for (i, r) in rows.iter().enumerate() {

@@ -10,7 +10,7 @@
 
 use std::time::Duration;
 
-use anyhow::Result;
+use crate::error::{Error, Result};
 use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{Command, Grant, Hello, Pose, Progress, Role, SolveOutcome};
 
@@ -51,7 +51,7 @@ pub async fn run(
                 bus.session
                     .put(keys.robot(rng.u32(0..robots + 2), topic), junk)
                     .await
-                    .map_err(|e| anyhow::anyhow!("{e}"))
+                    .map_err(|e| Error::zenoh("put", e))
             }
             1 => {
                 let g = Grant {
@@ -139,7 +139,7 @@ pub async fn run(
                 bus.session
                     .put(keys.finished(), junk)
                     .await
-                    .map_err(|e| anyhow::anyhow!("{e}"))
+                    .map_err(|e| Error::zenoh("put", e))
             }
         };
         if result.is_ok() {

@@ -11,10 +11,10 @@ use std::time::{Duration, Instant};
 
 use std::sync::atomic::AtomicU64;
 
-use anyhow::{Context, Result, anyhow, bail};
 use claimnav_protocol::msg::Method as WireMethod;
 
 use crate::Transport;
+use crate::error::{Error, Result};
 use crate::monitor::MonitorReport;
 use crate::sim::SimOutcome;
 
@@ -118,9 +118,17 @@ pub fn free_ports(n: usize) -> Result<Vec<u16>> {
     }
     // No room below the ephemeral range (or every port there taken): let the kernel choose.
     while held.len() < n {
-        held.push(std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?);
+        held.push(
+            std::net::TcpListener::bind("127.0.0.1:0").map_err(Error::io("finding a free port"))?,
+        );
     }
-    held.iter().map(|l| Ok(l.local_addr()?.port())).collect()
+    held.iter()
+        .map(|l| {
+            Ok(l.local_addr()
+                .map_err(Error::io("reading a probed port"))?
+                .port())
+        })
+        .collect()
 }
 
 /// What `claimnav run` starts.
@@ -210,7 +218,7 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     let both = vec![endpoint.clone(), sim_endpoint.clone()];
     let fleet = format!("run{}", std::process::id());
     let logs = std::env::temp_dir().join(format!("claimnav-{fleet}"));
-    std::fs::create_dir_all(&logs).with_context(|| logs.display().to_string())?;
+    std::fs::create_dir_all(&logs).map_err(Error::io(format!("creating {}", logs.display())))?;
     let method = match l.method {
         WireMethod::Claim => "claim",
         WireMethod::Never => "never",
@@ -229,14 +237,15 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
             None => u64::from(name == "sim"),
         };
         args.extend(faults_for(index));
-        let log = std::fs::File::create(logs.join(format!("{name}.log")))?;
+        let log = std::fs::File::create(logs.join(format!("{name}.log")))
+            .map_err(Error::io(format!("creating {name}.log")))?;
         Proc::new(exe)
             .args(&args)
             .stdin(Stdio::null())
             .stdout(stdout)
             .stderr(log)
             .spawn()
-            .with_context(|| format!("starting {name}"))
+            .map_err(Error::io(format!("starting {name}")))
     };
     let s = |x: &str| x.to_owned();
     let mut coordinator_args = vec![s("coordinator")];
@@ -288,9 +297,9 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         Ok(()) => {}
         Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
             children.kill_all();
-            bail!(
-                "the safety monitor was not ready within 30 s (no setup from the coordinator?): the run is not started without it"
-            );
+            return Err(Error::Run(
+                "the safety monitor was not ready within 30 s (no setup from the coordinator?): the run is not started without it".into(),
+            ));
         }
         Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
             children.kill_all();
@@ -299,7 +308,9 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
                 Ok(Ok(_)) => "it ended before the run".to_owned(),
                 Err(_) => "it panicked".to_owned(),
             };
-            bail!("the safety monitor could not start ({why}): the run is not started without it");
+            return Err(Error::Run(format!(
+                "the safety monitor could not start ({why}): the run is not started without it"
+            )));
         }
     }
     for (i, agent_endpoint) in agent_endpoints.iter().enumerate() {
@@ -343,7 +354,10 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     }
     let mut sim = spawn(s("sim"), sim_args, Stdio::piped())?;
     // Read the sim's output while it runs (a full pipe would block it).
-    let mut out = sim.stdout.take().ok_or_else(|| anyhow!("no sim stdout"))?;
+    let mut out = sim
+        .stdout
+        .take()
+        .ok_or_else(|| Error::Run("the sim's stdout could not be read".into()))?;
     let reader = std::thread::spawn(move || {
         let mut text = String::new();
         let _ = out.read_to_string(&mut text);
@@ -449,10 +463,10 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         }
         if started.elapsed() > budget {
             children.kill_all();
-            bail!(
+            return Err(Error::Run(format!(
                 "the run did not end within {budget:?}; logs in {}",
                 logs.display()
-            );
+            )));
         }
         std::thread::sleep(Duration::from_millis(if l.events.is_empty() {
             50
@@ -468,17 +482,25 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     let _ = hostile_stop.send(());
     let monitor = match monitor.join() {
         Ok(Ok(report)) => report,
-        Ok(Err(e)) => bail!("the safety monitor failed during the run: {e:#}"),
-        Err(_) => bail!("the safety monitor panicked during the run"),
+        Ok(Err(e)) => {
+            return Err(Error::Run(format!(
+                "the safety monitor failed during the run: {e:#}"
+            )));
+        }
+        Err(_) => {
+            return Err(Error::Run(
+                "the safety monitor panicked during the run".into(),
+            ));
+        }
     };
     let hostile_sent = hostile.and_then(|h| h.join().ok()).unwrap_or(0);
     let bad = children.finish(Duration::from_secs(10), &ended);
     if !sim_status.success() {
-        bail!(
+        return Err(Error::Run(format!(
             "the sim failed ({sim_status}):\n{}\nlogs in {}",
             log_tail(&logs.join("sim.log")),
             logs.display()
-        );
+        )));
     }
     if !bad.is_empty() {
         tracing::warn!(
@@ -491,7 +513,8 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     } else {
         let _ = std::fs::remove_dir_all(&logs);
     }
-    let outcome = serde_json::from_str(&text).context("reading the sim's outcome")?;
+    let outcome = serde_json::from_str(&text)
+        .map_err(|e| Error::Run(format!("reading the sim's outcome: {e}")))?;
     Ok(Launched {
         outcome,
         monitor,
@@ -503,14 +526,14 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
 /// Parses `ID@S` (kill) or `ID@S:FOR` (pause) of `--kill-agent` / `--pause-agent`.
 pub fn parse_agent_fault(text: &str, pause: bool) -> Result<ProcessFault> {
     let bad = || {
-        anyhow!(
+        Error::Argument(format!(
             "{text:?}: expected {}",
             if pause {
                 "ROBOT@SIM_TIME_S:PAUSE_S, e.g. 2@10:3"
             } else {
                 "ROBOT@SIM_TIME_S, e.g. 2@10"
             }
-        )
+        ))
     };
     let (robot, rest) = text.split_once('@').ok_or_else(bad)?;
     let robot: usize = robot.parse().map_err(|_| bad())?;

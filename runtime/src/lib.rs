@@ -12,6 +12,7 @@
 
 pub mod agent;
 pub mod coordinator;
+pub mod error;
 pub mod faults;
 pub mod hostile;
 pub mod launch;
@@ -19,4 +20,5 @@ pub mod monitor;
 pub mod sim;
 pub mod transport;
 
+pub use error::{Error, Result};
 pub use transport::Transport;

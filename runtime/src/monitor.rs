@@ -12,7 +12,7 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use anyhow::Result;
+use crate::error::Result;
 use claimnav_map::{AreaId, AreaSet, SemanticMap};
 use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{Finished, Grant, Pose};

@@ -6,7 +6,7 @@
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
-use anyhow::{Result, bail};
+use crate::error::{Error, Result};
 use claimnav_map::SemanticMap;
 use claimnav_protocol::PROTOCOL_VERSION;
 use claimnav_protocol::keys::RobotTopic;
@@ -136,11 +136,15 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
             s = hello_sub.recv_async() => s,
             _ = tokio::time::sleep_until(deadline) => {
                 let missing: Vec<usize> = (0..n).filter(|i| !agents_seen.contains(&(*i as u32))).collect();
-                bail!("after {:?}: coordinator {}, agents missing: {missing:?}{}{}", cfg.patience, if coordinator_seen { "seen" } else { "missing" }, mismatch.as_deref().map_or(String::new(), |m| format!("; {m}")), if missing.is_empty() { "" } else { " (an agent connects to the coordinator and to this sim: give the sim --listen ENDPOINT and each agent a second --connect ENDPOINT)" });
+                return Err(Error::Timeout {
+                    what: format!("not every process said hello: coordinator {}, agents missing: {missing:?}{}", if coordinator_seen { "seen" } else { "missing" }, mismatch.as_deref().map_or(String::new(), |m| format!("; {m}"))),
+                    after: cfg.patience,
+                    hint: if missing.is_empty() { String::new() } else { " (an agent connects to the coordinator and to this sim: give the sim --listen ENDPOINT and each agent a second --connect ENDPOINT)".into() },
+                });
             }
         };
         let Ok(s) = s else {
-            bail!("the session closed")
+            return Err(Error::zenoh("receiving", "the session closed"));
         };
         match decode_sample::<Hello>(&s) {
             Ok(h) if h.version != PROTOCOL_VERSION => {
@@ -219,7 +223,7 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
                     None => {}
                 },
                 s = cmd_sub.recv_async() => {
-                    let Ok(s) = s else { bail!("the session closed") };
+                    let Ok(s) = s else { return Err(Error::zenoh("receiving commands", "the session closed")) };
                     match decode_sample::<Command>(&s) {
                         Ok(c) if (c.robot as usize) < n && c.step == step => {
                             let i = c.robot as usize;
@@ -242,7 +246,7 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
                     }
                     if !cfg.realtime && give_up.expired() {
                         let silent: Vec<usize> = awaited(&got, &liveness.dead).collect();
-                        bail!("step {step}: no command from agents {silent:?} within {:?}", cfg.patience);
+                        return Err(Error::Timeout { what: format!("step {step}: no command from agents {silent:?}"), after: cfg.patience, hint: String::new() });
                     }
                     for (i, p) in poses.iter().enumerate() {
                         if got[i].is_none() {

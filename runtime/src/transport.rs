@@ -3,7 +3,7 @@
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use anyhow::{Context, Result, anyhow, bail};
+use crate::error::{Error, Result};
 use claimnav_protocol::codec::{decode, encode};
 use claimnav_protocol::keys::Keys;
 use claimnav_protocol::msg::Setup;
@@ -53,7 +53,7 @@ pub async fn open(t: &Transport) -> Result<Session> {
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: &str| {
         c.insert_json5(k, v)
-            .map_err(|e| anyhow!("zenoh config {k} = {v}: {e}"))
+            .map_err(|e| Error::zenoh(format!("zenoh config {k} = {v}"), e))
     };
     set(&mut c, "mode", "\"peer\"")?;
     set(&mut c, "scouting/multicast/enabled", "false")?;
@@ -75,9 +75,12 @@ pub async fn open(t: &Transport) -> Result<Session> {
         "{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 1.5 }",
     )?;
     zenoh::open(c).await.map_err(|e| {
-        anyhow!(
-            "opening the Zenoh session (listen {listen:?}, connect {:?}): {e}",
-            t.connect
+        Error::zenoh(
+            format!(
+                "opening the session (listen {listen:?}, connect {:?})",
+                t.connect
+            ),
+            e,
         )
     })
 }
@@ -168,7 +171,7 @@ impl Bus {
             .put(key, bytes)
             .congestion_control(CongestionControl::Block)
             .await
-            .map_err(|e| anyhow!("put {key}: {e}"))
+            .map_err(|e| Error::zenoh(format!("put {key}"), e))
     }
 
     /// Subscribes to `key`, keeping only the newest `capacity` samples. For what only the
@@ -179,7 +182,7 @@ impl Bus {
             .declare_subscriber(key.to_owned())
             .with(zenoh::handlers::RingChannel::new(capacity))
             .await
-            .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+            .map_err(|e| Error::zenoh(format!("subscribing to {key}"), e))
     }
 
     /// Subscribes to `key` (a FIFO of samples: read it all the time, see
@@ -188,7 +191,7 @@ impl Bus {
         self.session
             .declare_subscriber(key.to_owned())
             .await
-            .map_err(|e| anyhow!("subscribing to {key}: {e}"))
+            .map_err(|e| Error::zenoh(format!("subscribing to {key}"), e))
     }
 
     /// Declares this process's liveliness token (held until dropped).
@@ -202,7 +205,7 @@ impl Bus {
             .liveliness()
             .declare_token(key.clone())
             .await
-            .map_err(|e| anyhow!("liveliness token {key}: {e}"))
+            .map_err(|e| Error::zenoh(format!("liveliness token {key}"), e))
     }
 
     pub fn sent(&self) -> (u64, u64) {
@@ -222,23 +225,30 @@ impl Bus {
                 .get(&key)
                 .timeout(Duration::from_millis(500))
                 .await
-                .map_err(|e| anyhow!("query {key}: {e}"))?;
+                .map_err(|e| Error::zenoh(format!("query {key}"), e))?;
             while let Ok(reply) = replies.recv_async().await {
                 if let Ok(sample) = reply.result() {
-                    let setup: Setup = decode(&sample.payload().to_bytes())
-                        .with_context(|| format!("the setup served on {key}"))?;
+                    let setup: Setup =
+                        decode(&sample.payload().to_bytes()).map_err(|source| Error::Decode {
+                            what: format!("the setup served on {key}"),
+                            source,
+                        })?;
                     if setup.version != claimnav_protocol::PROTOCOL_VERSION {
-                        bail!(
+                        return Err(Error::Protocol(format!(
                             "the coordinator speaks protocol {}, this process {}",
                             setup.version,
                             claimnav_protocol::PROTOCOL_VERSION
-                        );
+                        )));
                     }
                     return Ok(setup);
                 }
             }
             if tokio::time::Instant::now() >= deadline {
-                bail!("no coordinator answered on {key} within {wait:?}");
+                return Err(Error::Timeout {
+                    what: format!("no coordinator answered on {key}"),
+                    after: wait,
+                    hint: String::new(),
+                });
             }
             tokio::time::sleep(Duration::from_millis(200)).await;
         }
@@ -253,7 +263,10 @@ impl Bus {
 /// Decodes a sample's payload, or says why not (the caller logs and drops it: a malformed
 /// message from a peer never stops a process).
 pub fn decode_sample<T: DeserializeOwned>(sample: &zenoh::sample::Sample) -> Result<T> {
-    decode(&sample.payload().to_bytes()).with_context(|| format!("on {}", sample.key_expr()))
+    decode(&sample.payload().to_bytes()).map_err(|source| Error::Decode {
+        what: format!("on {}", sample.key_expr()),
+        source,
+    })
 }
 
 /// CPU time this process has used, s (Linux: `/proc/self/schedstat`).
@@ -265,10 +278,11 @@ pub fn cpu_time_s() -> Option<f64> {
 
 /// A multi-thread runtime (Zenoh panics on a current-thread one) with `workers` threads.
 pub fn runtime(workers: usize) -> Result<tokio::runtime::Runtime> {
-    Ok(tokio::runtime::Builder::new_multi_thread()
+    tokio::runtime::Builder::new_multi_thread()
         .worker_threads(workers.max(1))
         .enable_all()
-        .build()?)
+        .build()
+        .map_err(Error::io("starting the async runtime"))
 }
 
 /// Follows the agents' liveliness tokens: the robots whose agent process has gone.
@@ -299,7 +313,7 @@ impl AgentLiveness {
             .declare_subscriber(bus.keys.alive_agents())
             .history(true)
             .await
-            .map_err(|e| anyhow!("liveliness subscriber: {e}"))?;
+            .map_err(|e| Error::zenoh("liveliness subscriber", e))?;
         Ok(Self {
             sub,
             dead: Default::default(),
