@@ -32,6 +32,21 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
     }
 }
 
+/// Runs `then` on a thread of its own when the user presses Ctrl-C (SIGINT).
+pub(crate) fn on_ctrl_c(then: impl FnOnce() + Send + 'static) {
+    std::thread::spawn(move || {
+        let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+        else {
+            return;
+        };
+        if rt.block_on(tokio::signal::ctrl_c()).is_ok() {
+            then();
+        }
+    });
+}
+
 /// Writes to stdout; a closed pipe (`claimnav … | head`) ends output quietly instead of panicking.
 pub(crate) fn emit(text: &str) -> Result<()> {
     let mut out = std::io::stdout().lock();

@@ -516,29 +516,7 @@ mod tests {
     use claimnav_protocol::msg::{Method, Task};
 
     use super::*;
-
-    const CORRIDOR: &str = r#"
-name = "corridor"
-[[area]]
-id = "A"
-polygon = [[0, 0], [2, 0], [2, 1], [0, 1]]
-station = true
-[[area]]
-id = "B"
-polygon = [[2, 0], [4, 0], [4, 1], [2, 1]]
-[[area]]
-id = "C"
-polygon = [[4, 0], [6, 0], [6, 1], [4, 1]]
-station = true
-[[interface]]
-id = "AB"
-areas = ["A", "B"]
-segment = [[2, 0], [2, 1]]
-[[interface]]
-id = "BC"
-areas = ["B", "C"]
-segment = [[4, 0], [4, 1]]
-"#;
+    use crate::test_maps::CORRIDOR;
 
     fn core() -> AgentCore {
         let setup = Setup {

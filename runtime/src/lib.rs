@@ -18,6 +18,8 @@ pub mod hostile;
 pub mod launch;
 pub mod monitor;
 pub mod sim;
+#[cfg(test)]
+mod test_maps;
 pub mod transport;
 
 pub use error::{Error, Result};

@@ -394,22 +394,7 @@ mod tests {
     #![allow(clippy::unwrap_used)]
 
     use super::*;
-
-    const CORRIDOR: &str = r#"
-name = "corridor"
-[[area]]
-id = "A"
-polygon = [[0, 0], [2, 0], [2, 1], [0, 1]]
-station = true
-[[area]]
-id = "B"
-polygon = [[2, 0], [4, 0], [4, 1], [2, 1]]
-station = true
-[[interface]]
-id = "AB"
-areas = ["A", "B"]
-segment = [[2, 0], [2, 1]]
-"#;
+    use crate::test_maps::CORRIDOR;
 
     /// A robot stopped at its goal point arrives; one at its goal point but still driving, or
     /// stopped anywhere else, does not: arrival is read off the world, not off any message.

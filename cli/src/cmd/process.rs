@@ -60,18 +60,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     };
     let children = std::sync::Arc::new(launch::Children::default());
     let on_signal = children.clone();
-    std::thread::spawn(move || {
-        let Ok(rt) = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-        else {
-            return;
-        };
-        if rt.block_on(tokio::signal::ctrl_c()).is_ok() {
-            on_signal.kill_all();
-            eprintln!("interrupted: every process stopped");
-            std::process::exit(130);
-        }
+    crate::on_ctrl_c(move || {
+        on_signal.kill_all();
+        eprintln!("interrupted: every process stopped");
+        std::process::exit(130);
     });
     // Everything after this point is the run, not its arguments: a run that cannot be
     // carried through (its monitor did not start, a process failed) fails with exit 1.

@@ -72,17 +72,7 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
     // Ctrl-C stops the verification at the next instance; the report covers what was done.
     {
         let progress = progress.clone();
-        std::thread::spawn(move || {
-            let Ok(rt) = tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()
-            else {
-                return;
-            };
-            if rt.block_on(tokio::signal::ctrl_c()).is_ok() {
-                progress.stop.store(true, Ordering::Relaxed);
-            }
-        });
+        crate::on_ctrl_c(move || progress.stop.store(true, Ordering::Relaxed));
     }
     let bar = crate::cmd::bench::progress_bar(planned, "instances");
     let shown = progress.clone();
