@@ -17,6 +17,8 @@ header() {
   echo "|---|---|---|---|---|---|---|---|---|---|"
 }
 
+echo "Revision $("$B" verify --scenario s1 --robots 2 --instances 1 --json | python3 -c 'import json,sys; print(json.load(sys.stdin)["revision"])')."
+echo
 echo "### Exhaustive: every start/goal combination, every interleaving"
 echo
 header

@@ -303,7 +303,7 @@ fn the_safety_monitor_counts_double_grants_only_where_there_are_some() {
 /// A paused agent (SIGSTOP for a second) just delays the lockstep: the run succeeds.
 #[test]
 fn a_killed_or_paused_agent_breaks_nothing() {
-    let killed = json(&claimnav(&[
+    let child = command(&[
         "run",
         "--scenario",
         "s2",
@@ -312,7 +312,16 @@ fn a_killed_or_paused_agent_breaks_nothing() {
         "--kill-agent",
         "2@10",
         "--json",
-    ]));
+    ])
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    let pid = child.id();
+    let killed = json(&child.wait_with_output().unwrap());
+    // A process ended on purpose is no failure: the run keeps no logs.
+    let logs = std::env::temp_dir().join(format!("claimnav-run{pid}"));
+    assert!(!logs.exists(), "{} left behind", logs.display());
     assert_safe(&killed, "killed");
     assert_eq!(killed["transport"]["dead_agents"], serde_json::json!([2]));
     assert!(
@@ -457,6 +466,8 @@ fn a_run_is_refused_without_its_safety_monitor() {
     assert!(msg.contains("safety monitor"), "{msg}");
     assert!(msg.contains("not started"), "{msg}");
     assert!(started.elapsed() < Duration::from_secs(90));
-    // No process of it is left.
+    // No process of it is left, and no log directory.
     assert_eq!(processes_of(std::process::id()), Vec::<String>::new());
+    let logs = std::env::temp_dir().join(format!("claimnav-run{}", std::process::id()));
+    assert!(!logs.exists(), "{} left behind", logs.display());
 }

@@ -190,6 +190,39 @@ fn log_tail(path: &Path) -> String {
     lines[lines.len().saturating_sub(8)..].join("\n")
 }
 
+/// The run's log directory: removed when the launcher is done with it, unless a process
+/// failed ([`LogDir::keep`], which the error message then points at) or `CLAIMNAV_KEEP_LOGS`
+/// is set. Runs that end a process on purpose (tests, the fault matrix) leave nothing behind.
+struct LogDir {
+    path: PathBuf,
+    keep: std::cell::Cell<bool>,
+}
+
+impl LogDir {
+    fn create(path: PathBuf) -> Result<Self> {
+        std::fs::create_dir_all(&path)
+            .map_err(Error::io(format!("creating {}", path.display())))?;
+        Ok(Self {
+            path,
+            keep: std::cell::Cell::new(false),
+        })
+    }
+
+    /// Keeps the directory; returns its path.
+    fn keep(&self) -> &Path {
+        self.keep.set(true);
+        &self.path
+    }
+}
+
+impl Drop for LogDir {
+    fn drop(&mut self) {
+        if !self.keep.get() && std::env::var_os("CLAIMNAV_KEEP_LOGS").is_none() {
+            let _ = std::fs::remove_dir_all(&self.path);
+        }
+    }
+}
+
 /// What a distributed run produced: the sim's outcome and the safety monitor's report.
 #[derive(Debug)]
 pub struct Launched {
@@ -217,8 +250,8 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     let agent_endpoints: Vec<String> = ports[2..].iter().map(|&p| at(p)).collect();
     let both = vec![endpoint.clone(), sim_endpoint.clone()];
     let fleet = format!("run{}", std::process::id());
-    let logs = std::env::temp_dir().join(format!("claimnav-{fleet}"));
-    std::fs::create_dir_all(&logs).map_err(Error::io(format!("creating {}", logs.display())))?;
+    let log_dir = LogDir::create(std::env::temp_dir().join(format!("claimnav-{fleet}")))?;
+    let logs = log_dir.path.clone();
     let method = match l.method {
         WireMethod::Claim => "claim",
         WireMethod::Never => "never",
@@ -465,7 +498,7 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
             children.kill_all();
             return Err(Error::Run(format!(
                 "the run did not end within {budget:?}; logs in {}",
-                logs.display()
+                log_dir.keep().display()
             )));
         }
         std::thread::sleep(Duration::from_millis(if l.events.is_empty() {
@@ -499,19 +532,17 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         return Err(Error::Run(format!(
             "the sim failed ({sim_status}):\n{}\nlogs in {}",
             log_tail(&logs.join("sim.log")),
-            logs.display()
+            log_dir.keep().display()
         )));
     }
     if !bad.is_empty() {
         tracing::warn!(
             "processes that did not end cleanly: {}; logs in {}",
             bad.join(", "),
-            logs.display()
+            log_dir.keep().display()
         );
     } else if std::env::var_os("CLAIMNAV_KEEP_LOGS").is_some() {
-        tracing::info!("logs in {}", logs.display());
-    } else {
-        let _ = std::fs::remove_dir_all(&logs);
+        tracing::info!("logs in {}", log_dir.keep().display());
     }
     let outcome = serde_json::from_str(&text)
         .map_err(|e| Error::Run(format!("reading the sim's outcome: {e}")))?;
