@@ -33,14 +33,18 @@ fn json_list(v: &[String]) -> String {
     format!("[{}]", items.join(","))
 }
 
-/// Sends the processes' diagnostics to stderr: claimnav's own events at `info` and above,
-/// every other crate's warnings, or what `RUST_LOG` says (`RUST_LOG=claimnav=debug` adds
+/// What is logged without `RUST_LOG`: claimnav's own events at `info`, other crates' warnings,
+/// Zenoh's errors only (its warnings about scouting and gossip being off are our configuration,
+/// not a fault: `RUST_LOG=zenoh=warn` shows them).
+const DEFAULT_LOG_FILTER: &str = "warn,zenoh=error,claimnav=info";
+
+/// Sends the processes' diagnostics to stderr: [`DEFAULT_LOG_FILTER`], or what `RUST_LOG` says (`RUST_LOG=claimnav=debug` adds
 /// every grant and every refused message, each in its process's and robot's span;
 /// `RUST_LOG=zenoh=debug` shows Zenoh's links opening and closing, the first thing to look at
 /// when peers do not see each other).
 pub fn init_logs_from_env() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn,claimnav=info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_LOG_FILTER));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)

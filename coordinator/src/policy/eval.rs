@@ -16,6 +16,7 @@ pub(super) struct Eval<'a, 'm> {
 }
 
 impl Eval<'_, '_> {
+    #[inline]
     pub(super) fn meets(&self, c: &Claims, scope: &Scope<'_>, i: usize, area: AreaId) -> bool {
         let ctx = self.ctx;
         match scope {
@@ -31,6 +32,7 @@ impl Eval<'_, '_> {
     }
 
     /// `k_free`, or `None` when no later area is a free waiting place.
+    #[inline]
     pub(super) fn k_free(
         &self,
         c: &Claims,
@@ -46,6 +48,7 @@ impl Eval<'_, '_> {
     }
 
     /// `k_claim`: the largest index such that everything from `k_t` to it is claimable.
+    #[inline]
     pub(super) fn k_claim(&self, c: &Claims, i: usize) -> usize {
         let route = self.ctx.table.route(i);
         let mut t = c.k[i];
@@ -56,6 +59,7 @@ impl Eval<'_, '_> {
     }
 
     /// First index of `T` (the in-conflict approach to the goal), or `route.len()` when empty.
+    #[inline]
     pub(super) fn t_start(&self, c: &Claims, scope: &Scope<'_>, i: usize) -> usize {
         let route = self.ctx.table.route(i);
         let mut s = route.len();
@@ -67,6 +71,7 @@ impl Eval<'_, '_> {
 
     /// The head-on test of `k_nblock` for waiting at index `kappa`: no other robot `j` enters
     /// `barvp(p_i[κ])` at an index `q > k_j` coming from an area that meets `p_i[κ+1]`.
+    #[inline]
     pub(super) fn head_on_ok(&self, c: &Claims, i: usize, kappa: usize) -> bool {
         let (map, table) = (self.ctx.map, &self.ctx.table);
         let route = table.route(i);

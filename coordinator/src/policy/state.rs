@@ -71,14 +71,17 @@ impl Claims {
         Ok(c)
     }
 
+    #[inline]
     pub fn k(&self, i: usize) -> usize {
         self.k[i]
     }
 
+    #[inline]
     pub fn held_to(&self, i: usize) -> usize {
         self.held_to[i]
     }
 
+    #[inline]
     pub fn n_robots(&self) -> usize {
         self.k.len()
     }
@@ -93,6 +96,7 @@ impl Claims {
         ctx.map.exclusive_union(self.held(ctx, i))
     }
 
+    #[inline]
     pub fn is_done(&self, ctx: &Ctx<'_>, i: usize) -> bool {
         self.k[i] == ctx.table.last(i)
     }
@@ -102,6 +106,7 @@ impl Claims {
     }
 
     /// Whether robot `i` may cross into its next area now.
+    #[inline]
     pub fn can_move(&self, i: usize) -> bool {
         self.held_to[i] > self.k[i]
     }
@@ -115,12 +120,14 @@ impl Claims {
             .collect()
     }
 
+    #[inline]
     pub(super) fn take(&mut self, ctx: &Ctx<'_>, i: usize, area: AreaId) {
         for a in ctx.map.exclusive_areas(area).iter().copied() {
             self.owner[a.index()] = Some(i as u32);
         }
     }
 
+    #[inline]
     pub(super) fn claimable(&self, ctx: &Ctx<'_>, i: usize, area: AreaId) -> bool {
         ctx.map
             .exclusive_set(area)
@@ -128,6 +135,7 @@ impl Claims {
             .all(|a| self.owner[a.index()].is_none_or(|o| o as usize == i))
     }
 
+    #[inline]
     pub(super) fn grant(&mut self, ctx: &Ctx<'_>, i: usize, to: usize, report: &mut UpdateReport) {
         for t in self.held_to[i] + 1..=to {
             self.take(ctx, i, ctx.table.route(i)[t]);
