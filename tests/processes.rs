@@ -23,6 +23,15 @@ fn s1_and_s2_over_processes_match_the_in_process_runner() {
             let at = format!("{scenario} seed {seed}");
             assert_success(&dist, &at);
             assert_eq!(dist["robots_done"], robots, "{at}");
+            // T_total (observation + configuration + MPC) and T_mpc are sampled on the same
+            // steps: the total is never below the MPC alone.
+            let (total, mpc) = (&dist["t_total_ms"], &dist["t_mpc_ms"]);
+            for k in ["min", "avg", "median", "max"] {
+                assert!(
+                    total[k].as_f64().unwrap() >= mpc[k].as_f64().unwrap(),
+                    "{at}: {k}: T_total {total} < T_mpc {mpc}"
+                );
+            }
             assert_eq!(dist["starts"], local["starts"], "{at}: same instance");
             assert_eq!(dist["goals"], local["goals"], "{at}: same instance");
             assert_eq!(dist["success"], local["success"], "{at}: same outcome");
