@@ -41,6 +41,11 @@ impl Canvas {
         }
     }
 
+    /// Extends the drawing below the map by `m` metres: room for a caption.
+    pub fn grow_bottom(&mut self, m: f64) {
+        self.lo.y -= m.max(0.0);
+    }
+
     fn px(&self, p: Vec2) -> (f64, f64) {
         ((p.x - self.lo.x) * PX_PER_M, (self.hi.y - p.y) * PX_PER_M)
     }

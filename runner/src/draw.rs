@@ -19,18 +19,20 @@ pub fn robot_colour(i: usize) -> &'static str {
     ROBOT_COLOURS[i % ROBOT_COLOURS.len()]
 }
 
-/// A legend along the map's top edge: what the marks mean, then each robot's number in its
-/// colour.
+/// A legend under the caption, in room made below the map: what the marks mean, then each
+/// robot's number in its colour.
 fn legend(canvas: &mut claimnav_map::svg::Canvas, map: &SemanticMap, robots: usize, marks: &str) {
     let (lo, hi) = map.bounds();
-    let y = hi.y + 0.22;
-    canvas.text(Vec2::new(lo.x + 1.6, y), marks, 11.0, "#333");
-    let x0 = lo.x + 3.6;
+    let cx = 0.5 * (lo.x + hi.x);
+    canvas.grow_bottom(0.6);
+    canvas.text(Vec2::new(cx, lo.y - 0.48), marks, 11.0, "#333");
+    let step_m = 0.28;
+    let first = cx - 0.5 * step_m * robots.saturating_sub(1) as f64;
     for i in 0..robots {
         canvas.text(
-            Vec2::new(x0 + 0.25 * i as f64, y),
+            Vec2::new(first + step_m * i as f64, lo.y - 0.74),
             &i.to_string(),
-            11.0,
+            13.0,
             robot_colour(i),
         );
     }
@@ -75,7 +77,7 @@ pub fn counterexample_svg(map: &SemanticMap, c: &verify::Counterexample) -> Stri
         &mut canvas,
         map,
         c.routes.len(),
-        "disc: where it stands; ring: goal; fill: held; robots:",
+        "disc: where a robot stands · ring: its goal · fill: what it holds · the robots, in their colours:",
     );
     let (lo, hi) = map.bounds();
     canvas.text(
@@ -146,7 +148,7 @@ pub fn trajectories_svg(map: &SemanticMap, r: &RunResult) -> String {
         &mut canvas,
         map,
         r.trajectories.len(),
-        "square: start; ring: goal; red cross: collision; robots:",
+        "square: start · ring: goal · red cross: collision · the robots, in their colours:",
     );
     let (lo, hi) = map.bounds();
     canvas.text(
