@@ -12,19 +12,22 @@ pub fn run(a: SimArgs) -> Result<ExitCode> {
     if a.is_process() {
         return process(a);
     }
+    // Given on the command line, that is: a value that came from the environment
+    // (CLAIMNAV_FLEET, CLAIMNAV_REALTIME, set for a deployment's sim process) is no mistake.
+    let from_env = |var: &str| std::env::var_os(var).is_some();
     let mut ignored = Vec::new();
-    if a.realtime {
+    if a.realtime && !from_env("CLAIMNAV_REALTIME") {
         ignored.push("--realtime");
     }
     if a.faults.is_some() {
         ignored.push("--faults");
     }
-    if a.fleet_name.is_some() {
+    if a.fleet_name.is_some() && !from_env("CLAIMNAV_FLEET") {
         ignored.push("--fleet");
     }
     if !ignored.is_empty() {
         bail!(
-            "{} only apply to the sim process of a distributed run (with --connect); in process, the run is lockstep on the sim clock",
+            "{}: only the sim process of a distributed run (with --connect) takes these; in process the run is lockstep on the sim clock, in this process",
             ignored.join(", ")
         );
     }
