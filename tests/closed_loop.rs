@@ -100,3 +100,35 @@ fn joint_groups_plan_together_without_collisions() {
         r.t_mpc_by_group_size_ms.keys().collect::<Vec<_>>()
     );
 }
+
+/// The free-flow bound: a robot alone on the map, from the same start to the same goal with
+/// the same controller. A lone robot's run is its own bound (delay 0); in a fleet no robot
+/// arrives earlier than it does alone, and the delay is measured, not assumed.
+#[test]
+fn each_robot_is_measured_against_itself_driving_alone() {
+    let t = claimnav_tests::repo().join("tests/maps/t_junction.toml");
+    let map = claimnav_map::SemanticMap::load(t).unwrap();
+    let lone = run(&map, &RunConfig::new(1, 3)).unwrap();
+    assert_eq!(
+        lone.t_solo_s, lone.arrival_s,
+        "a lone robot is its own bound"
+    );
+    assert_eq!(lone.delay_pct, Some(0.0));
+    let map = scenario("s2");
+    for seed in 1..=3 {
+        let r = run(&map, &RunConfig::new(6, seed)).unwrap();
+        assert!(r.success, "seed {seed}");
+        for (i, (a, s)) in r.arrival_s.iter().zip(&r.t_solo_s).enumerate() {
+            let (a, s) = (
+                a.unwrap(),
+                s.unwrap_or_else(|| panic!("seed {seed}: robot {i} alone did not arrive")),
+            );
+            assert!(
+                s > 0.0 && a >= s - 0.2,
+                "seed {seed}: robot {i} at goal in {a} s, alone {s} s"
+            );
+        }
+        let d = r.delay_pct.unwrap();
+        assert!(d >= 0.0, "seed {seed}: delay {d} %");
+    }
+}

@@ -213,6 +213,10 @@ pub fn from_processes(map: &SemanticMap, o: &SimOutcome) -> RunResult {
             .iter()
             .map(|p| Vec2::new(p[0], p[1]))
             .collect(),
+        // Not measured over processes: the solo runs are the in-process runner's (`claimnav sim`
+        // on the same scenario and seed gives them).
+        t_solo_s: vec![None; o.robots],
+        delay_pct: None,
     }
 }
 

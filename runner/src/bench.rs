@@ -63,6 +63,11 @@ pub struct Summary {
     /// Each robot's task completion time (its arrival), over the successful runs, s; `null`
     /// when no run succeeded.
     pub t_task_s: Option<Range>,
+    /// Each robot's task time driving alone (`t_solo_s`), over the successful runs, s.
+    pub t_solo_s: Option<Range>,
+    /// `100 × (mean T_1 / mean t_solo − 1)` over the successful runs' robots that arrived
+    /// both ways: the delay against each robot driving alone (issue 11's measure).
+    pub delay_pct: Option<f64>,
     /// Seeds of the runs that did not succeed.
     pub failed_seeds: Vec<u64>,
 }
@@ -111,6 +116,21 @@ impl Summary {
             t_total_ms: Stats::of(&all(&|r| &r.samples.t_total_ms)),
             t_mpc_by_group_size_ms: Stats::of_each(&by_size),
             t_task_s: Range::of(&arrivals),
+            t_solo_s: Range::of(
+                &runs
+                    .iter()
+                    .filter(|r| r.success)
+                    .flat_map(|r| r.t_solo_s.iter().flatten().copied())
+                    .collect::<Vec<_>>(),
+            ),
+            delay_pct: {
+                let (a, s): (Vec<Option<f64>>, Vec<Option<f64>>) = runs
+                    .iter()
+                    .filter(|r| r.success)
+                    .flat_map(|r| r.arrival_s.iter().copied().zip(r.t_solo_s.iter().copied()))
+                    .unzip();
+                crate::closed_loop::delay_pct(&a, &s)
+            },
             failed_seeds: runs.iter().filter(|r| !r.success).map(|r| r.seed).collect(),
         }
     }
@@ -377,6 +397,15 @@ pub fn markdown(summaries: &[Summary]) -> String {
                 .map_or_else(dash, |r| triple([r.min, r.avg, r.max], 1))
         },
         &|p| triple(p.t_task_s, 1),
+    );
+    table(
+        "Delay against each robot driving alone: delay_pct, % (mean T_1 alone, s); no paper figure",
+        "scenario",
+        &|s| match (s.delay_pct, s.t_solo_s) {
+            (Some(d), Some(t)) => format!("{d:.0} ({:.1})", t.avg),
+            _ => dash(),
+        },
+        &|_| dash(),
     );
     // T_mpc by group size: how the joint baseline's one QP per group grows.
     let grouped: Vec<&Summary> = summaries

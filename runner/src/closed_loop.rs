@@ -111,11 +111,65 @@ fn prepare(
     })
 }
 
-/// Draws a feasible instance for `cfg.robots` robots with `cfg.seed` and runs it to the end.
+/// Draws a feasible instance for `cfg.robots` robots with `cfg.seed` and runs it to the end;
+/// then runs each robot alone on the same map, from the same start to the same goal, with the
+/// same controller: the free-flow bound its task time is compared with (`t_solo_s`,
+/// `delay_pct`).
 pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
     let drawn = instance::draw_feasible(map, cfg.robots, cfg.seed, cfg.claims.budget_states)?;
+    let mut result = run_drawn(map, &drawn, cfg)?;
+    result.t_solo_s = solo_times(map, &drawn, cfg)?;
+    result.delay_pct = delay_pct(&result.arrival_s, &result.t_solo_s);
+    Ok(result)
+}
+
+/// Each robot's task time when it drives alone (`None` where it does not arrive in time).
+fn solo_times(
+    map: &SemanticMap,
+    drawn: &instance::Drawn,
+    cfg: &RunConfig,
+) -> Result<Vec<Option<f64>>, RunError> {
+    let alone = RunConfig {
+        method: Method::Claim,
+        robots: 1,
+        ..*cfg
+    };
+    (0..drawn.routes.len())
+        .map(|i| {
+            let one = instance::Drawn {
+                instance: instance::Instance {
+                    starts: vec![drawn.instance.starts[i]],
+                    goals: vec![drawn.instance.goals[i]],
+                    routes: vec![drawn.instance.routes[i].clone()],
+                },
+                routes: vec![drawn.routes[i].clone()],
+                start_poses: vec![drawn.start_poses[i]],
+                goal_points: vec![drawn.goal_points[i]],
+            };
+            Ok(run_drawn(map, &one, &alone)?.arrival_s[0])
+        })
+        .collect()
+}
+
+/// `100 × (mean T_1 / mean t_solo − 1)` over the robots that arrived both in the run and alone.
+pub fn delay_pct(arrival_s: &[Option<f64>], solo_s: &[Option<f64>]) -> Option<f64> {
+    let (t1, solo): (Vec<f64>, Vec<f64>) = arrival_s
+        .iter()
+        .zip(solo_s)
+        .filter_map(|(a, s)| Some(((*a)?, (*s)?)))
+        .unzip();
+    let (t1, solo) = (mean(&t1)?, mean(&solo)?);
+    (solo > 0.0).then(|| 100.0 * (t1 / solo - 1.0))
+}
+
+/// Runs `drawn` to the end.
+fn run_drawn(
+    map: &SemanticMap,
+    drawn: &instance::Drawn,
+    cfg: &RunConfig,
+) -> Result<RunResult, RunError> {
     let inst = &drawn.instance;
-    let n = cfg.robots;
+    let n = drawn.routes.len();
     let routes = &drawn.routes;
     let ctx = Ctx::new(
         map,
@@ -402,5 +456,7 @@ pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
         },
         trajectories,
         contact_points,
+        t_solo_s: vec![None; n],
+        delay_pct: None,
     })
 }

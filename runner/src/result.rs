@@ -148,6 +148,13 @@ pub struct RunResult {
     /// Robots that did not arrive although their agent was alive and nothing they needed was
     /// held by a gone agent's robot: a deadlock or a stall (must be 0).
     pub stranded: usize,
+    /// Each robot's task time driving alone on the same map, from the same start to the same
+    /// goal, with the same controller: the free-flow lower bound of its `arrival_s`, s (`None`
+    /// where not measured: over processes, or where it did not arrive alone either).
+    pub t_solo_s: Vec<Option<f64>>,
+    /// `100 × (mean T_1 / mean t_solo − 1)` over the robots that arrived both ways: how much
+    /// coordination slowed the fleet against each robot driving alone (`None`: not measured).
+    pub delay_pct: Option<f64>,
     /// Every raw timing sample, for aggregating over runs.
     #[serde(skip)]
     pub samples: Samples,
