@@ -353,10 +353,19 @@ fn the_sim_process_refuses_flags_it_would_ignore() {
 #[test]
 fn run_offers_only_the_methods_it_runs() {
     let help = text(&claimnav(&["run", "--help"]).stdout);
-    assert!(help.contains("claim") && help.contains("never"), "{help}");
+    // The values clap lists under `--method` ("- claim: …").
+    let offered: Vec<&str> = help
+        .lines()
+        .filter_map(|l| l.trim_start().strip_prefix("- "))
+        .filter_map(|v| v.split(':').next())
+        .collect();
     assert!(
-        !help.contains("possible values: claim, never, joint"),
+        offered.contains(&"claim") && offered.contains(&"never"),
         "{help}"
+    );
+    assert!(
+        !offered.contains(&"joint"),
+        "run must not offer joint: {help}"
     );
     let out = claimnav(&["run", "--scenario", "s1", "--method", "joint"]);
     assert_eq!(out.status.code(), Some(2));

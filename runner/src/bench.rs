@@ -189,6 +189,8 @@ pub fn run_all(
                             seed,
                             ..cfg.template.sim
                         },
+                        // The solo bound is the instance's, not the method's: run once.
+                        solo: m == 0,
                         ..cfg.template
                     };
                     let out = run(&sc.map, &run_cfg);
@@ -201,6 +203,18 @@ pub fn run_all(
         }
     });
     let mut results = results.into_inner().unwrap_or_else(|e| e.into_inner());
+    // The first method's runs measured each instance's solo times: the others share them.
+    let solo: BTreeMap<(usize, usize), Vec<Option<f64>>> = results
+        .iter()
+        .filter(|((_, m, _), _)| *m == 0)
+        .filter_map(|(&(s, _, r), res)| Some(((s, r), res.as_ref().ok()?.t_solo_s.clone())))
+        .collect();
+    for (&(s, m, r), res) in results.iter_mut() {
+        if let (true, Ok(run), Some(t)) = (m > 0, res.as_mut(), solo.get(&(s, r))) {
+            run.t_solo_s = t.clone();
+            run.delay_pct = crate::closed_loop::delay_pct(&run.arrival_s, &run.t_solo_s);
+        }
+    }
     let mut out = Vec::new();
     for (s, sc) in scenarios.iter().enumerate() {
         for (m, &method) in cfg.methods.iter().enumerate() {

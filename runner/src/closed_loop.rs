@@ -34,6 +34,9 @@ pub struct RunConfig {
     pub mpc: MpcParams,
     pub sim: SimParams,
     pub claims: ClaimParams,
+    /// Also run each robot alone for `t_solo_s` and `delay_pct` (a caller that has the solo
+    /// times of the same instance already, such as the benchmark's other methods, skips it).
+    pub solo: bool,
 }
 
 impl RunConfig {
@@ -49,6 +52,7 @@ impl RunConfig {
                 ..SimParams::default()
             },
             claims: ClaimParams::default(),
+            solo: true,
         }
     }
 }
@@ -118,8 +122,10 @@ fn prepare(
 pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
     let drawn = instance::draw_feasible(map, cfg.robots, cfg.seed, cfg.claims.budget_states)?;
     let mut result = run_drawn(map, &drawn, cfg)?;
-    result.t_solo_s = solo_times(map, &drawn, cfg)?;
-    result.delay_pct = delay_pct(&result.arrival_s, &result.t_solo_s);
+    if cfg.solo {
+        result.t_solo_s = solo_times(map, &drawn, cfg)?;
+        result.delay_pct = delay_pct(&result.arrival_s, &result.t_solo_s);
+    }
     Ok(result)
 }
 

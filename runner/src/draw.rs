@@ -19,11 +19,18 @@ pub fn robot_colour(i: usize) -> &'static str {
     ROBOT_COLOURS[i % ROBOT_COLOURS.len()]
 }
 
-/// A legend under the caption, in room made below the map: what the marks mean, then each
-/// robot's number in its colour.
-fn legend(canvas: &mut claimnav_map::svg::Canvas, map: &SemanticMap, robots: usize, marks: &str) {
+/// The caption under the map, in `colour`, and under it, in room made below the map, a legend:
+/// what the marks mean, then each robot's number in its colour.
+fn caption(
+    canvas: &mut claimnav_map::svg::Canvas,
+    map: &SemanticMap,
+    (text, colour): (&str, &str),
+    robots: usize,
+    marks: &str,
+) {
     let (lo, hi) = map.bounds();
     let cx = 0.5 * (lo.x + hi.x);
+    canvas.text(Vec2::new(cx, lo.y - 0.2), text, 12.0, colour);
     canvas.grow_bottom(0.6);
     canvas.text(Vec2::new(cx, lo.y - 0.48), marks, 11.0, "#333");
     let step_m = 0.28;
@@ -73,23 +80,18 @@ pub fn counterexample_svg(map: &SemanticMap, c: &verify::Counterexample) -> Stri
             canvas.text(p, &i.to_string(), 11.0, "#fff");
         }
     }
-    legend(
+    let text = format!(
+        "{:?} after {} crossings: {}",
+        c.kind,
+        c.trace.len(),
+        c.detail
+    );
+    caption(
         &mut canvas,
         map,
+        (&text, "#b00"),
         c.routes.len(),
         "disc: where a robot stands · ring: its goal · fill: what it holds · the robots, in their colours:",
-    );
-    let (lo, hi) = map.bounds();
-    canvas.text(
-        Vec2::new(0.5 * (lo.x + hi.x), lo.y - 0.2),
-        &format!(
-            "{:?} after {} crossings: {}",
-            c.kind,
-            c.trace.len(),
-            c.detail
-        ),
-        12.0,
-        "#b00",
     );
     canvas.finish()
 }
@@ -144,26 +146,21 @@ pub fn trajectories_svg(map: &SemanticMap, r: &RunResult) -> String {
             "",
         );
     }
-    legend(
+    let text = format!(
+        "{}, {} robots, seed {}: {}/{} at goal, {} collisions",
+        r.method.name(),
+        r.robots,
+        r.seed,
+        r.robots_done,
+        r.robots,
+        r.collisions
+    );
+    caption(
         &mut canvas,
         map,
+        (&text, "#333"),
         r.trajectories.len(),
         "square: start · ring: goal · red cross: collision · the robots, in their colours:",
-    );
-    let (lo, hi) = map.bounds();
-    canvas.text(
-        Vec2::new(0.5 * (lo.x + hi.x), lo.y - 0.2),
-        &format!(
-            "{}, {} robots, seed {}: {}/{} at goal, {} collisions",
-            r.method.name(),
-            r.robots,
-            r.seed,
-            r.robots_done,
-            r.robots,
-            r.collisions
-        ),
-        12.0,
-        "#333",
     );
     canvas.finish()
 }
