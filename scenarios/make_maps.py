@@ -178,6 +178,21 @@ def two_lane_small():
     return m
 
 
+def single_lane_small():
+    m = Map("single-lane-small", """A single-lane corridor (0.8 m wide) of four cells between two halls, with a pocket north of
+its second cell and one south of its third, for exhaustive verification with same-direction
+following: several robots go one way, one the other.""")
+    m.area("W", -1.2, -0.4, 0.0, 1.2, station=True)
+    for k in range(4):
+        m.area(f"L{k}", 1.2 * k, 0.0, 1.2 * (k + 1), LANE)
+    m.area("E", 4.8, -0.4, 6.0, 1.2, station=True)
+    m.area("PN", 1.2, LANE, 2.4, 2 * LANE, station=True)
+    m.area("PS", 2.4, -LANE, 3.6, 0.0, station=True)
+    for a, b in [("W", "L0"), ("L0", "L1"), ("L1", "L2"), ("L2", "L3"), ("L3", "E"), ("L1", "PN"), ("L2", "PS")]:
+        m.link(a, b)
+    return m
+
+
 def s1():
     m = Map("s1", """Scenario S1: a T-junction with single-lane corridors (0.8 m wide), 3 robots.
 Three arms of three cells meet at junction J; each arm ends in a station and has a side pocket
@@ -297,6 +312,7 @@ def main():
         "tests/maps/t_junction.toml": t_junction_small(),
         "tests/maps/dead_end.toml": dead_end_small(),
         "tests/maps/two_lane.toml": two_lane_small(),
+        "tests/maps/single_lane.toml": single_lane_small(),
     }
     for path, m in out.items():
         full = os.path.join(root, path)

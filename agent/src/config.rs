@@ -278,6 +278,9 @@ pub struct StepInput {
     pub state: [f64; 4],
     pub conf: ControllerConfig,
     pub speed_limit_mps: f64,
+    /// The robots this one follows through a shared area, as walls
+    /// ([`crate::mpc::leader_wall`]); empty unless the caller adds them.
+    pub leaders: Vec<Wall>,
 }
 
 impl StepInput {
@@ -304,6 +307,7 @@ impl StepInput {
             state,
             conf,
             speed_limit_mps,
+            leaders: Vec::new(),
         }
     }
 
@@ -313,6 +317,7 @@ impl StepInput {
             path: &self.conf.path,
             speed_limit_mps: std::slice::from_ref(&self.speed_limit_mps),
             walls: &self.conf.walls,
+            leaders: &self.leaders,
         }
     }
 }

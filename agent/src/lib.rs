@@ -11,5 +11,6 @@ pub mod mpc;
 
 pub use config::{ControllerConfig, Holding, configure};
 pub use mpc::{
-    GroupMpc, Mpc, MpcError, MpcInput, MpcOutput, MpcParams, MpcStatus, StepDetail, Wall, disc_wall,
+    GroupMpc, Mpc, MpcError, MpcInput, MpcOutput, MpcParams, MpcStatus, StepDetail, Wall,
+    disc_wall, leader_wall,
 };

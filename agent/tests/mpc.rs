@@ -56,6 +56,7 @@ fn run(params: MpcParams, start: [f64; 4], path: &[Vec2], limits: &[f64], second
                     path,
                     speed_limit_mps: limits,
                     walls: &walls,
+                    leaders: &[],
                 })
                 .unwrap();
             r.statuses.push(out.status);
@@ -157,6 +158,7 @@ fn a_start_inside_the_robot_radius_of_a_wall_is_an_infeasible_outcome_with_a_sto
             path: &path,
             speed_limit_mps: &[0.5],
             walls: &walls,
+            leaders: &[],
         })
         .unwrap();
     assert_eq!(out.status, MpcStatus::Infeasible);
@@ -214,6 +216,7 @@ fn a_warm_start_through_a_wall_does_not_pin_the_robot_to_it() {
                 path: &path,
                 speed_limit_mps: &[0.5],
                 walls: if closed { &corridor } else { &open },
+                leaders: &[],
             })
             .unwrap();
         assert_eq!(out.status, MpcStatus::Solved, "step {step}");
@@ -271,6 +274,7 @@ fn a_joint_group_keeps_robots_apart_where_lone_plans_collide() {
                     path: &paths[r],
                     speed_limit_mps: &[0.5],
                     walls: &hall,
+                    leaders: &[],
                 })
                 .collect();
             let outs = if joint {

@@ -79,6 +79,24 @@ pub struct FleetOpts {
     /// step for step on a loaded machine: nothing else in a lockstep run reads the clock.
     #[arg(long, value_name = "S")]
     pub mpc_time_cap_s: Option<f64>,
+    /// Same-direction following: a robot may follow another into an area both pass the same
+    /// way, keeping behind it (`on`, the default); `off` holds every area for one robot at a
+    /// time, the paper's rule.
+    #[arg(long, value_enum, value_name = "ON|OFF")]
+    pub sharing: Option<Switch>,
+}
+
+/// A feature switched on or off.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Switch {
+    On,
+    Off,
+}
+
+impl Switch {
+    pub fn is_on(self) -> bool {
+        self == Self::On
+    }
 }
 
 /// [`FleetOpts`] checked and with their defaults.
@@ -89,6 +107,8 @@ pub struct Fleet {
     pub max_time_s: f64,
     /// The MPC's parameters (iterations and time cap from the options, the rest Table I's).
     pub mpc: claimnav_agent::MpcParams,
+    /// The claim policy's parameters (`--sharing` applied).
+    pub claims: ClaimParams,
 }
 
 impl FleetOpts {
@@ -108,6 +128,10 @@ impl FleetOpts {
             seed: self.seed.unwrap_or(1),
             max_time_s,
             mpc: mpc_params(self.mpc_iterations, self.mpc_time_cap_s)?,
+            claims: ClaimParams {
+                sharing: self.sharing.is_none_or(Switch::is_on),
+                ..ClaimParams::default()
+            },
         })
     }
 
@@ -125,6 +149,9 @@ impl FleetOpts {
         }
         if self.mpc_time_cap_s.is_some() {
             v.push("--mpc-time-cap-s");
+        }
+        if self.sharing.is_some() {
+            v.push("--sharing");
         }
         v
     }
@@ -202,6 +229,8 @@ impl From<ProcessMethod> for claimnav_protocol::msg::Method {
 pub enum MethodArg {
     /// The paper's method: area claims, one single-robot MPC per robot.
     Claim,
+    /// Area claims with every area held by one robot at a time (`claim --sharing off`).
+    Exclusive,
     /// No coordination: each robot plans as if alone (the paper's `never` baseline).
     Never,
     /// The paper's earlier work: one MPC per coordinating group with robot–robot constraints,
@@ -213,6 +242,7 @@ impl From<MethodArg> for claimnav_runner::Method {
     fn from(m: MethodArg) -> Self {
         match m {
             MethodArg::Claim => Self::Claim,
+            MethodArg::Exclusive => Self::Exclusive,
             MethodArg::Never => Self::Never,
             MethodArg::Joint => Self::Joint,
         }
@@ -333,9 +363,11 @@ impl SimArgs {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum MethodChoice {
     Claim,
+    /// Claims with sharing off (the paper's exclusive rule).
+    Exclusive,
     Never,
     Joint,
-    /// claim, joint and never.
+    /// claim, exclusive, joint and never.
     All,
 }
 
@@ -433,6 +465,10 @@ pub struct VerifyArgs {
     /// State budget of the schedule check that guards optional partial claims.
     #[arg(long, default_value_t = ClaimParams::default().partial_budget_states)]
     pub partial_budget_states: usize,
+    /// Same-direction following (see `claimnav run --help`); `off` verifies the exclusive
+    /// rule.
+    #[arg(long, value_enum, default_value_t = Switch::On, value_name = "ON|OFF")]
+    pub sharing: Switch,
     /// Print one JSON object instead of a summary.
     #[arg(long)]
     pub json: bool,

@@ -217,6 +217,11 @@ pub fn from_processes(map: &SemanticMap, o: &SimOutcome) -> RunResult {
         // on the same scenario and seed gives them).
         t_solo_s: vec![None; o.robots],
         delay_pct: None,
+        // Not measured over processes: the sim knows no claims (the in-process run of the same
+        // scenario and seed gives them).
+        wait_s: vec![None; o.robots],
+        waits: Vec::new(),
+        shared_holds: None,
     }
 }
 

@@ -15,5 +15,6 @@ pub mod verify;
 pub use feasibility::{Feasibility, schedule_exists};
 pub use instance::{Instance, Rejection};
 pub use policy::{
-    Blocked, ClaimParams, Claims, Ctx, PolicyVariant, RestoreError, UpdateReport, update,
+    Blocked, ClaimParams, Claims, Ctx, PolicyVariant, RestoreError, SafetyViolation, UpdateReport,
+    update,
 };

@@ -54,6 +54,8 @@ pub struct Counterexample {
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunOutcome {
     pub states: usize,
+    /// States explored in which some area was held by two robots (one following the other).
+    pub shared_states: usize,
     pub violation: Option<(ViolationKind, String, Vec<usize>)>,
 }
 
@@ -69,12 +71,14 @@ fn holdings(ctx: &Ctx<'_>, c: &Claims) -> Vec<Vec<String>> {
 }
 
 fn check_state(ctx: &Ctx<'_>, c: &Claims) -> Option<(ViolationKind, String)> {
-    if let Some((i, j, a)) = c.safety_violation(ctx) {
+    if let Some(v) = c.safety_violation(ctx) {
+        let [i, j] = v.robots;
         return Some((
             ViolationKind::Safety,
             format!(
-                "robots {i} and {j} both hold area \"{}\"",
-                ctx.map.area(a).name
+                "robots {i} and {j} both hold area \"{}\": {}",
+                ctx.map.area(v.area).name,
+                v.why
             ),
         ));
     }
@@ -104,6 +108,7 @@ pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
     if let Some((k, d)) = check_state(ctx, &init) {
         return RunOutcome {
             states: 1,
+            shared_states: usize::from(init.shared_areas() > 0),
             violation: Some((k, d, vec![])),
         };
     }
@@ -112,6 +117,7 @@ pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
     let mut index: HashMap<Vec<(u32, u32)>, usize> = HashMap::new();
     index.insert(states[0].key(), 0);
     let mut head = 0;
+    let mut shared_states = usize::from(states[0].shared_areas() > 0);
     while head < states.len() {
         let cur = states[head].clone();
         for i in 0..cur.n_robots() {
@@ -130,6 +136,7 @@ pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
             let id = states.len();
             index.insert(key, id);
             parent.push((head, i));
+            shared_states += usize::from(next.shared_areas() > 0);
             if let Some((k, d)) = check_state(ctx, &next) {
                 let mut moves = Vec::new();
                 let mut s = id;
@@ -140,6 +147,7 @@ pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
                 moves.reverse();
                 return RunOutcome {
                     states: states.len() + 1,
+                    shared_states,
                     violation: Some((k, d, moves)),
                 };
             }
@@ -149,6 +157,7 @@ pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
     }
     RunOutcome {
         states: states.len(),
+        shared_states,
         violation: None,
     }
 }
@@ -159,16 +168,20 @@ pub fn random_run(ctx: &Ctx<'_>, rng: &mut fastrand::Rng) -> RunOutcome {
     policy::update(ctx, &mut c);
     let mut moves = Vec::new();
     let mut states = 1;
+    let mut shared_states = 0;
     loop {
+        shared_states += usize::from(c.shared_areas() > 0);
         if let Some((k, d)) = check_state(ctx, &c) {
             return RunOutcome {
                 states,
+                shared_states,
                 violation: Some((k, d, moves)),
             };
         }
         if c.all_done(ctx) {
             return RunOutcome {
                 states,
+                shared_states,
                 violation: None,
             };
         }
@@ -178,6 +191,7 @@ pub fn random_run(ctx: &Ctx<'_>, rng: &mut fastrand::Rng) -> RunOutcome {
             // Unreachable: `i` was movable. Report instead of looping.
             return RunOutcome {
                 states,
+                shared_states,
                 violation: Some((
                     ViolationKind::Deadlock,
                     format!("robot {i} could not cross"),
@@ -246,6 +260,9 @@ pub struct VerifyReport {
     pub safety_violations: u64,
     pub deadlocks: u64,
     pub states_explored: u64,
+    /// Of those, states in which some area was held by two robots at once (one following the
+    /// other): how much of the sharing rule the verification exercised.
+    pub shared_states: u64,
     pub seed: u64,
     pub elapsed_s: f64,
     /// Whether every planned instance was covered (`false`: stopped early, by
@@ -304,6 +321,7 @@ impl VerifyReport {
         self.safety_violations += o.safety_violations;
         self.deadlocks += o.deadlocks;
         self.states_explored += o.states_explored;
+        self.shared_states += o.shared_states;
         if self.counterexample.is_none() {
             self.counterexample = o.counterexample;
         }
@@ -312,6 +330,7 @@ impl VerifyReport {
     fn record(&mut self, map: &SemanticMap, inst: &Instance, params: ClaimParams, out: RunOutcome) {
         self.instances += 1;
         self.states_explored += out.states as u64;
+        self.shared_states += out.shared_states as u64;
         if let Some((kind, detail, moves)) = out.violation {
             match kind {
                 ViolationKind::Safety => self.safety_violations += 1,

@@ -64,6 +64,12 @@ pub struct Area {
     pub one_way: Option<Vec2>,
     /// At most one robot in this area and all its sub-areas together (a divider zone pair).
     pub single_robot: bool,
+    /// Whether two robots passing through the same way (from the same area, to the same area)
+    /// may hold it at once, one following the other (same-direction following). Every area
+    /// allows it unless the map says `follow = false`, except those where holding excludes
+    /// more than the area itself (sub-areas, a `single_robot` zone) or with two interfaces to
+    /// one neighbour.
+    pub follow: bool,
     /// Interfaces that join this area to its neighbours, ascending.
     pub interfaces: Vec<InterfaceId>,
     /// 1-based line of the element in the map file.

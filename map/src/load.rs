@@ -108,6 +108,7 @@ struct RawArea {
     station: Option<bool>,
     one_way: Option<[f64; 2]>,
     single_robot: Option<bool>,
+    follow: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -343,6 +344,8 @@ fn build(raw: RawMap, lines: &Lines) -> Result<SemanticMap, Vec<Diagnostic>> {
             station: a.station.unwrap_or(false),
             one_way,
             single_robot: a.single_robot.unwrap_or(false),
+            // Settled once nesting and interfaces are known (see `settle_following`).
+            follow: a.follow.unwrap_or(true),
             interfaces: Vec::new(),
             line,
         });
@@ -728,6 +731,9 @@ fn build(raw: RawMap, lines: &Lines) -> Result<SemanticMap, Vec<Diagnostic>> {
         );
     }
 
+    let requested: Vec<Option<bool>> = raw.area.iter().map(|a| a.get_ref().follow).collect();
+    settle_following(&mut areas, &interfaces, &requested, &mut d);
+
     if !d.list.is_empty() {
         d.list.sort_by_key(|x| x.line);
         return Err(d.list);
@@ -736,6 +742,63 @@ fn build(raw: RawMap, lines: &Lines) -> Result<SemanticMap, Vec<Diagnostic>> {
     Ok(SemanticMap::with_closures(
         name, areas, interfaces, boundaries, objectives, events,
     ))
+}
+
+/// Which areas allow same-direction following. An area may be shared by a robot and the one
+/// following it only if holding it excludes nothing else (no sub-areas, in no `single_robot`
+/// zone) and it has one interface to each neighbour (robots that come from the same area and go
+/// to the same area then pass through the same two interfaces). Such areas allow following
+/// unless the map says `follow = false`; `follow = true` on any other area is an error.
+fn settle_following(
+    areas: &mut [Area],
+    interfaces: &[Interface],
+    requested: &[Option<bool>],
+    d: &mut Diags,
+) {
+    for i in 0..areas.len() {
+        let why_not = {
+            let a = &areas[i];
+            let mut zone = Some(i);
+            let mut in_zone = false;
+            let mut steps = 0;
+            while let Some(z) = zone {
+                in_zone |= areas[z].single_robot;
+                zone = areas[z].parent.map(AreaId::index);
+                steps += 1;
+                if steps > areas.len() {
+                    break; // a nesting cycle, reported elsewhere
+                }
+            }
+            let has_children = areas.iter().any(|b| b.parent.map(AreaId::index) == Some(i));
+            let mut neighbours: Vec<AreaId> = a
+                .interfaces
+                .iter()
+                .filter_map(|f| interfaces.get(f.index()))
+                .filter_map(|f| f.other(AreaId(i as u32)))
+                .collect();
+            let all = neighbours.len();
+            neighbours.sort_unstable();
+            neighbours.dedup();
+            if has_children {
+                Some("it has sub-areas")
+            } else if in_zone {
+                Some("it lies in a single_robot zone")
+            } else if neighbours.len() < all {
+                Some("it has two interfaces to one neighbour")
+            } else {
+                None
+            }
+        };
+        let a = &mut areas[i];
+        match (requested.get(i).copied().flatten(), why_not) {
+            (Some(true), Some(why)) => d.at(
+                a.line,
+                format!("area \"{}\"", a.name),
+                format!("follow = true, but robots cannot share this area: {why} (drop `follow`)"),
+            ),
+            (req, why) => a.follow = req.unwrap_or(true) && why.is_none(),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -772,6 +835,31 @@ segment = [[1, 0], [1, 1]]
             .to_string();
         assert!(
             err.starts_with("two.toml:9: interface \"I\": unknown area \"Q\""),
+            "{err}"
+        );
+    }
+
+    /// Leaf areas allow following by default; `follow = false` forbids it; `follow = true` on an
+    /// area whose holding excludes more than itself is an error naming its line.
+    #[test]
+    fn following_is_allowed_where_holding_excludes_only_the_area() {
+        let m = SemanticMap::from_toml_str(TWO, "two.toml").unwrap();
+        assert!(m.areas.iter().all(|a| a.follow));
+        let off = TWO.replacen("id = \"B\"", "id = \"B\"\nfollow = false", 1);
+        let m = SemanticMap::from_toml_str(&off, "two.toml").unwrap();
+        assert!(m.area(AreaId(0)).follow && !m.area(AreaId(1)).follow);
+        let nested = format!(
+            "{TWO}[[area]]\nid = \"A1\"\nparent = \"A\"\npolygon = [[0, 0], [0.5, 0], [0.5, 1], [0, 1]]\n"
+        );
+        let m = SemanticMap::from_toml_str(&nested, "two.toml").unwrap();
+        assert!(!m.area(AreaId(0)).follow, "a super-area is not shared");
+        assert!(m.area(AreaId(2)).follow, "its leaf is");
+        let bad = nested.replacen("id = \"A\"", "id = \"A\"\nfollow = true", 1);
+        let err = SemanticMap::from_toml_str(&bad, "two.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.starts_with("two.toml:3: area \"A\": follow = true, but robots cannot share this area: it has sub-areas"),
             "{err}"
         );
     }

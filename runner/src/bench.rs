@@ -68,6 +68,14 @@ pub struct Summary {
     /// `100 × (mean T_1 / mean t_solo − 1)` over the successful runs' robots that arrived
     /// both ways: the delay against each robot driving alone (issue 11's measure).
     pub delay_pct: Option<f64>,
+    /// Each robot's time stopped or braking for want of a grant, over the successful runs, s
+    /// (`None` for methods without grants).
+    pub wait_s: Option<Range>,
+    /// The areas waited for in the successful runs, longest total first, with how often.
+    pub waits: Vec<crate::waits::AreaWait>,
+    /// Control steps with an area held by two robots at once, summed over runs (`None`
+    /// without claims).
+    pub shared_holds: Option<usize>,
     /// Seeds of the runs that did not succeed.
     pub failed_seeds: Vec<u64>,
 }
@@ -131,6 +139,23 @@ impl Summary {
                     .unzip();
                 crate::closed_loop::delay_pct(&a, &s)
             },
+            wait_s: Range::of(
+                &runs
+                    .iter()
+                    .filter(|r| r.success)
+                    .flat_map(|r| r.wait_s.iter().flatten().copied())
+                    .collect::<Vec<_>>(),
+            ),
+            waits: crate::waits::merge(
+                runs.iter()
+                    .filter(|r| r.success)
+                    .map(|r| r.waits.as_slice()),
+            ),
+            shared_holds: runs
+                .iter()
+                .map(|r| r.shared_holds)
+                .sum::<Option<usize>>()
+                .filter(|_| !runs.is_empty()),
             failed_seeds: runs.iter().filter(|r| !r.success).map(|r| r.seed).collect(),
         }
     }
@@ -253,7 +278,8 @@ pub fn paper(scenario: &str, method: Method) -> Option<PaperRow> {
         _ => return None,
     };
     let m = match method {
-        Method::Claim => 0,
+        // The paper's claims are exclusive; both our claim variants sit beside its figures.
+        Method::Claim | Method::Exclusive => 0,
         Method::Joint => 1,
         Method::Never => 2,
     };
@@ -421,6 +447,38 @@ pub fn markdown(summaries: &[Summary]) -> String {
         },
         &|_| dash(),
     );
+    table(
+        "Waiting for a grant: each robot's wait_s [avg, max], s; no paper figure",
+        "scenario",
+        &|s| {
+            s.wait_s
+                .map_or_else(dash, |w| format!("[{:.1}, {:.1}]", w.avg, w.max))
+        },
+        &|_| dash(),
+    );
+    // Where the waits are: the breakdown that says which rule costs the most.
+    let waited: Vec<&Summary> = summaries.iter().filter(|s| !s.waits.is_empty()).collect();
+    if !waited.is_empty() {
+        out.push_str(
+            "**Where robots waited for a grant: the areas with the longest total wait over the \
+             successful runs, s (episodes)**\n\n| scenario | method | areas |\n|---|---|---|\n",
+        );
+        for s in waited {
+            let top: Vec<String> = s
+                .waits
+                .iter()
+                .take(5)
+                .map(|w| format!("{} {:.0} ({})", w.area, w.wait_s, w.episodes))
+                .collect();
+            out.push_str(&format!(
+                "| {} | {} | {} |\n",
+                s.scenario,
+                s.method.name(),
+                top.join(", ")
+            ));
+        }
+        out.push('\n');
+    }
     // T_mpc by group size: how the joint baseline's one QP per group grows.
     let grouped: Vec<&Summary> = summaries
         .iter()

@@ -13,12 +13,13 @@ use std::collections::BTreeMap;
 
 use claimnav_agent::config::{StepInput, advance_index, has_crossed};
 use claimnav_agent::{
-    GroupMpc, Holding, Mpc, MpcInput, MpcOutput, MpcParams, MpcStatus, disc_wall,
+    GroupMpc, Holding, Mpc, MpcInput, MpcOutput, MpcParams, MpcStatus, disc_wall, leader_wall,
 };
 use claimnav_coordinator::policy::groups_at;
 use claimnav_coordinator::{Blocked, ClaimParams, Claims, Ctx, instance, update};
 
 use crate::result::{Method, RunResult, Samples, Stats, Unfinished, mean};
+use crate::waits::{WaitLog, cause, waiting_for};
 use claimnav_map::geometry::disc_in_union;
 use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2, robot};
 use claimnav_sim::{Command, Pose2, SimParams, World};
@@ -177,10 +178,14 @@ fn run_drawn(
     let inst = &drawn.instance;
     let n = drawn.routes.len();
     let routes = &drawn.routes;
+    let claim_params = ClaimParams {
+        sharing: cfg.claims.sharing && cfg.method == Method::Claim,
+        ..cfg.claims
+    };
     let ctx = Ctx::new(
         map,
         routes.iter().map(|r| r.0.clone()).collect(),
-        cfg.claims,
+        claim_params,
     );
     let mut claims = Claims::new(&ctx);
     let mut claim_groups = update(&ctx, &mut claims).groups;
@@ -214,18 +219,40 @@ fn run_drawn(
     let mut group_sizes: Vec<f64> = Vec::new();
     // Methods `never` and `joint`: each robot's area index, following its position.
     let mut k_phys = vec![0usize; n];
+    let mut waits = WaitLog::new(n);
+    let mut shared_holds = 0usize;
+    let control_dt_s = ticks_per_control as f64 * cfg.sim.dt_s;
 
     for tick in 0..max_ticks {
         if tick % ticks_per_control == 0 {
             let now = world.time_s();
             let grouping_started = Instant::now();
             let groups: Vec<Vec<usize>> = match cfg.method {
-                Method::Claim => claim_groups.clone(),
+                Method::Claim | Method::Exclusive => claim_groups.clone(),
                 Method::Never => (0..n).map(|i| vec![i]).collect(),
                 Method::Joint => groups_at(&ctx, &k_phys),
             };
             let grouping_s = grouping_started.elapsed().as_secs_f64();
             group_sizes.push(groups.iter().map(Vec::len).max().unwrap_or(1) as f64);
+            if cfg.method.uses_claims() {
+                if claims.shared_areas() > 0 {
+                    shared_holds += 1;
+                }
+                for i in (0..n).filter(|&i| arrival[i].is_none()) {
+                    let (Ok(pose), Ok((v, _))) = (world.pose(i), world.velocity(i)) else {
+                        continue;
+                    };
+                    let holding = Holding {
+                        route: &routes[i].0,
+                        interfaces: &routes[i].1,
+                        k: claims.k(i),
+                        held_to: claims.held_to(i),
+                    };
+                    let wait = waiting_for(map, holding, pose.position(), v, cfg.mpc.v_max_mps)
+                        .map(|a| (a, cause(&ctx, &claims, i)));
+                    waits.observe(map, i, wait, control_dt_s);
+                }
+            }
             for (i, a) in arrival.iter().enumerate() {
                 if a.is_some() {
                     let _ = world.command(
@@ -259,13 +286,22 @@ fn run_drawn(
                     .iter()
                     .filter_map(|&i| {
                         let (k, held_to) = match cfg.method {
-                            Method::Claim => (claims.k(i), claims.held_to(i)),
+                            Method::Claim | Method::Exclusive => (claims.k(i), claims.held_to(i)),
                             Method::Never | Method::Joint => (k_phys[i], routes[i].0.len() - 1),
                         };
                         let mut p = prepare(
                             map, &mut world, i, &routes[i], k, held_to, goal_pt[i], clearance,
                         )?;
                         p.step.conf.walls.extend(parked.iter().cloned());
+                        if cfg.method.uses_claims() {
+                            let here = Vec2::new(p.step.state[0], p.step.state[1]);
+                            p.step.leaders = claims
+                                .leaders(&ctx, i)
+                                .into_iter()
+                                .filter_map(|l| world.pose(l).ok())
+                                .map(|q| leader_wall(here, q.position()))
+                                .collect();
+                        }
                         Some((i, p))
                     })
                     .collect();
@@ -356,7 +392,7 @@ fn run_drawn(
             let p = pose.position();
             trajectories[i].push(p);
             let route = &routes[i].0;
-            if cfg.method != Method::Claim {
+            if !cfg.method.uses_claims() {
                 // No claims: the area index just follows the robot.
                 k_phys[i] = advance_index(map, route, k_phys[i], route.len() - 1, p, radius);
                 if arrival[i].is_none()
@@ -405,6 +441,13 @@ fn run_drawn(
         .filter_map(|(robot, k)| trajectories.get(robot)?.get(k).copied())
         .collect();
     let robots_done = arrival.iter().filter(|a| a.is_some()).count();
+    let (wait_s, waits) = match cfg.method {
+        Method::Claim | Method::Exclusive => {
+            let (per_robot, areas) = waits.finish();
+            (per_robot.into_iter().map(Some).collect(), areas)
+        }
+        Method::Never | Method::Joint => (vec![None; n], Vec::new()),
+    };
     let makespan_s = if robots_done == n {
         arrival.iter().flatten().copied().reduce(f64::max)
     } else {
@@ -417,7 +460,7 @@ fn run_drawn(
         .filter_map(|i| {
             let pose = world.pose(i).ok()?;
             let (k, held_to) = match cfg.method {
-                Method::Claim => (claims.k(i), claims.held_to(i)),
+                Method::Claim | Method::Exclusive => (claims.k(i), claims.held_to(i)),
                 Method::Never | Method::Joint => (k_phys[i], k_phys[i]),
             };
             Some(Unfinished {
@@ -464,5 +507,8 @@ fn run_drawn(
         contact_points,
         t_solo_s: vec![None; n],
         delay_pct: None,
+        wait_s,
+        waits,
+        shared_holds: cfg.method.uses_claims().then_some(shared_holds),
     })
 }

@@ -12,6 +12,7 @@ pub mod bench;
 pub mod closed_loop;
 pub mod draw;
 pub mod result;
+pub mod waits;
 
 pub use closed_loop::{RunConfig, RunError, run};
 pub use result::{Method, RunResult, Stats};

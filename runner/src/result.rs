@@ -12,8 +12,12 @@ use serde::Serialize;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Method {
-    /// The paper's method: a robot drives only into areas the claim policy granted it.
+    /// The paper's method: a robot drives only into areas the claim policy granted it, with
+    /// claimnav's same-direction following where the run's claim parameters allow it.
     Claim,
+    /// The claim policy with every area held by one robot at a time (sharing off): the
+    /// paper's rule, beside `claim` in the benchmark.
+    Exclusive,
     /// No coordination: each robot plans as if alone, every interface of its route active.
     Never,
     /// The paper's earlier work: no claims; the robots of each coordinating group (grouped at
@@ -23,9 +27,15 @@ pub enum Method {
 }
 
 impl Method {
+    /// Whether robots drive on claims (else on their positions alone).
+    pub fn uses_claims(self) -> bool {
+        matches!(self, Self::Claim | Self::Exclusive)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Self::Claim => "claim",
+            Self::Exclusive => "exclusive",
             Self::Never => "never",
             Self::Joint => "joint",
         }
@@ -155,6 +165,15 @@ pub struct RunResult {
     /// `100 × (mean T_1 / mean t_solo − 1)` over the robots that arrived both ways: how much
     /// coordination slowed the fleet against each robot driving alone (`None`: not measured).
     pub delay_pct: Option<f64>,
+    /// Each robot's time spent stopped or braking at the end of its held areas for want of a
+    /// grant, s ([`crate::waits`]; `None` where there are no grants: `never`, `joint`, or not
+    /// measured: over processes).
+    pub wait_s: Vec<Option<f64>>,
+    /// The areas waited for, longest total wait first (empty where `wait_s` is not measured).
+    pub waits: Vec<crate::waits::AreaWait>,
+    /// Control steps in which some area was held by two robots at once (one following the
+    /// other); `None` where there are no claims or it was not measured.
+    pub shared_holds: Option<usize>,
     /// Every raw timing sample, for aggregating over runs.
     #[serde(skip)]
     pub samples: Samples,

@@ -24,6 +24,7 @@ pub(super) fn assemble_robot(
     rb: usize,
     input: &MpcInput<'_>,
     walls: &[WallShape],
+    keep: usize,
     xs: &[[f64; 4]],
     us: &[[f64; 2]],
     last_u: [f64; 2],
@@ -119,12 +120,18 @@ pub(super) fn assemble_robot(
                 tunnelled[w] = !tunnelled[w];
             }
         }
-        let mut near: Vec<(f64, Vec2, Vec2)> = walls
-            .iter()
-            .zip(&tunnelled)
-            .filter_map(|(w, &t)| w.halfplane(p, t))
-            .collect();
-        near.sort_by(|a, b| a.0.total_cmp(&b.0));
+        // The first `keep` (leaders) always, nearest first; then the nearest of the rest.
+        let planes = |range: std::ops::Range<usize>| {
+            let mut v: Vec<(f64, Vec2, Vec2)> = walls[range.clone()]
+                .iter()
+                .zip(&tunnelled[range])
+                .filter_map(|(w, &t)| w.halfplane(p, t))
+                .collect();
+            v.sort_by(|a, b| a.0.total_cmp(&b.0));
+            v
+        };
+        let mut near = planes(0..keep.min(walls.len()));
+        near.extend(planes(keep.min(walls.len())..walls.len()));
         for slot in 0..l.m {
             let (nx, ny, rhs_hard, rhs_soft) = match near.get(slot) {
                 Some(&(_, c, n)) => {

@@ -37,7 +37,7 @@ use nominal::*;
 use scp::*;
 use walls::*;
 
-pub use walls::disc_wall;
+pub use walls::{disc_wall, leader_wall};
 
 /// MPC parameters; defaults are the paper's Table I.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -130,6 +130,10 @@ pub struct MpcInput<'a> {
     /// repeats its last value.
     pub speed_limit_mps: &'a [f64],
     pub walls: &'a [Wall],
+    /// The discs of robots ahead that this one follows through an area they share
+    /// ([`leader_wall`]): kept at every stage before the nearest of `walls`, so that a follower
+    /// always keeps behind its leader (its QP grows by nothing: they take wall slots).
+    pub leaders: &'a [Wall],
 }
 
 /// How a solve ended.

@@ -189,10 +189,16 @@ pub(super) fn solve(
             inputs: inputs.len(),
         });
     }
-    let walls: Vec<Vec<WallShape>> = inputs
+    // Each robot's leaders first (kept at every stage), then its walls.
+    let (walls, keep): (Vec<Vec<WallShape>>, Vec<usize>) = inputs
         .iter()
-        .map(|i| i.walls.iter().filter_map(WallShape::new).collect())
-        .collect();
+        .map(|i| {
+            let mut shapes: Vec<WallShape> = i.leaders.iter().filter_map(WallShape::new).collect();
+            let keep = shapes.len();
+            shapes.extend(i.walls.iter().filter_map(WallShape::new));
+            (shapes, keep)
+        })
+        .unzip();
     let (mut us, mut xs): (Vec<_>, Vec<_>) = mems
         .iter()
         .zip(inputs)
@@ -225,6 +231,7 @@ pub(super) fn solve(
                 r,
                 &inputs[r],
                 &walls[r],
+                keep[r],
                 &xs[r],
                 &us[r],
                 mems[r].last_u,

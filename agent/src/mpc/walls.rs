@@ -56,6 +56,22 @@ impl WallShape {
     }
 }
 
+/// How much further than touching a follower keeps from its leader's disc where it can, m:
+/// the leader's disc is widened by this (the last control period's motion and pose noise).
+pub const FOLLOW_MARGIN_M: f64 = claimnav_map::robot::FOOTPRINT_MARGIN_M;
+
+/// The wall a leader at `leader` makes for the robot following it, now at `follower`: the
+/// leader's disc, widened by [`FOLLOW_MARGIN_M`] but never so far that the follower's present
+/// position is already inside it (a follower just granted the area may stand closer; it then
+/// may not close in, and never touches). The leader only moves forward, away from the follower
+/// (speeds are never negative), so a plan that keeps off where the leader is now keeps off the
+/// leader: a stale position is only more cautious.
+pub fn leader_wall(follower: Vec2, leader: Vec2) -> Wall {
+    let r = claimnav_map::robot::RADIUS_M;
+    let now = follower.distance(leader) - r - 0.005;
+    disc_wall(leader, (r + FOLLOW_MARGIN_M).min(now).max(r))
+}
+
 /// The wall a stopped robot at `c` makes for others: the octagon around its disc of radius `r`.
 pub fn disc_wall(c: Vec2, r: f64) -> Wall {
     let rv = r / (std::f64::consts::PI / 8.0).cos();

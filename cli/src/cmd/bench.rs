@@ -50,9 +50,15 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     };
     let methods = match a.method {
         MethodChoice::Claim => vec![Method::Claim],
+        MethodChoice::Exclusive => vec![Method::Exclusive],
         MethodChoice::Never => vec![Method::Never],
         MethodChoice::Joint => vec![Method::Joint],
-        MethodChoice::All => vec![Method::Claim, Method::Joint, Method::Never],
+        MethodChoice::All => vec![
+            Method::Claim,
+            Method::Exclusive,
+            Method::Joint,
+            Method::Never,
+        ],
     };
     let jobs = a
         .jobs
@@ -60,6 +66,7 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     let mut template = claimnav_runner::RunConfig::new(1, fleet.seed);
     template.max_time_s = fleet.max_time_s;
     template.mpc = fleet.mpc;
+    template.claims = fleet.claims;
     let cfg = bench::BenchConfig {
         methods,
         runs: a.runs,

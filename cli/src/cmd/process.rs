@@ -99,7 +99,7 @@ pub fn coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
         method: a.method.into(),
         max_time_s: fleet.max_time_s,
         dt_control_s: fleet.mpc.dt_s,
-        claims: ClaimParams::default(),
+        claims: fleet.claims,
     };
     let rt = claimnav_runtime::transport::runtime(2)?;
     rt.block_on(claimnav_runtime::coordinator::run(cfg))?;

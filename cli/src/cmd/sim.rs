@@ -43,6 +43,7 @@ pub fn run(a: SimArgs) -> Result<ExitCode> {
         ..claimnav_runner::RunConfig::new(fleet.robots, fleet.seed)
     };
     cfg.mpc = fleet.mpc;
+    cfg.claims = fleet.claims;
     let result = claimnav_runner::run(&src.map, &cfg).with_context(|| src.label.clone())?;
     report::run(&src, &result, a.svg.as_deref(), a.json, None)
 }

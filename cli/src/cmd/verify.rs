@@ -26,6 +26,7 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
         },
         budget_states: a.budget_states,
         partial_budget_states: a.partial_budget_states,
+        sharing: a.sharing.is_on(),
     };
     if a.robots == 0 {
         bail!("--robots must be at least 1");
@@ -117,9 +118,13 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
             .map(|(why, n)| format!("{n} {why}"))
             .collect();
         emit(&format!(
-            "{label} ({} mode, {} policy, {} robots{}): {}{} instances verified, {} rejected{}, {} states explored in {:.1} s — {} safety violations, {} deadlocks",
+            "{label} ({} mode, {} policy, {} robots{}): {}{} instances verified, {} rejected{}, {} states explored ({} with an area shared) in {:.1} s — {} safety violations, {} deadlocks",
             report.mode,
-            report.policy,
+            if a.sharing.is_on() {
+                report.policy.clone()
+            } else {
+                format!("{}, sharing off", report.policy)
+            },
             report.robots,
             if a.exhaustive {
                 String::new()
@@ -143,6 +148,7 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
                 format!(" ({})", reasons.join(", "))
             },
             report.states_explored,
+            report.shared_states,
             report.elapsed_s,
             report.safety_violations,
             report.deadlocks

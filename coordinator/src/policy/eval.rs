@@ -52,7 +52,7 @@ impl Eval<'_, '_> {
     pub(super) fn k_claim(&self, c: &Claims, i: usize) -> usize {
         let route = self.ctx.table.route(i);
         let mut t = c.k[i];
-        while t < route.len() - 1 && c.claimable(self.ctx, i, route[t + 1]) {
+        while t < route.len() - 1 && c.claimable_at(self.ctx, i, t + 1) {
             t += 1;
         }
         t

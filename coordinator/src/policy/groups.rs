@@ -57,6 +57,7 @@ pub fn groups_at(ctx: &Ctx<'_>, positions: &[usize]) -> Vec<Vec<usize>> {
         cov: Coverage::build(ctx.map, &ctx.table, &k),
         held_to: k.clone(),
         owner: vec![None; ctx.map.areas.len()],
+        follower: vec![None; ctx.map.areas.len()],
         dirty: vec![false; k.len()],
         k,
     };

@@ -117,6 +117,9 @@ pub struct ClaimParams {
     /// claim only adds concurrency, so one that cannot be shown safe quickly is not granted
     /// (the fallback, with the full budget, keeps progress).
     pub partial_budget_states: usize,
+    /// Same-direction following ([`Claims::can_follow`]): a robot may follow another into an
+    /// area that allows it. Off: every area is held by one robot at a time (the paper's rule).
+    pub sharing: bool,
 }
 
 impl Default for ClaimParams {
@@ -127,6 +130,7 @@ impl Default for ClaimParams {
             variant: PolicyVariant::Claimnav,
             budget_states: feasibility::DEFAULT_BUDGET_STATES,
             partial_budget_states: 64,
+            sharing: true,
         }
     }
 }
@@ -157,6 +161,9 @@ pub struct Claims {
     held_to: Vec<usize>,
     /// Holder of each area bit (of the exclusive sets of held areas).
     owner: Vec<Option<u32>>,
+    /// A second holder of an area bit: a robot following the owner through it
+    /// ([`Claims::can_follow`]). Only ever set where the owner is set.
+    follower: Vec<Option<u32>>,
     /// Coverage of the actual remaining routes `p_j[k_j..]`.
     cov: Coverage,
     /// Robots whose step 2/3 outcome may have changed since the last update: the crossing robot
@@ -189,6 +196,14 @@ pub enum RestoreError {
     },
     #[error("robots {a} and {b} both report holding \"{area}\"")]
     Overlap { a: usize, b: usize, area: String },
+}
+
+/// Two robots holding an area they may not both hold ([`Claims::safety_violation`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SafetyViolation {
+    pub robots: [usize; 2],
+    pub area: AreaId,
+    pub why: &'static str,
 }
 
 /// Why a crossing was refused.
@@ -231,13 +246,24 @@ pub fn update(ctx: &Ctx<'_>, c: &mut Claims) -> UpdateReport {
     let groups = std::mem::take(&mut report.groups);
     match ctx.params.variant {
         PolicyVariant::Claimnav => {
-            for g in &groups {
-                let todo: Vec<usize> = g.iter().copied().filter(|&i| c.dirty[i]).collect();
-                for &i in &todo {
-                    claim_conflict_areas(&eval, c, i, &mut report);
+            // A grant can let robots behind the grantee follow it (it now holds its next area):
+            // they are marked again and evaluated in another pass. Holdings only grow, so this
+            // ends; the bound is a guard.
+            for _ in 0..=c.n_robots() {
+                for g in &groups {
+                    let todo: Vec<usize> = g.iter().copied().filter(|&i| c.dirty[i]).collect();
+                    for &i in &todo {
+                        c.dirty[i] = false;
+                    }
+                    for &i in &todo {
+                        claim_conflict_areas(&eval, c, i, &mut report);
+                    }
+                    for &i in &todo {
+                        claim_nconf(&eval, c, &Scope::All, i, &mut report);
+                    }
                 }
-                for &i in &todo {
-                    claim_nconf(&eval, c, &Scope::All, i, &mut report);
+                if !c.dirty.iter().any(|&d| d) {
+                    break;
                 }
             }
             let stuck = (0..c.n_robots()).all(|i| !c.can_move(i));
@@ -246,8 +272,7 @@ pub fn update(ctx: &Ctx<'_>, c: &mut Claims) -> UpdateReport {
                     if c.is_done(ctx, i) {
                         continue;
                     }
-                    let next = ctx.table.route(i)[c.k[i] + 1];
-                    if c.claimable(ctx, i, next)
+                    if c.claimable_at(ctx, i, c.k[i] + 1)
                         && eval.schedule_ok(c, i, c.k[i] + 1, ctx.params.budget_states, &mut report)
                     {
                         c.grant(ctx, i, c.k[i] + 1, &mut report);

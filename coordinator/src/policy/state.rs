@@ -14,6 +14,7 @@ impl Claims {
             k: vec![0; n],
             held_to: vec![0; n],
             owner: vec![None; ctx.map.areas.len()],
+            follower: vec![None; ctx.map.areas.len()],
             cov: Coverage::build(ctx.map, &ctx.table, &vec![0; n]),
             dirty: vec![true; n],
         };
@@ -26,7 +27,9 @@ impl Claims {
     /// Rebuilds the claim state from what every robot reports it is in (`k[i]`) and holds
     /// (`route[k[i]..=held_to[i]]`): how a restarted coordinator starts, before it grants
     /// anything. Refused, naming the robots and the area, when two reported holdings overlap
-    /// (sub-/super-areas and single-robot zones included) or a report does not fit its route.
+    /// (sub-/super-areas and single-robot zones included) — except where one robot follows
+    /// another through an area, as the policy allows ([`Claims::safety_violation`]) — or a
+    /// report does not fit its route.
     pub fn restore(ctx: &Ctx<'_>, k: &[usize], held_to: &[usize]) -> Result<Self, RestoreError> {
         let n = ctx.table.len();
         if k.len() != n || held_to.len() != n {
@@ -48,17 +51,18 @@ impl Claims {
             k: k.to_vec(),
             held_to: held_to.to_vec(),
             owner: vec![None; ctx.map.areas.len()],
+            follower: vec![None; ctx.map.areas.len()],
             cov: Coverage::build(ctx.map, &ctx.table, k),
             dirty: vec![true; n],
         };
         for i in 0..n {
             for &a in &ctx.table.route(i)[k[i]..=held_to[i]] {
-                if let Some(j) = ctx
-                    .map
-                    .exclusive_set(a)
-                    .iter()
-                    .find_map(|b| c.owner[b.index()].filter(|&o| o as usize != i))
-                {
+                if let Some(j) = ctx.map.exclusive_set(a).iter().find_map(|b| {
+                    let (o, f) = (c.owner[b.index()], c.follower[b.index()]);
+                    // A third holder never fits; a second only as a follower (checked below).
+                    f.or(o.filter(|_| !ctx.params.sharing))
+                        .filter(|&o| o as usize != i)
+                }) {
                     return Err(RestoreError::Overlap {
                         a: j as usize,
                         b: i,
@@ -67,6 +71,13 @@ impl Claims {
                 }
                 c.take(ctx, i, a);
             }
+        }
+        if let Some(v) = c.safety_violation(ctx) {
+            return Err(RestoreError::Overlap {
+                a: v.robots[0],
+                b: v.robots[1],
+                area: ctx.map.area(v.area).name.clone(),
+            });
         }
         Ok(c)
     }
@@ -120,25 +131,156 @@ impl Claims {
             .collect()
     }
 
+    /// The robots holding `area` itself or any area its holding excludes (at most two: a robot
+    /// and the one following it).
+    pub fn holders(&self, ctx: &Ctx<'_>, area: AreaId) -> impl Iterator<Item = usize> {
+        let mut out: Vec<usize> = ctx
+            .map
+            .exclusive_areas(area)
+            .iter()
+            .flat_map(|a| [self.owner[a.index()], self.follower[a.index()]])
+            .flatten()
+            .map(|o| o as usize)
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out.into_iter()
+    }
+
+    /// Areas held by two robots at once (one following the other).
+    pub fn shared_areas(&self) -> usize {
+        self.follower.iter().filter(|f| f.is_some()).count()
+    }
+
     #[inline]
     pub(super) fn take(&mut self, ctx: &Ctx<'_>, i: usize, area: AreaId) {
+        let me = Some(i as u32);
         for a in ctx.map.exclusive_areas(area).iter().copied() {
-            self.owner[a.index()] = Some(i as u32);
+            let (o, f) = (&mut self.owner[a.index()], &mut self.follower[a.index()]);
+            if o.is_none() || *o == me {
+                *o = me;
+            } else {
+                // Only ever a shared area the policy let `i` follow into (`can_follow`).
+                *f = me;
+            }
+        }
+    }
+
+    /// Robot `i` gives `area` (and what its holding excludes) back; a robot following it
+    /// there keeps holding it.
+    #[inline]
+    fn release(&mut self, ctx: &Ctx<'_>, i: usize, area: AreaId) {
+        let me = Some(i as u32);
+        for a in ctx.map.exclusive_areas(area).iter().copied() {
+            let (o, f) = (&mut self.owner[a.index()], &mut self.follower[a.index()]);
+            if *o == me {
+                *o = f.take();
+            } else if *f == me {
+                *f = None;
+            }
         }
     }
 
     #[inline]
     pub(super) fn claimable(&self, ctx: &Ctx<'_>, i: usize, area: AreaId) -> bool {
-        ctx.map
-            .exclusive_set(area)
+        ctx.map.exclusive_set(area).iter().all(|a| {
+            self.owner[a.index()].is_none_or(|o| o as usize == i)
+                && self.follower[a.index()].is_none_or(|o| o as usize == i)
+        })
+    }
+
+    /// Whether robot `i` may take its route's area `t` now: it is free of others, or robot `i`
+    /// may follow the one robot holding it ([`Claims::can_follow`]).
+    #[inline]
+    pub(super) fn claimable_at(&self, ctx: &Ctx<'_>, i: usize, t: usize) -> bool {
+        self.claimable(ctx, i, ctx.table.route(i)[t]) || self.can_follow(ctx, i, t).is_some()
+    }
+
+    /// The robot that robot `j` may follow into its route's area `t`, if any. Same-direction
+    /// following: the area allows it ([`claimnav_map::Area::follow`]: holding it excludes only
+    /// itself), sharing is on, exactly one other robot `i` holds it, `i` is *in* it, already
+    /// holds its next area (so it leaves the area forward and needs nothing more to do so), and
+    /// came from the area `j` comes from and goes where `j` goes next (or `j` ends there). The
+    /// follower's controller keeps behind the leader's disc; the follower cannot claim past the
+    /// area before the leader has left it (the leader holds what comes next), so it never
+    /// overtakes.
+    pub fn can_follow(&self, ctx: &Ctx<'_>, j: usize, t: usize) -> Option<usize> {
+        let route = ctx.table.route(j);
+        let a = *route.get(t)?;
+        if !ctx.params.sharing
+            || ctx.params.variant != PolicyVariant::Claimnav
+            || t == 0
+            || t <= self.k[j]
+            || !ctx.map.area(a).follow
+            || self.follower[a.index()].is_some()
+        {
+            return None;
+        }
+        let i = self.owner[a.index()]? as usize;
+        if i == j {
+            return None;
+        }
+        self.leads(ctx, i, j, t).then_some(i)
+    }
+
+    /// Whether robot `i` is in its area `a` = `route_j[t]`, holds its next area, and passes `a`
+    /// the way `j` does (see [`Claims::can_follow`]).
+    fn leads(&self, ctx: &Ctx<'_>, i: usize, j: usize, t: usize) -> bool {
+        let (ri, rj) = (ctx.table.route(i), ctx.table.route(j));
+        let ki = self.k[i];
+        ki >= 1
+            && t >= 1
+            && ri[ki] == rj[t]
+            && self.held_to[i] > ki
+            && ri[ki - 1] == rj[t - 1]
+            && (t + 1 == rj.len() || ri.get(ki + 1) == rj.get(t + 1))
+    }
+
+    /// Whether robot `i` holds robot `j`'s route area `t` and passes it the way `j` would: from
+    /// the same area, to the same area (or `j` ends there). The wait same-direction following
+    /// could remove.
+    pub fn holds_same_way(&self, ctx: &Ctx<'_>, i: usize, j: usize, t: usize) -> bool {
+        let (ri, rj) = (ctx.table.route(i), ctx.table.route(j));
+        t >= 1
+            && (self.k[i].max(1)..=self.held_to[i]).any(|q| {
+                ri[q] == rj[t]
+                    && ri[q - 1] == rj[t - 1]
+                    && (t + 1 == rj.len() || ri.get(q + 1) == rj.get(t + 1))
+            })
+    }
+
+    /// The robots robot `j` follows: those it shares an area of its holding with, which are
+    /// ahead of it there. Its controller keeps behind their discs.
+    pub fn leaders(&self, ctx: &Ctx<'_>, j: usize) -> Vec<usize> {
+        let mut out: Vec<usize> = self
+            .held(ctx, j)
             .iter()
-            .all(|a| self.owner[a.index()].is_none_or(|o| o as usize == i))
+            .filter(|a| self.follower[a.index()] == Some(j as u32))
+            .filter_map(|a| self.owner[a.index()].map(|o| o as usize))
+            .collect();
+        out.dedup();
+        out
     }
 
     #[inline]
     pub(super) fn grant(&mut self, ctx: &Ctx<'_>, i: usize, to: usize, report: &mut UpdateReport) {
         for t in self.held_to[i] + 1..=to {
             self.take(ctx, i, ctx.table.route(i)[t]);
+        }
+        if to > self.held_to[i]
+            && ctx.params.sharing
+            && ctx.params.variant == PolicyVariant::Claimnav
+        {
+            // Robot `i` now holds its next area: robots behind it may follow it into the one it
+            // is in.
+            let here = ctx.table.route(i)[self.k[i]];
+            if ctx.map.area(here).follow {
+                for &j in ctx.table.touching(here) {
+                    if j as usize != i {
+                        self.dirty[j as usize] = true;
+                    }
+                }
+            }
         }
         report.areas_granted += to.saturating_sub(self.held_to[i]);
         self.held_to[i] = self.held_to[i].max(to);
@@ -147,14 +289,7 @@ impl Claims {
     /// Gives back everything but the current area (the paper's from-scratch rebuild).
     pub(super) fn reset_to_current(&mut self, ctx: &Ctx<'_>, i: usize) {
         for t in self.k[i] + 1..=self.held_to[i] {
-            for a in ctx
-                .map
-                .exclusive_areas(ctx.table.route(i)[t])
-                .iter()
-                .copied()
-            {
-                self.owner[a.index()] = None;
-            }
+            self.release(ctx, i, ctx.table.route(i)[t]);
         }
         self.held_to[i] = self.k[i];
         self.take(ctx, i, ctx.table.route(i)[self.k[i]]);
@@ -175,9 +310,7 @@ impl Claims {
         let left = route[self.k[i]];
         self.cov.advance(&ctx.table, i, self.k[i], self.k[i] + 1);
         self.k[i] += 1;
-        for a in ctx.map.exclusive_areas(left).iter().copied() {
-            self.owner[a.index()] = None;
-        }
+        self.release(ctx, i, left);
         // Re-assert what is still held (an exclusive set shared with a held area stays held).
         for &a in &route[self.k[i]..=self.held_to[i]] {
             self.take(ctx, i, a);
@@ -191,16 +324,55 @@ impl Claims {
         Ok(())
     }
 
-    /// Two robots and an area they both hold (counting sub-/super-areas and single-robot zones),
-    /// if any: an independent check of requirement 1 over all pairs, for tests and the verifier
-    /// (the policy itself never grants such a claim).
-    pub fn safety_violation(&self, ctx: &Ctx<'_>) -> Option<(usize, usize, AreaId)> {
+    /// Two robots and an area they may not both hold, if any: an independent check of
+    /// requirement 1 over all pairs, for tests, the verifier and a restarted coordinator (the
+    /// policy itself never grants such a claim). Two robots may both hold an area (counting
+    /// sub-/super-areas and single-robot zones) only when it is one area in both their runs,
+    /// it allows following, sharing is on, and one of them is in it, holds past it and passes
+    /// it the way the other does (same area before, same area after): never head-on, never
+    /// more than two, and the one behind cannot claim past the one ahead.
+    pub fn safety_violation(&self, ctx: &Ctx<'_>) -> Option<SafetyViolation> {
         let n = self.n_robots();
         let sets: Vec<claimnav_map::AreaSet> = (0..n).map(|i| self.held_set(ctx, i)).collect();
+        let index_of = |i: usize, a: AreaId| {
+            (self.k[i]..=self.held_to[i]).find(|&t| ctx.table.route(i)[t] == a)
+        };
+        let mut holders = vec![0u8; ctx.map.areas.len()];
+        for set in &sets {
+            for a in set.iter() {
+                holders[a.index()] = holders[a.index()].saturating_add(1);
+            }
+        }
         for i in 0..n {
             for j in i + 1..n {
-                if let Some(a) = sets[i].intersection(&sets[j]).iter().next() {
-                    return Some((i, j, a));
+                for a in sets[i].intersection(&sets[j]).iter() {
+                    let why = if holders[a.index()] > 2 {
+                        Some("more than two robots hold it")
+                    } else if !(ctx.params.sharing
+                        && ctx.params.variant == PolicyVariant::Claimnav
+                        && ctx.map.area(a).follow)
+                    {
+                        Some("it is not shared")
+                    } else {
+                        match (index_of(i, a), index_of(j, a)) {
+                            (Some(ti), Some(tj))
+                                if self.leads(ctx, i, j, tj) || self.leads(ctx, j, i, ti) =>
+                            {
+                                None
+                            }
+                            (Some(_), Some(_)) => {
+                                Some("neither is ahead in it, passing it the other's way")
+                            }
+                            _ => Some("it is not in both runs"),
+                        }
+                    };
+                    if let Some(why) = why {
+                        return Some(SafetyViolation {
+                            robots: [i, j],
+                            area: a,
+                            why,
+                        });
+                    }
                 }
             }
         }

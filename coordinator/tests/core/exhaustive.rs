@@ -58,6 +58,38 @@ fn two_lane_corridor_four_robots() {
     let r = exhaustive_clean("tests/maps/two_lane.toml", 4);
     // The lanes must really be shared by robots in opposite directions in some instance.
     assert!(r.states_explored > r.instances * 5);
+    assert!(
+        r.shared_states > 0,
+        "no robot ever followed another down a lane"
+    );
+}
+
+/// Same-direction following on a single lane: robots that go the same way may hold one cell
+/// at once, a robot going the other way never meets one inside a cell, and nobody deadlocks,
+/// for every start/goal combination and every interleaving; with sharing off nothing is shared.
+#[test]
+fn single_lane_with_following_every_instance_and_interleaving_is_safe_and_deadlock_free() {
+    for robots in 2..=3 {
+        let r = exhaustive_clean("tests/maps/single_lane.toml", robots);
+        if robots == 3 {
+            assert!(r.shared_states > 0, "sharing was never exercised");
+        }
+    }
+    let map = load("tests/maps/single_lane.toml");
+    let off = verify::verify_exhaustive(
+        &map,
+        &instance::wait_areas(&map),
+        3,
+        ClaimParams {
+            sharing: false,
+            ..ClaimParams::default()
+        },
+        &verify::Progress::default(),
+    );
+    assert_eq!(
+        (off.safety_violations, off.deadlocks, off.shared_states),
+        (0, 0, 0)
+    );
 }
 
 #[test]

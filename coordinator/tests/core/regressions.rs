@@ -124,3 +124,39 @@ fn a_robot_cannot_cross_into_an_area_it_does_not_hold() {
     );
     assert!(c.safety_violation(&ctx).is_none());
 }
+
+/// The independent safety check accepts exactly the shares the policy may grant: a robot
+/// following another that is in the cell and holds past it, the same way; not two robots
+/// passing a cell head-on, nor a follower behind a leader that does not hold its next cell,
+/// nor any share with sharing off.
+#[test]
+fn only_same_direction_following_may_share_a_cell() {
+    let map = load("tests/maps/single_lane.toml");
+    let route = |v: &[&str]| names(&map, v);
+    let east = route(&["W", "L0", "L1", "L2", "L3", "E"]);
+    let ctx = |routes: Vec<Vec<claimnav_map::AreaId>>, sharing| {
+        Ctx::new(
+            &map,
+            routes,
+            ClaimParams {
+                sharing,
+                ..Default::default()
+            },
+        )
+    };
+    // Robot 0 in L2 holding L3; robot 1 in L1 holding L2 behind it: a legal share.
+    let same = ctx(vec![east.clone(), east.clone()], true);
+    let c = Claims::restore(&same, &[3, 2], &[4, 3]).expect("a follower behind its leader");
+    assert_eq!(c.shared_areas(), 1);
+    assert_eq!(c.leaders(&same, 1), vec![0]);
+    assert!(c.leaders(&same, 0).is_empty());
+    // The leader does not hold past the cell: the follower could be stuck behind it.
+    assert!(Claims::restore(&same, &[3, 2], &[3, 3]).is_err());
+    // With sharing off, no share at all.
+    let off = ctx(vec![east.clone(), east.clone()], false);
+    assert!(Claims::restore(&off, &[3, 2], &[4, 3]).is_err());
+    // Head-on: robot 1 comes west from L3 into L2 while robot 0 is in L2 going east.
+    let west = route(&["E", "L3", "L2", "L1", "L0", "W"]);
+    let head_on = ctx(vec![east, west], true);
+    assert!(Claims::restore(&head_on, &[3, 1], &[4, 2]).is_err());
+}

@@ -1,0 +1,219 @@
+//! Where robots wait for grants: the breakdown that says which rule of the claim policy costs
+//! the most (issue 11).
+//!
+//! A robot *waits* during a control step when it is not at its goal, does not hold its route
+//! to the goal, is within [`WAIT_ZONE_M`] of the exit of its last held area and is slower than
+//! [`WAIT_SPEED_FRACTION`] of its top speed: stopped, or braking for an interface it may not
+//! cross yet. The wait is booked on the area it waits for (the next area of its route); an
+//! *episode* is a maximal run of such steps for one robot and one area.
+
+use std::collections::BTreeMap;
+
+use claimnav_agent::config::Holding;
+use claimnav_coordinator::{Claims, Ctx};
+use claimnav_map::geometry::distance_to_segment;
+use claimnav_map::{AreaId, SemanticMap, Vec2};
+use serde::Serialize;
+
+/// How close to the exit of its last held area a robot must be to count as waiting there, m:
+/// a full-speed braking distance (0.5 m/s at 0.5 m/s², 0.25 m), the path's clearance short of
+/// the interface and 0.1 m.
+pub const WAIT_ZONE_M: f64 = 0.25 + claimnav_map::robot::PATH_CLEARANCE_M + 0.1;
+
+/// A robot slower than this fraction of its top speed near an exit it may not cross is
+/// waiting (braking or stopped).
+pub const WAIT_SPEED_FRACTION: f64 = 0.8;
+
+/// The area robot waits for this step, if it waits (see the module doc).
+pub fn waiting_for(
+    map: &SemanticMap,
+    holding: Holding<'_>,
+    position: Vec2,
+    speed_mps: f64,
+    v_max_mps: f64,
+) -> Option<AreaId> {
+    let h = holding.held_to;
+    let next = *holding.route.get(h + 1)?;
+    let seg = map.interface(*holding.interfaces.get(h)?).segment;
+    let near = distance_to_segment(position, seg[0], seg[1]) <= WAIT_ZONE_M;
+    (near && speed_mps.abs() < WAIT_SPEED_FRACTION * v_max_mps).then_some(next)
+}
+
+/// Why the area waited for was not granted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WaitCause {
+    /// Another robot holds it (or a sub-/super-area) and passes it the same way (same area
+    /// before and after): the wait same-direction following removes.
+    HeldSameWay,
+    /// Another robot holds it and passes it another way, or ends its route there.
+    HeldOtherWay,
+    /// Nobody holds it: the policy did not grant it (no free waiting place beyond it, the
+    /// approach to an in-conflict goal, the head-on test, the schedule check).
+    NotGranted,
+}
+
+/// Why robot `i`, waiting, was not granted its next area.
+pub fn cause(ctx: &Ctx<'_>, claims: &Claims, i: usize) -> WaitCause {
+    let t = claims.held_to(i) + 1;
+    let Some(&area) = ctx.table.route(i).get(t) else {
+        return WaitCause::NotGranted;
+    };
+    let others: Vec<usize> = claims.holders(ctx, area).filter(|&j| j != i).collect();
+    if others.is_empty() {
+        WaitCause::NotGranted
+    } else if others.iter().all(|&j| claims.holds_same_way(ctx, j, i, t)) {
+        WaitCause::HeldSameWay
+    } else {
+        WaitCause::HeldOtherWay
+    }
+}
+
+/// Wait time and episodes booked on one area.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AreaWait {
+    pub area: String,
+    pub wait_s: f64,
+    pub episodes: usize,
+    /// `wait_s` split by [`WaitCause`].
+    pub held_same_way_s: f64,
+    pub held_other_way_s: f64,
+    pub not_granted_s: f64,
+}
+
+impl AreaWait {
+    fn new(area: String) -> Self {
+        Self {
+            area,
+            wait_s: 0.0,
+            episodes: 0,
+            held_same_way_s: 0.0,
+            held_other_way_s: 0.0,
+            not_granted_s: 0.0,
+        }
+    }
+
+    fn add(&mut self, cause: WaitCause, dt_s: f64) {
+        self.wait_s += dt_s;
+        *match cause {
+            WaitCause::HeldSameWay => &mut self.held_same_way_s,
+            WaitCause::HeldOtherWay => &mut self.held_other_way_s,
+            WaitCause::NotGranted => &mut self.not_granted_s,
+        } += dt_s;
+    }
+
+    fn merge(&mut self, o: &Self) {
+        self.wait_s += o.wait_s;
+        self.episodes += o.episodes;
+        self.held_same_way_s += o.held_same_way_s;
+        self.held_other_way_s += o.held_other_way_s;
+        self.not_granted_s += o.not_granted_s;
+    }
+}
+
+/// Accumulates waits over a run.
+#[derive(Debug, Clone)]
+pub struct WaitLog {
+    per_robot_s: Vec<f64>,
+    current: Vec<Option<AreaId>>,
+    by_area: BTreeMap<AreaId, AreaWait>,
+}
+
+impl WaitLog {
+    pub fn new(robots: usize) -> Self {
+        Self {
+            per_robot_s: vec![0.0; robots],
+            current: vec![None; robots],
+            by_area: BTreeMap::new(),
+        }
+    }
+
+    /// Books one control step of `dt_s` for robot `i`, waiting for an area, and why (or not
+    /// waiting).
+    pub fn observe(
+        &mut self,
+        map: &SemanticMap,
+        i: usize,
+        wait: Option<(AreaId, WaitCause)>,
+        dt_s: f64,
+    ) {
+        let area = wait.map(|(a, _)| a);
+        if let Some((a, cause)) = wait {
+            self.per_robot_s[i] += dt_s;
+            let e = self
+                .by_area
+                .entry(a)
+                .or_insert_with(|| AreaWait::new(map.area(a).name.clone()));
+            e.add(cause, dt_s);
+            if self.current[i] != Some(a) {
+                e.episodes += 1;
+            }
+        }
+        self.current[i] = area;
+    }
+
+    /// Each robot's total wait, s, and the areas waited for, longest first.
+    pub fn finish(self) -> (Vec<f64>, Vec<AreaWait>) {
+        let mut areas: Vec<AreaWait> = self.by_area.into_values().collect();
+        sort_longest_first(&mut areas);
+        (self.per_robot_s, areas)
+    }
+}
+
+/// Longest wait first; ties by area name, so the order is reproducible.
+pub fn sort_longest_first(areas: &mut [AreaWait]) {
+    areas.sort_by(|a, b| b.wait_s.total_cmp(&a.wait_s).then(a.area.cmp(&b.area)));
+}
+
+/// The per-area waits of several runs added up, longest first.
+pub fn merge<'a>(runs: impl IntoIterator<Item = &'a [AreaWait]>) -> Vec<AreaWait> {
+    let mut by: BTreeMap<&str, AreaWait> = BTreeMap::new();
+    for run in runs {
+        for w in run {
+            by.entry(w.area.as_str())
+                .or_insert_with(|| AreaWait::new(w.area.clone()))
+                .merge(w);
+        }
+    }
+    let mut out: Vec<AreaWait> = by.into_values().collect();
+    sort_longest_first(&mut out);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+
+    /// One robot waits twice for one area and once for another: two episodes, summed times.
+    #[test]
+    fn waits_are_booked_per_area_and_episode() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/s1.toml");
+        let map = SemanticMap::load(path).unwrap();
+        let (j, e1) = (
+            map.area_by_name("J").unwrap(),
+            map.area_by_name("E1").unwrap(),
+        );
+        let mut log = WaitLog::new(2);
+        let (same, other) = (WaitCause::HeldSameWay, WaitCause::HeldOtherWay);
+        for wait in [
+            Some((j, same)),
+            Some((j, other)),
+            None,
+            Some((j, same)),
+            Some((e1, same)),
+        ] {
+            log.observe(&map, 0, wait, 0.2);
+        }
+        log.observe(&map, 1, None, 0.2);
+        let (per_robot, areas) = log.finish();
+        assert!((areas[0].held_same_way_s - 0.4).abs() < 1e-9);
+        assert!((areas[0].held_other_way_s - 0.2).abs() < 1e-9);
+        assert!((per_robot[0] - 0.8).abs() < 1e-9 && per_robot[1] == 0.0);
+        assert_eq!(areas[0].area, "J");
+        assert_eq!(areas[0].episodes, 2);
+        assert!((areas[0].wait_s - 0.6).abs() < 1e-9);
+        assert_eq!((areas[1].area.as_str(), areas[1].episodes), ("E1", 1));
+    }
+}
