@@ -465,6 +465,7 @@ fn a_run_is_refused_without_its_safety_monitor() {
             at_s: 5.0,
         }],
         hostile_hz: 0.0,
+        sharing: true,
         // Nothing listens there: the monitor cannot hear the run.
         monitor_connect: Some(vec![format!("tcp/127.0.0.1:{}", free_port())]),
     };

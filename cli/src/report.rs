@@ -54,6 +54,8 @@ pub fn run(
                 let m = &t["monitor"];
                 obj.insert("double_grants".into(), m["double_grants"].clone());
                 obj.insert("physical_overlaps".into(), m["physical_overlaps"].clone());
+                // Over processes the monitor counts the steps with a shared hold.
+                obj.insert("shared_holds".into(), m["shared_hold_steps"].clone());
                 obj.insert("transport".into(), t);
             }
         }

@@ -7,6 +7,7 @@
 //! is documented in `docs/map-format.md`.
 
 mod area_set;
+pub mod follow;
 pub mod geometry;
 mod load;
 pub mod robot;

@@ -55,6 +55,7 @@ mod tests {
             k: 1,
             held_to: 4,
             progress_seen: 9,
+            leader: Some(1),
         };
         assert_eq!(decode::<Grant>(&encode(&g)).unwrap(), g);
         let bytes = encode(&g);

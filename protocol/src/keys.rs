@@ -8,6 +8,7 @@
 //! | `claimnav/<fleet>/robot/<id>/cmd` | [`Command`](crate::msg::Command) | agent → sim |
 //! | `claimnav/<fleet>/robot/<id>/progress` | [`Progress`](crate::msg::Progress) | agent → coordinator |
 //! | `claimnav/<fleet>/robot/<id>/grant` | [`Grant`](crate::msg::Grant) | coordinator → agent |
+//! | `claimnav/<fleet>/robot/<id>/plan` | [`Plan`](crate::msg::Plan) | agent → agents (a follower keeps behind its leader), monitor |
 //! | `claimnav/<fleet>/robot/<id>/report` | [`AgentReport`](crate::msg::AgentReport) | agent → sim |
 //! | `claimnav/<fleet>/finished` | [`Finished`](crate::msg::Finished) | sim → all |
 //! | `claimnav/<fleet>/report/coordinator` | [`CoordinatorReport`](crate::msg::CoordinatorReport) | coordinator → sim |
@@ -30,6 +31,7 @@ pub enum RobotTopic {
     Cmd,
     Progress,
     Grant,
+    Plan,
     Report,
 }
 
@@ -40,6 +42,7 @@ impl RobotTopic {
             Self::Cmd => "cmd",
             Self::Progress => "progress",
             Self::Grant => "grant",
+            Self::Plan => "plan",
             Self::Report => "report",
         }
     }
@@ -50,6 +53,7 @@ impl RobotTopic {
             "cmd" => Self::Cmd,
             "progress" => Self::Progress,
             "grant" => Self::Grant,
+            "plan" => Self::Plan,
             "report" => Self::Report,
             _ => return None,
         })
@@ -170,6 +174,10 @@ mod tests {
         assert_eq!(k.parse_robot("claimnav/run-7/robot/x/cmd"), None);
         assert_eq!(k.parse_robot("claimnav/run-7/robot/1/nope"), None);
         assert_eq!(k.robot_all(RobotTopic::Pose), "claimnav/run-7/robot/*/pose");
+        assert_eq!(
+            k.parse_robot("claimnav/run-7/robot/4/plan"),
+            Some((4, RobotTopic::Plan))
+        );
         assert_eq!(
             k.hello(Role::Agent, Some(2)),
             "claimnav/run-7/hello/agent/2"

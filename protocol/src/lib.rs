@@ -15,4 +15,4 @@ pub mod keys;
 pub mod msg;
 
 /// Bumped on any incompatible change of a message or a key; sent in [`msg::Hello`].
-pub const PROTOCOL_VERSION: u16 = 2;
+pub const PROTOCOL_VERSION: u16 = 3;

@@ -65,6 +65,9 @@ pub struct Setup {
     pub dt_control_s: f64,
     /// A run not finished by then ends, s of sim time.
     pub max_time_s: f64,
+    /// Same-direction following is on: a grant may name a leader the robot follows through
+    /// an area both hold ([`Grant::leader`]).
+    pub sharing: bool,
 }
 
 /// The sim's measurement of one robot at a control step.
@@ -89,6 +92,9 @@ pub enum SolveOutcome {
     TimeCapped,
     /// At its goal: no MPC run.
     Parked,
+    /// Following a robot whose position it has not heard yet, inside the area they share: it
+    /// stops where it is (no MPC run).
+    HeldBack,
 }
 
 /// An agent's command for a control step.
@@ -136,12 +142,59 @@ pub struct Grant {
     pub held_to: u32,
     /// The highest progress `seq` of this robot the coordinator has applied.
     pub progress_seen: u64,
+    /// The robot ahead of this one in the last area of `route[k..=held_to]`, which both hold
+    /// (same-direction following): the robot must keep behind it, as its [`Plan`]s say where
+    /// it is, and must not enter that area before it has heard one.
+    pub leader: Option<u32>,
 }
 
 impl Grant {
     /// Whether `self` is newer than `other` (a later epoch, or a later seq in the same one).
     pub fn newer_than(&self, other: &Grant) -> bool {
         (self.epoch, self.seq) > (other.epoch, other.seq)
+    }
+}
+
+/// Most predicted positions a [`Plan`] may carry (the MPC's horizon is 20 stages).
+pub const PLAN_MAX_POSITIONS: usize = 64;
+
+/// An agent's plan, sent every control step it runs its MPC: where the robot was measured
+/// (its pose and speed at `step`) and the positions its MPC predicts for the next stages. A
+/// robot following it keeps behind the measured position (a robot never backs up, so a plan
+/// of any age is a safe bound); the predictions are for whoever watches.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    pub robot: u32,
+    pub step: u64,
+    pub t_s: f64,
+    /// `[x_m, y_m, heading_rad]`.
+    pub pose: [f64; 3],
+    pub v_mps: f64,
+    /// Predicted `[x_m, y_m]` at stages `1..`, one control period apart.
+    pub predicted: Vec<[f64; 2]>,
+}
+
+impl Plan {
+    /// Refused: non-finite numbers, or more predicted positions than [`PLAN_MAX_POSITIONS`].
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = self.t_s.is_finite()
+            && self.v_mps.is_finite()
+            && self.pose.iter().all(|x| x.is_finite())
+            && self.predicted.iter().flatten().all(|x| x.is_finite());
+        if !finite {
+            return Err(format!(
+                "plan of robot {} with a non-finite number",
+                self.robot
+            ));
+        }
+        if self.predicted.len() > PLAN_MAX_POSITIONS {
+            return Err(format!(
+                "plan of robot {} with {} positions (at most {PLAN_MAX_POSITIONS})",
+                self.robot,
+                self.predicted.len()
+            ));
+        }
+        Ok(())
     }
 }
 

@@ -46,7 +46,11 @@ pub enum WaitCause {
     /// Another robot holds it (or a sub-/super-area) and passes it the same way (same area
     /// before and after): the wait same-direction following removes.
     HeldSameWay,
-    /// Another robot holds it and passes it another way, or ends its route there.
+    /// Another robot holds it, passes it another way (or ends its route there), and is still
+    /// two or more areas short of it: a grant made long before it is used.
+    HeldEarly,
+    /// Another robot holds it, passes it another way (or ends there), and is in it or next to
+    /// it.
     HeldOtherWay,
     /// Nobody holds it: the policy did not grant it (no free waiting place beyond it, the
     /// approach to an in-conflict goal, the head-on test, the schedule check).
@@ -64,6 +68,13 @@ pub fn cause(ctx: &Ctx<'_>, claims: &Claims, i: usize) -> WaitCause {
         WaitCause::NotGranted
     } else if others.iter().all(|&j| claims.holds_same_way(ctx, j, i, t)) {
         WaitCause::HeldSameWay
+    } else if others.iter().all(|&j| {
+        let far = claims.k(j) + 2;
+        (far..=claims.held_to(j)).any(|q| ctx.map.conflicts(ctx.table.route(j)[q], area))
+            && !(claims.k(j)..far.min(claims.held_to(j) + 1))
+                .any(|q| ctx.map.conflicts(ctx.table.route(j)[q], area))
+    }) {
+        WaitCause::HeldEarly
     } else {
         WaitCause::HeldOtherWay
     }
@@ -77,6 +88,7 @@ pub struct AreaWait {
     pub episodes: usize,
     /// `wait_s` split by [`WaitCause`].
     pub held_same_way_s: f64,
+    pub held_early_s: f64,
     pub held_other_way_s: f64,
     pub not_granted_s: f64,
 }
@@ -88,6 +100,7 @@ impl AreaWait {
             wait_s: 0.0,
             episodes: 0,
             held_same_way_s: 0.0,
+            held_early_s: 0.0,
             held_other_way_s: 0.0,
             not_granted_s: 0.0,
         }
@@ -97,6 +110,7 @@ impl AreaWait {
         self.wait_s += dt_s;
         *match cause {
             WaitCause::HeldSameWay => &mut self.held_same_way_s,
+            WaitCause::HeldEarly => &mut self.held_early_s,
             WaitCause::HeldOtherWay => &mut self.held_other_way_s,
             WaitCause::NotGranted => &mut self.not_granted_s,
         } += dt_s;
@@ -106,6 +120,7 @@ impl AreaWait {
         self.wait_s += o.wait_s;
         self.episodes += o.episodes;
         self.held_same_way_s += o.held_same_way_s;
+        self.held_early_s += o.held_early_s;
         self.held_other_way_s += o.held_other_way_s;
         self.not_granted_s += o.not_granted_s;
     }

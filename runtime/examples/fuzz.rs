@@ -21,6 +21,7 @@ fn samples() -> Vec<Vec<u8>> {
         k: 1,
         held_to: 4,
         progress_seen: 9,
+        leader: Some(2),
     };
     vec![
         encode(&grant),
@@ -61,6 +62,14 @@ fn samples() -> Vec<Vec<u8>> {
             t_s: 1.8,
             all_arrived: true,
         }),
+        encode(&Plan {
+            robot: 1,
+            step: 4,
+            t_s: 0.8,
+            pose: [1.5, -2.0, 0.3],
+            v_mps: 0.2,
+            predicted: vec![[1.6, -2.0], [1.7, -2.0]],
+        }),
     ]
 }
 
@@ -73,6 +82,7 @@ fn decode_all(bytes: &[u8]) -> usize {
         decode::<Command>(bytes).is_ok(),
         decode::<Hello>(bytes).is_ok(),
         decode::<Finished>(bytes).is_ok(),
+        decode::<Plan>(bytes).is_ok_and(|p| p.validate().is_ok()),
         decode::<Setup>(bytes).is_ok(),
         decode::<AgentReport>(bytes).is_ok(),
         decode::<CoordinatorReport>(bytes).is_ok(),

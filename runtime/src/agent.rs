@@ -6,13 +6,13 @@ use std::time::{Duration, Instant};
 
 use crate::error::{Error, Result};
 use claimnav_agent::config::{StepInput, advance_index};
-use claimnav_agent::{Holding, Mpc, MpcParams, MpcStatus};
+use claimnav_agent::{Holding, Mpc, MpcParams, MpcStatus, leader_wall};
 use claimnav_map::geometry::disc_in_union;
 use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2, robot};
 use claimnav_protocol::PROTOCOL_VERSION;
 use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{
-    AgentReport, Command, Finished, Grant, Hello, Pose, Progress, Role, Setup, SolveOutcome,
+    AgentReport, Command, Finished, Grant, Hello, Plan, Pose, Progress, Role, Setup, SolveOutcome,
 };
 
 use crate::transport::{Bus, Transport, cpu_time_s, decode_sample};
@@ -58,6 +58,16 @@ fn valid_pose(
     }
 }
 
+/// The next sample of an optional subscription (never, without one).
+async fn next_sample(
+    sub: Option<&crate::transport::NewestSubscription>,
+) -> Option<zenoh::sample::Sample> {
+    match sub {
+        Some(s) => s.recv_async().await.ok(),
+        None => std::future::pending().await,
+    }
+}
+
 /// Runs the agent until the sim announces the end of the run (or Ctrl-C).
 pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
     use tracing::Instrument as _;
@@ -82,6 +92,30 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
     let _alive = bus.alive(Role::Agent, Some(id)).await?;
     let setup = bus.fetch_setup(cfg.patience).await?;
     let mut core = AgentCore::new(id, &setup, cfg.mpc)?;
+    // Other robots' plans: where a robot we follow was last measured. Only with sharing on;
+    // newest few per robot (read while waiting for a pose and for a grant).
+    let plan_sub = if setup.sharing {
+        Some(
+            bus.subscribe_newest(
+                &keys.robot_all(RobotTopic::Plan),
+                4 * setup.tasks.len().max(1),
+            )
+            .await?,
+        )
+    } else {
+        None
+    };
+    let hear_plan = |core: &mut AgentCore,
+                     rejected: &mut crate::transport::Rejections,
+                     s: zenoh::sample::Sample| {
+        let from = keys.parse_robot(s.key_expr().as_str()).map(|(r, _)| r);
+        let heard = decode_sample::<Plan>(&s)
+            .map_err(|e| format!("{e:#}"))
+            .and_then(|p| core.receive_plan(from, p));
+        if let Err(why) = heard {
+            rejected.note(&format!("agent {id}"), why);
+        }
+    };
 
     let hello = Hello {
         version: PROTOCOL_VERSION,
@@ -138,6 +172,10 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                     Ok(Err(e)) => { rejected.note(&who, format_args!("{e:#}")); continue; }
                 }
             }
+            Some(s) = next_sample(plan_sub.as_ref()) => {
+                hear_plan(&mut core, &mut rejected, s);
+                continue;
+            }
             _ = tokio::signal::ctrl_c() => break,
         };
         let began = Instant::now();
@@ -171,6 +209,9 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                         Err(e) => rejected.note(&who, format_args!("{e:#}")),
                     }
                 }
+                Some(s) = next_sample(plan_sub.as_ref()) => {
+                    hear_plan(&mut core, &mut rejected, s);
+                }
                 _ = tokio::time::sleep(Duration::from_millis(20)) => {
                     if patience.expired() {
                         return Err(Error::Timeout {
@@ -194,6 +235,9 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
         heartbeat.reset();
         let command = core.act(&pose, prepare_s)?;
         bus.put(&keys.robot(id, RobotTopic::Cmd), &command).await?;
+        if let (true, Some(plan)) = (setup.sharing, core.take_plan()) {
+            bus.put(&keys.robot(id, RobotTopic::Plan), &plan).await?;
+        }
     }
     let mut report = core.into_report();
     report.cpu_s = cpu_time_s();
@@ -252,6 +296,10 @@ pub struct AgentCore {
     /// The last command sent, for a pose the sim sends again.
     cached: Option<Command>,
     last_progress: Option<Progress>,
+    /// The newest plan heard from each robot (where a leader was last measured).
+    plans: Vec<Option<Plan>>,
+    /// This robot's plan of its last MPC step, to publish.
+    plan: Option<Plan>,
     report: AgentReport,
 }
 
@@ -303,6 +351,8 @@ impl AgentCore {
             grant: None,
             cached: None,
             last_progress: None,
+            plans: vec![None; setup.tasks.len()],
+            plan: None,
             report: AgentReport {
                 robot: id,
                 t_mpc_ms: vec![],
@@ -396,6 +446,31 @@ impl AgentCore {
         Ok(())
     }
 
+    /// Another robot's plan, heard on the key of robot `from_key`. Refused (the reason
+    /// returned, to be counted) when it is not that robot's, is ours, names no robot of the
+    /// run, or does not validate; an older one than we have is ignored.
+    pub fn receive_plan(&mut self, from_key: Option<u32>, p: Plan) -> Result<(), String> {
+        p.validate()?;
+        if from_key != Some(p.robot) || p.robot == self.id {
+            return Err(format!(
+                "plan of robot {} on the key of robot {from_key:?}",
+                p.robot
+            ));
+        }
+        let Some(slot) = self.plans.get_mut(p.robot as usize) else {
+            return Err(format!("plan of robot {}, not in this run", p.robot));
+        };
+        if slot.as_ref().is_none_or(|old| p.step >= old.step) {
+            *slot = Some(p);
+        }
+        Ok(())
+    }
+
+    /// The plan of the last MPC step, once (to publish).
+    pub fn take_plan(&mut self) -> Option<Plan> {
+        self.plan.take()
+    }
+
     /// Whether the grant answering `step` (or a later one) is in.
     pub fn granted(&self, step: u64) -> bool {
         self.grant.is_some_and(|g| g.step >= step)
@@ -418,6 +493,18 @@ impl AgentCore {
     pub fn act(&mut self, pose: &Pose, prepare_s: f64) -> Result<Command> {
         let here = Vec2::new(pose.x_m, pose.y_m);
         let held_to = self.held_to();
+        // Following: keep behind the leader where it was last heard of; without word of it,
+        // stay out of the area we share with it (the last one we hold), or stop if inside.
+        let leader = self.grant.and_then(|g| g.leader);
+        let leader_at = leader.and_then(|l| {
+            let p = self.plans.get(l as usize)?.as_ref()?;
+            Some(Vec2::new(p.pose[0], p.pose[1]))
+        });
+        let (drive_to, held_back) = match (leader, leader_at) {
+            (Some(_), None) if held_to > self.k => (held_to - 1, false),
+            (Some(_), None) => (held_to, true),
+            _ => (held_to, false),
+        };
         let held = &self.route[self.k.min(self.last())..=held_to];
         if !disc_in_union(
             held.iter().map(|a| self.map.area(*a).polygon.as_slice()),
@@ -428,14 +515,18 @@ impl AgentCore {
         }
         let compute_started = Instant::now();
         let mut solved_qp = false;
-        let command = if self.arrived {
+        let command = if self.arrived || held_back {
             Command {
                 step: pose.step,
                 robot: self.id,
                 v_mps: 0.0,
                 omega_radps: 0.0,
-                arrived: true,
-                outcome: SolveOutcome::Parked,
+                arrived: self.arrived,
+                outcome: if self.arrived {
+                    SolveOutcome::Parked
+                } else {
+                    SolveOutcome::HeldBack
+                },
                 mpc_ms: 0.0,
                 total_ms: 0.0,
             }
@@ -444,18 +535,30 @@ impl AgentCore {
                 route: &self.route,
                 interfaces: &self.interfaces,
                 k: self.k,
-                held_to,
+                held_to: drive_to,
             };
-            let step = StepInput::new(
+            let mut step = StepInput::new(
                 &self.map,
                 holding,
                 [pose.x_m, pose.y_m, pose.heading_rad, pose.v_mps],
                 self.goal,
                 robot::PATH_CLEARANCE_M,
             );
+            step.leaders = leader_at
+                .map(|l| leader_wall(here, l))
+                .into_iter()
+                .collect();
             let mpc_started = Instant::now();
             let out = self.mpc.step(&step.input())?;
             let mpc_ms = mpc_started.elapsed().as_secs_f64() * 1e3;
+            self.plan = Some(Plan {
+                robot: self.id,
+                step: pose.step,
+                t_s: pose.t_s,
+                pose: [pose.x_m, pose.y_m, pose.heading_rad],
+                v_mps: pose.v_mps,
+                predicted: out.predicted.iter().skip(1).map(|x| [x[0], x[1]]).collect(),
+            });
             solved_qp = out.subproblems > 0;
             let outcome = match out.status {
                 MpcStatus::Solved if out.subproblems == 0 => SolveOutcome::Aligned,
@@ -535,6 +638,7 @@ mod tests {
             }],
             dt_control_s: 0.2,
             max_time_s: 60.0,
+            sharing: true,
         };
         AgentCore::new(0, &setup, MpcParams::default()).unwrap()
     }
@@ -560,6 +664,7 @@ mod tests {
             k,
             held_to,
             progress_seen: 0,
+            leader: None,
         }
     }
 

@@ -64,6 +64,7 @@ pub fn build_setup(cfg: &CoordinatorConfig, epoch: u64) -> Result<(SemanticMap, 
         tasks,
         dt_control_s: cfg.dt_control_s,
         max_time_s: cfg.max_time_s,
+        sharing: cfg.claims.sharing && cfg.method == Method::Claim,
     };
     Ok((map, setup))
 }
@@ -140,23 +141,33 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     let mut rejected = crate::transport::Rejections::default();
 
     let method = setup.method;
-    let grant_now =
-        |claims: &Claims, k_never: &[usize], last: &[usize], seq: u64, step: u64, p: &Progress| {
-            let i = p.robot as usize;
-            let (k, held_to) = match method {
-                Method::Claim => (claims.k(i), claims.held_to(i)),
-                Method::Never => (k_never[i], last[i]),
-            };
-            Grant {
-                epoch,
-                seq,
-                step,
-                robot: p.robot,
-                k: k as u32,
-                held_to: held_to as u32,
-                progress_seen: p.seq,
-            }
+    let grant_now = |ctx: &Ctx<'_>,
+                     claims: &Claims,
+                     k_never: &[usize],
+                     last: &[usize],
+                     seq: u64,
+                     step: u64,
+                     p: &Progress| {
+        let i = p.robot as usize;
+        let (k, held_to, leader) = match method {
+            Method::Claim => (
+                claims.k(i),
+                claims.held_to(i),
+                claims.leaders(ctx, i).first().map(|&l| l as u32),
+            ),
+            Method::Never => (k_never[i], last[i], None),
         };
+        Grant {
+            epoch,
+            seq,
+            step,
+            robot: p.robot,
+            k: k as u32,
+            held_to: held_to as u32,
+            progress_seen: p.seq,
+            leader,
+        }
+    };
     loop {
         // A step is decided once every robot whose agent is alive has reported it or a later
         // one (at wall-clock pace an agent whose pose was lost, or that was away, reports a
@@ -247,7 +258,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                         // without it: tell it what it holds now.
                         None if !liveness.dead.contains(&p.robot) => {
                             grant_seq[i] += 1;
-                            let g = grant_now(claims, &k_never, &last, grant_seq[i], p.step, &p);
+                            let g = grant_now(&ctx, claims, &k_never, &last, grant_seq[i], p.step, &p);
                             last_grant[i] = Some(g);
                             g
                         }
@@ -379,7 +390,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             for (&robot, p) in &reports {
                 let i = robot as usize;
                 grant_seq[i] += 1;
-                let g = grant_now(claims, &k_never, &last, grant_seq[i], next_step, p);
+                let g = grant_now(&ctx, claims, &k_never, &last, grant_seq[i], next_step, p);
                 last_grant[i] = Some(g);
                 tracing::debug!(
                     robot,

@@ -62,6 +62,7 @@ pub async fn run(
                     k: 0,
                     held_to: 10_000,
                     progress_seen: 0,
+                    leader: None,
                 };
                 bus.put(&keys.robot(r, RobotTopic::Grant), &g).await
             }
@@ -74,6 +75,7 @@ pub async fn run(
                     k: 0,
                     held_to: 10_000,
                     progress_seen: 0,
+                    leader: None,
                 };
                 bus.put(&keys.robot(r, RobotTopic::Grant), &g).await
             }

@@ -150,6 +150,8 @@ pub struct Launch {
     pub events: Vec<ProcessFault>,
     /// Hostile messages per second published onto every key during the run (0: none).
     pub hostile_hz: f64,
+    /// Same-direction following in the coordinator's claim policy.
+    pub sharing: bool,
     /// Where the safety monitor connects (default, `None`: the coordinator and the sim).
     /// A run whose monitor cannot start is not started.
     pub monitor_connect: Option<Vec<String>>,
@@ -296,6 +298,8 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         endpoint.clone(),
         s("--fleet"),
         fleet.clone(),
+        s("--sharing"),
+        s(if l.sharing { "on" } else { "off" }),
     ]);
     let coordinator = spawn(s("coordinator"), coordinator_args.clone(), Stdio::null())?;
     children.push(s("coordinator"), coordinator);

@@ -2,7 +2,10 @@
 //! every grant and every pose on the wire and records
 //! - each **double grant**: at a control step, two live robots (their agent process still
 //!   there) whose newest grants for that step hold overlapping areas (an area's exclusive set: itself, its sub- and super-areas, its
-//!   single-robot zone), and
+//!   single-robot zone) — unless one follows the other through that one area, as the run's
+//!   sharing rule allows ([`claimnav_map::follow::leads`]: the area allows it, the leader is
+//!   in it and holds past it, both pass it the same way) and no third robot holds it; such
+//!   steps are counted as **shared holds** — and
 //! - each **physical overlap**: at a control step, two robots' discs overlapping.
 //!
 //! Grants of one step are compared only once every robot's grant for that step has been seen
@@ -28,6 +31,9 @@ pub struct MonitorReport {
     /// Steps whose grants from every robot were compared.
     pub grant_steps_checked: u64,
     pub double_grants: u64,
+    /// Checked steps in which some area was held by two robots, one following the other as
+    /// the sharing rule allows.
+    pub shared_hold_steps: u64,
     /// Steps whose poses from every robot were compared.
     pub pose_steps_checked: u64,
     pub physical_overlaps: u64,
@@ -100,7 +106,7 @@ pub async fn run(
                 if (0..n).all(|i| row[i].is_some() || !live(i)) {
                     r.grant_steps_checked += 1;
                     let held: Vec<Grant> = (0..n).filter(|&i| live(i)).filter_map(|i| row[i]).collect();
-                    check_grants(&map, &routes, &held, &mut r);
+                    check_grants(&map, &routes, &held, setup.sharing, &mut r);
                     let step = g.step;
                     checked_through = Some(step);
                     grants.retain(|&s, _| s > step);
@@ -148,23 +154,61 @@ pub async fn run(
     Ok(r)
 }
 
-fn check_grants(map: &SemanticMap, routes: &[Vec<AreaId>], held: &[Grant], r: &mut MonitorReport) {
-    let sets: Vec<AreaSet> = held
+fn check_grants(
+    map: &SemanticMap,
+    routes: &[Vec<AreaId>],
+    held: &[Grant],
+    sharing: bool,
+    r: &mut MonitorReport,
+) {
+    // Each grant's (route, k, held_to), clamped to the route.
+    let runs: Vec<(&[AreaId], usize, usize)> = held
         .iter()
         .map(|g| {
-            let route = &routes[g.robot as usize];
+            let route = routes[g.robot as usize].as_slice();
             let last = route.len().saturating_sub(1);
-            let (k, h) = ((g.k as usize).min(last), (g.held_to as usize).min(last));
+            let h = (g.held_to as usize).min(last);
+            (route, (g.k as usize).min(h), h)
+        })
+        .collect();
+    let sets: Vec<AreaSet> = runs
+        .iter()
+        .map(|&(route, k, h)| {
             let mut s = AreaSet::with_capacity(map.areas.len());
-            for a in &route[k.min(h)..=h] {
+            for a in &route[k..=h] {
                 s.union_with(map.exclusive_set(*a));
             }
             s
         })
         .collect();
+    let mut holders = vec![0u32; map.areas.len()];
+    for s in &sets {
+        for a in s.iter() {
+            holders[a.index()] += 1;
+        }
+    }
+    // Whether robot `a` leads robot `b` through `area`, as the sharing rule allows.
+    let leads = |a: usize, b: usize, area: AreaId| {
+        let (lead, k, h) = runs[a];
+        let (follow, kb, hb) = runs[b];
+        (kb..=hb)
+            .any(|t| follow[t] == area && claimnav_map::follow::leads(map, lead, k, h, follow, t))
+    };
+    let mut shared = false;
     for a in 0..sets.len() {
         for b in a + 1..sets.len() {
-            if let Some(area) = sets[a].intersection(&sets[b]).iter().next() {
+            let common = sets[a].intersection(&sets[b]);
+            let mut areas = common.iter();
+            let first = areas.next();
+            let legal = sharing
+                && first.is_some_and(|area| {
+                    areas.next().is_none()
+                        && holders[area.index()] == 2
+                        && (leads(a, b, area) || leads(b, a, area))
+                });
+            if legal {
+                shared = true;
+            } else if let Some(area) = first {
                 r.double_grants += 1;
                 if r.examples.len() < 5 {
                     r.examples.push(format!(
@@ -178,4 +222,5 @@ fn check_grants(map: &SemanticMap, routes: &[Vec<AreaId>], held: &[Grant], r: &m
             }
         }
     }
+    r.shared_hold_steps += u64::from(shared);
 }

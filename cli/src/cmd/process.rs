@@ -56,6 +56,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         faults: a.faults.clone(),
         events,
         hostile_hz: a.hostile,
+        sharing: fleet.claims.sharing,
         monitor_connect: None,
     };
     let children = std::sync::Arc::new(launch::Children::default());

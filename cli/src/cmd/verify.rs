@@ -27,6 +27,7 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
         budget_states: a.budget_states,
         partial_budget_states: a.partial_budget_states,
         sharing: a.sharing.is_on(),
+        ..ClaimParams::default()
     };
     if a.robots == 0 {
         bail!("--robots must be at least 1");

@@ -120,6 +120,12 @@ pub struct ClaimParams {
     /// Same-direction following ([`Claims::can_follow`]): a robot may follow another into an
     /// area that allows it. Off: every area is held by one robot at a time (the paper's rule).
     pub sharing: bool,
+    /// Claim conflict areas only as far as the nearest waiting place that keeps a schedule
+    /// (else through to `k_free`), instead of through to `k_free` first.
+    pub short_claims: bool,
+    /// A robot claims contested areas only once it holds at most this many areas ahead of the
+    /// one it is in (`None`: whenever it is evaluated).
+    pub claim_lead: Option<usize>,
 }
 
 impl Default for ClaimParams {
@@ -131,6 +137,8 @@ impl Default for ClaimParams {
             budget_states: feasibility::DEFAULT_BUDGET_STATES,
             partial_budget_states: 64,
             sharing: true,
+            short_claims: true,
+            claim_lead: Some(0),
         }
     }
 }

@@ -226,14 +226,14 @@ impl Claims {
     /// Whether robot `i` is in its area `a` = `route_j[t]`, holds its next area, and passes `a`
     /// the way `j` does (see [`Claims::can_follow`]).
     fn leads(&self, ctx: &Ctx<'_>, i: usize, j: usize, t: usize) -> bool {
-        let (ri, rj) = (ctx.table.route(i), ctx.table.route(j));
-        let ki = self.k[i];
-        ki >= 1
-            && t >= 1
-            && ri[ki] == rj[t]
-            && self.held_to[i] > ki
-            && ri[ki - 1] == rj[t - 1]
-            && (t + 1 == rj.len() || ri.get(ki + 1) == rj.get(t + 1))
+        claimnav_map::follow::leads(
+            ctx.map,
+            ctx.table.route(i),
+            self.k[i],
+            self.held_to[i],
+            ctx.table.route(j),
+            t,
+        )
     }
 
     /// Whether robot `i` holds robot `j`'s route area `t` and passes it the way `j` would: from

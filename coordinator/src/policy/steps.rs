@@ -17,28 +17,46 @@ pub(super) fn claim_conflict_areas(
     }
     let scope = Scope::All;
     let e = c.held_to[i];
+    if let Some(lead) = ctx.params.claim_lead
+        && e - c.k[i] > lead
+    {
+        return; // claims contested areas once it is close to the end of what it holds
+    }
     let k_free = eval.k_free(c, &scope, i, true);
     if k_free.is_some_and(|kf| e >= kf) {
         return; // already holds through a free waiting place
     }
     let k_claim = eval.k_claim(c, i);
-    if let Some(kf) = k_free
-        && k_claim >= kf
-    {
-        c.grant(ctx, i, kf, report);
-        return;
-    }
+    let through = k_free.filter(|&kf| k_claim >= kf);
     let upper = k_free.map_or(k_claim, |kf| k_claim.min(kf - 1));
     let t_start = eval.t_start(c, &scope, i);
     let route = ctx.table.route(i);
-    for kappa in (e + 1..=upper).rev() {
-        if kappa >= t_start
-            || !ctx.map.area(route[kappa]).wait_allowed
-            || !eval.head_on_ok(c, i, kappa)
-        {
-            continue;
+    let partial_ok = |c: &Claims, kappa: usize, report: &mut UpdateReport| {
+        kappa < t_start
+            && ctx.map.area(route[kappa]).wait_allowed
+            && eval.head_on_ok(c, i, kappa)
+            && eval.schedule_ok(c, i, kappa, ctx.params.partial_budget_states, report)
+    };
+    if ctx.params.short_claims {
+        // The nearest place to wait that keeps a schedule, so that what the robot holds ahead
+        // of it blocks as few others as it can; the through-claim only when there is none.
+        for kappa in e + 1..=upper {
+            if partial_ok(c, kappa, report) {
+                c.grant(ctx, i, kappa, report);
+                return;
+            }
         }
-        if eval.schedule_ok(c, i, kappa, ctx.params.partial_budget_states, report) {
+        if let Some(kf) = through {
+            c.grant(ctx, i, kf, report);
+        }
+        return;
+    }
+    if let Some(kf) = through {
+        c.grant(ctx, i, kf, report);
+        return;
+    }
+    for kappa in (e + 1..=upper).rev() {
+        if partial_ok(c, kappa, report) {
             c.grant(ctx, i, kappa, report);
             return;
         }
