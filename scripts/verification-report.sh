@@ -13,8 +13,8 @@ row() { # args: label, then claimnav verify args
 }
 
 header() {
-  echo "| map | policy | robots | instances | rejected | states explored | safety violations | deadlocks | time (s) | command |"
-  echo "|---|---|---|---|---|---|---|---|---|---|"
+  echo "| map | policy | robots | instances | rejected | states explored | of them with an area shared | safety violations | deadlocks | time (s) | command |"
+  echo "|---|---|---|---|---|---|---|---|---|---|---|"
 }
 
 echo "Revision $("$B" verify --scenario s1 --robots 2 --instances 1 --json | python3 -c 'import json,sys; print(json.load(sys.stdin)["revision"])')."
@@ -22,7 +22,7 @@ echo
 echo "### Exhaustive: every start/goal combination, every interleaving"
 echo
 header
-for m in t_junction dead_end two_lane; do
+for m in t_junction dead_end two_lane single_lane; do
   for r in 2 3 4; do
     row "$m" --map "tests/maps/$m.toml" --robots "$r" --exhaustive
   done
@@ -40,6 +40,14 @@ row s3 --scenario s3 --robots 9 --instances 25000 --seed 1
 row s4 --scenario s4 --robots 12 --instances 25000 --seed 1
 row xl --scenario xl --robots 30 --instances 10000 --seed 1
 row xl --scenario xl --robots 40 --instances 2000 --seed 1
+echo
+echo "### Before issue 11: exclusive holds, contested areas claimed far ahead"
+echo
+header
+for m in two_lane single_lane; do
+  row "$m" --map "tests/maps/$m.toml" --robots 3 --exhaustive --sharing off --claim-ahead far
+done
+row s4 --scenario s4 --robots 12 --instances 25000 --seed 1 --sharing off --claim-ahead far
 echo
 echo "### Algorithm 1 as printed (our reading), same instances"
 echo

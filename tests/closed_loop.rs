@@ -132,3 +132,71 @@ fn each_robot_is_measured_against_itself_driving_alone() {
         assert!(d >= 0.0, "seed {seed}: delay {d} %");
     }
 }
+
+/// Same-direction following on a single lane: robot 1 starts in the lane ahead of robot 0 and
+/// both go east; robot 2 comes out of the north pocket and goes west. With sharing robot 0
+/// follows robot 1 into a cell it still occupies (its MPC keeps behind robot 1's disc), nobody
+/// touches anybody, every robot stays in what it holds, and robot 0 is home no later than with
+/// every cell held by one robot at a time (here 14.8 s against 17.6 s).
+#[test]
+fn a_robot_follows_another_down_a_lane_without_touching_it() {
+    use claimnav_coordinator::instance;
+    use claimnav_runner::{Method, run_instance};
+    let map = claimnav_tests::test_map("single_lane.toml");
+    let id = |n: &str| map.area_by_name(n).unwrap();
+    let (starts, goals) = (["W", "L0", "PN"], ["E", "PS", "W"]);
+    let inst = instance::check(
+        &map,
+        &starts.iter().map(|n| id(n)).collect::<Vec<_>>(),
+        &goals.iter().map(|n| id(n)).collect::<Vec<_>>(),
+        20_000,
+    )
+    .expect("a feasible instance");
+    let drawn = instance::Drawn::of(&map, inst).unwrap();
+    let cfg = |method| RunConfig {
+        method,
+        ..RunConfig::new(starts.len(), 1)
+    };
+    let shared = run_instance(&map, &drawn, &cfg(Method::Claim)).unwrap();
+    let exclusive = run_instance(&map, &drawn, &cfg(Method::Exclusive)).unwrap();
+    for r in [&shared, &exclusive] {
+        assert!(
+            r.success,
+            "{:?}: {}/{} home",
+            r.method, r.robots_done, r.robots
+        );
+        assert_eq!(
+            (
+                r.collisions,
+                r.infeasible_solves,
+                r.left_held_areas,
+                r.wall_contacts
+            ),
+            (0, 0, 0, 0),
+            "{:?}",
+            r.method
+        );
+    }
+    assert!(
+        shared.shared_holds.unwrap() > 0,
+        "robot 0 never followed robot 1"
+    );
+    assert_eq!(exclusive.shared_holds, Some(0));
+    assert!(shared.t_mpc_follower_ms.is_some());
+    // The closest the two eastbound robots came: never touching (2 r = 0.30 m).
+    let gap = shared.trajectories[0]
+        .iter()
+        .zip(&shared.trajectories[1])
+        .map(|(a, b)| a.distance(*b))
+        .fold(f64::INFINITY, f64::min);
+    assert!(gap >= 2.0 * claimnav_map::robot::RADIUS_M, "gap {gap:.3} m");
+    let (a, b) = (
+        shared.arrival_s[0].unwrap(),
+        exclusive.arrival_s[0].unwrap(),
+    );
+    assert!(
+        a <= b,
+        "following made robot 0 later: {a:.1} s against {b:.1} s"
+    );
+    eprintln!("follower home at {a:.1} s (exclusive {b:.1} s), closest {gap:.3} m");
+}

@@ -278,6 +278,52 @@ fn a_run_survives_dropped_duplicated_and_reordered_messages() {
     assert!(text(&bad.stderr).contains("drop=1.5"));
 }
 
+/// Same-direction following over processes: on S4 robots follow others (the independent
+/// monitor sees shared holds and accepts them as the sharing rule allows, no double grant),
+/// with and without a fifth of every message dropped (a follower that lost its leader's plan
+/// keeps behind where it last heard of it); the same run is the in-process run; with sharing
+/// off nothing is shared.
+#[test]
+fn robots_follow_each_other_over_processes_under_message_loss() {
+    let base = [
+        "run",
+        "--scenario",
+        "s4",
+        "--seed",
+        "3",
+        "--mpc-time-cap-s",
+        "30",
+    ];
+    let clean = run_json(&base);
+    let lossy = run_json(&[&base[..], &["--faults", "drop=0.2,seed=3"]].concat());
+    for (v, at) in [(&clean, "clean"), (&lossy, "20 % drop")] {
+        assert_success(v, at);
+        assert!(
+            v["shared_holds"].as_u64().unwrap() > 0,
+            "{at}: nobody followed: {v}"
+        );
+        assert_eq!(v["infeasible_solves"], 0, "{at}");
+    }
+    assert!(lossy["transport"]["faults_dropped"].as_u64().unwrap() > 100);
+    let sim = json(&claimnav(&[
+        "sim",
+        "--scenario",
+        "s4",
+        "--seed",
+        "3",
+        "--mpc-time-cap-s",
+        "30",
+        "--json",
+    ]));
+    assert_eq!(
+        clean["arrival_s"], sim["arrival_s"],
+        "the in-process run, step for step"
+    );
+    let off = run_json(&[&base[..], &["--sharing", "off"]].concat());
+    assert_success(&off, "sharing off");
+    assert_eq!(off["shared_holds"], 0);
+}
+
 /// The safety monitor sees what it must: nothing under the claim policy, and the overlapping
 /// holdings of `never` (every robot holds its whole route) as double grants.
 #[test]
@@ -466,6 +512,7 @@ fn a_run_is_refused_without_its_safety_monitor() {
         }],
         hostile_hz: 0.0,
         sharing: true,
+        claim_near: true,
         // Nothing listens there: the monitor cannot hear the run.
         monitor_connect: Some(vec![format!("tcp/127.0.0.1:{}", free_port())]),
     };

@@ -84,6 +84,38 @@ pub struct FleetOpts {
     /// time, the paper's rule.
     #[arg(long, value_enum, value_name = "ON|OFF")]
     pub sharing: Option<Switch>,
+    /// When a robot claims areas others need: `near` (the default) once it holds at most its
+    /// own area ahead, and only to the nearest place to wait that keeps a schedule; `far` as
+    /// soon as it is evaluated, through to the first area nobody else needs (the policy before
+    /// issue 11, for comparison).
+    #[arg(long, value_enum, value_name = "NEAR|FAR")]
+    pub claim_ahead: Option<ClaimAhead>,
+}
+
+/// When a robot claims contested areas (`--claim-ahead`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ClaimAhead {
+    Near,
+    Far,
+}
+
+impl ClaimAhead {
+    /// `params` with this timing.
+    pub fn apply(self, params: ClaimParams) -> ClaimParams {
+        let near = ClaimParams::default();
+        match self {
+            Self::Near => ClaimParams {
+                short_claims: near.short_claims,
+                claim_lead: near.claim_lead,
+                ..params
+            },
+            Self::Far => ClaimParams {
+                short_claims: false,
+                claim_lead: None,
+                ..params
+            },
+        }
+    }
 }
 
 /// A feature switched on or off.
@@ -128,10 +160,13 @@ impl FleetOpts {
             seed: self.seed.unwrap_or(1),
             max_time_s,
             mpc: mpc_params(self.mpc_iterations, self.mpc_time_cap_s)?,
-            claims: ClaimParams {
-                sharing: self.sharing.is_none_or(Switch::is_on),
-                ..ClaimParams::default()
-            },
+            claims: self
+                .claim_ahead
+                .unwrap_or(ClaimAhead::Near)
+                .apply(ClaimParams {
+                    sharing: self.sharing.is_none_or(Switch::is_on),
+                    ..ClaimParams::default()
+                }),
         })
     }
 
@@ -152,6 +187,9 @@ impl FleetOpts {
         }
         if self.sharing.is_some() {
             v.push("--sharing");
+        }
+        if self.claim_ahead.is_some() {
+            v.push("--claim-ahead");
         }
         v
     }
@@ -469,6 +507,9 @@ pub struct VerifyArgs {
     /// rule.
     #[arg(long, value_enum, default_value_t = Switch::On, value_name = "ON|OFF")]
     pub sharing: Switch,
+    /// When a robot claims contested areas (see `claimnav run --help`).
+    #[arg(long, value_enum, default_value_t = ClaimAhead::Near, value_name = "NEAR|FAR")]
+    pub claim_ahead: ClaimAhead,
     /// Print one JSON object instead of a summary.
     #[arg(long)]
     pub json: bool,

@@ -208,6 +208,7 @@ pub fn from_processes(map: &SemanticMap, o: &SimOutcome) -> RunResult {
             t_mpc_ms: t_mpc,
             t_total_ms: t_total,
             t_mpc_by_group_size_ms: by_size,
+            t_mpc_follower_ms: Vec::new(),
         },
         trajectories,
         contact_points: o
@@ -224,6 +225,7 @@ pub fn from_processes(map: &SemanticMap, o: &SimOutcome) -> RunResult {
         wait_s: vec![None; o.robots],
         waits: Vec::new(),
         shared_holds: None,
+        t_mpc_follower_ms: None,
     }
 }
 

@@ -212,45 +212,52 @@ pub fn draw_feasible(
             attempts: ATTEMPTS,
             seed,
         })?;
-    let routes: Vec<(Vec<AreaId>, Vec<InterfaceId>)> = instance
-        .starts
-        .iter()
-        .zip(&instance.goals)
-        .enumerate()
-        .map(|(robot, (s, g))| {
-            map.route(*s, *g)
-                .map(|r| (r.areas, r.interfaces))
-                .map_err(|e| DrawError::NoRoute {
-                    robot,
-                    from: map.area(*s).name.clone(),
-                    to: map.area(*g).name.clone(),
-                    why: e.to_string(),
-                })
+    Drawn::of(map, instance)
+}
+
+impl Drawn {
+    /// A checked instance ready to run: its routes, start poses and goal points.
+    pub fn of(map: &SemanticMap, instance: Instance) -> Result<Self, DrawError> {
+        let routes: Vec<(Vec<AreaId>, Vec<InterfaceId>)> = instance
+            .starts
+            .iter()
+            .zip(&instance.goals)
+            .enumerate()
+            .map(|(robot, (s, g))| {
+                map.route(*s, *g)
+                    .map(|r| (r.areas, r.interfaces))
+                    .map_err(|e| DrawError::NoRoute {
+                        robot,
+                        from: map.area(*s).name.clone(),
+                        to: map.area(*g).name.clone(),
+                        why: e.to_string(),
+                    })
+            })
+            .collect::<Result<_, _>>()?;
+        let start_poses = routes
+            .iter()
+            .map(|(areas, ifaces)| {
+                let c = map.area(areas[0]).centroid;
+                let toward = ifaces.first().map_or(c, |i| map.interface(*i).midpoint());
+                let d = toward - c;
+                [c.x, c.y, if d.norm() > 1e-9 { d.y.atan2(d.x) } else { 0.0 }]
+            })
+            .collect();
+        let goal_points = instance
+            .goals
+            .iter()
+            .map(|g| {
+                let c = map.area(*g).centroid;
+                [c.x, c.y]
+            })
+            .collect();
+        Ok(Drawn {
+            instance,
+            routes,
+            start_poses,
+            goal_points,
         })
-        .collect::<Result<_, _>>()?;
-    let start_poses = routes
-        .iter()
-        .map(|(areas, ifaces)| {
-            let c = map.area(areas[0]).centroid;
-            let toward = ifaces.first().map_or(c, |i| map.interface(*i).midpoint());
-            let d = toward - c;
-            [c.x, c.y, if d.norm() > 1e-9 { d.y.atan2(d.x) } else { 0.0 }]
-        })
-        .collect();
-    let goal_points = instance
-        .goals
-        .iter()
-        .map(|g| {
-            let c = map.area(*g).centroid;
-            [c.x, c.y]
-        })
-        .collect();
-    Ok(Drawn {
-        instance,
-        routes,
-        start_poses,
-        goal_points,
-    })
+    }
 }
 
 /// Areas robots may start from and be sent to: the stations, or every area that allows waiting

@@ -55,7 +55,10 @@ mod tests {
             k: 1,
             held_to: 4,
             progress_seen: 9,
-            leader: Some(1),
+            leader: Some(crate::msg::Leader {
+                robot: 1,
+                heard: Some((39, [2.5, -1.0])),
+            }),
         };
         assert_eq!(decode::<Grant>(&encode(&g)).unwrap(), g);
         let bytes = encode(&g);

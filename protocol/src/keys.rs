@@ -8,7 +8,7 @@
 //! | `claimnav/<fleet>/robot/<id>/cmd` | [`Command`](crate::msg::Command) | agent → sim |
 //! | `claimnav/<fleet>/robot/<id>/progress` | [`Progress`](crate::msg::Progress) | agent → coordinator |
 //! | `claimnav/<fleet>/robot/<id>/grant` | [`Grant`](crate::msg::Grant) | coordinator → agent |
-//! | `claimnav/<fleet>/robot/<id>/plan` | [`Plan`](crate::msg::Plan) | agent → agents (a follower keeps behind its leader), monitor |
+//! | `claimnav/<fleet>/robot/<id>/plan` | [`Plan`](crate::msg::Plan) | agent → coordinator (passed on to followers in their grants), anyone watching |
 //! | `claimnav/<fleet>/robot/<id>/report` | [`AgentReport`](crate::msg::AgentReport) | agent → sim |
 //! | `claimnav/<fleet>/finished` | [`Finished`](crate::msg::Finished) | sim → all |
 //! | `claimnav/<fleet>/report/coordinator` | [`CoordinatorReport`](crate::msg::CoordinatorReport) | coordinator → sim |

@@ -130,7 +130,7 @@ pub struct Progress {
 }
 
 /// The coordinator's grant to one robot: it may drive in `route[k..=held_to]`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Grant {
     pub epoch: u64,
     /// Increases with every grant the coordinator sends this robot in an epoch.
@@ -143,12 +143,40 @@ pub struct Grant {
     /// The highest progress `seq` of this robot the coordinator has applied.
     pub progress_seen: u64,
     /// The robot ahead of this one in the last area of `route[k..=held_to]`, which both hold
-    /// (same-direction following): the robot must keep behind it, as its [`Plan`]s say where
-    /// it is, and must not enter that area before it has heard one.
-    pub leader: Option<u32>,
+    /// (same-direction following), and where it was last measured: the robot must keep behind
+    /// it, and must not enter that area before it knows where the leader is.
+    pub leader: Option<Leader>,
+}
+
+/// The robot a grant's holder follows, and where that robot was measured in the newest of its
+/// [`Plan`]s the coordinator has heard (`None`: none yet). The coordinator passes it on because
+/// agents hear only the coordinator and the sim.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Leader {
+    pub robot: u32,
+    /// The plan's step and the measured `[x_m, y_m]`.
+    pub heard: Option<(u64, [f64; 2])>,
 }
 
 impl Grant {
+    /// Refused: a leader position that is not finite, or a leader that is the robot itself.
+    pub fn validate(&self) -> Result<(), String> {
+        match self.leader {
+            Some(l) if l.robot == self.robot => Err(format!(
+                "grant of robot {} naming itself its leader",
+                self.robot
+            )),
+            Some(Leader {
+                heard: Some((_, p)),
+                ..
+            }) if !p.iter().all(|x| x.is_finite()) => Err(format!(
+                "grant of robot {} with a non-finite leader position",
+                self.robot
+            )),
+            _ => Ok(()),
+        }
+    }
+
     /// Whether `self` is newer than `other` (a later epoch, or a later seq in the same one).
     pub fn newer_than(&self, other: &Grant) -> bool {
         (self.epoch, self.seq) > (other.epoch, other.seq)
@@ -158,10 +186,11 @@ impl Grant {
 /// Most predicted positions a [`Plan`] may carry (the MPC's horizon is 20 stages).
 pub const PLAN_MAX_POSITIONS: usize = 64;
 
-/// An agent's plan, sent every control step it runs its MPC: where the robot was measured
-/// (its pose and speed at `step`) and the positions its MPC predicts for the next stages. A
-/// robot following it keeps behind the measured position (a robot never backs up, so a plan
-/// of any age is a safe bound); the predictions are for whoever watches.
+/// An agent's plan, sent every control step it acts (not once parked): where the robot was
+/// measured (its pose and speed at `step`) and the positions its MPC predicts for the next
+/// stages. The coordinator passes the measured position on to a robot following it
+/// ([`Grant::leader`]), which keeps behind it (a robot never backs up, so a plan of any age is
+/// a safe bound); the predictions are for whoever watches.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Plan {
     pub robot: u32,

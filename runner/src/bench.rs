@@ -60,6 +60,8 @@ pub struct Summary {
     pub t_total_ms: Option<Stats>,
     /// `t_mpc_ms` by the number of robots in the QP.
     pub t_mpc_by_group_size_ms: BTreeMap<usize, Stats>,
+    /// `t_mpc_ms` of the steps in which a robot followed another, ms (`None`: nobody did).
+    pub t_mpc_follower_ms: Option<Stats>,
     /// Each robot's task completion time (its arrival), over the successful runs, s; `null`
     /// when no run succeeded.
     pub t_task_s: Option<Range>,
@@ -73,6 +75,8 @@ pub struct Summary {
     pub wait_s: Option<Range>,
     /// The areas waited for in the successful runs, longest total first, with how often.
     pub waits: Vec<crate::waits::AreaWait>,
+    /// Each robot's wait in the successful runs by cause (mean over robots), s.
+    pub wait_by_cause_s: Option<crate::waits::ByCause>,
     /// Control steps with an area held by two robots at once, summed over runs (`None`
     /// without claims).
     pub shared_holds: Option<usize>,
@@ -123,6 +127,7 @@ impl Summary {
             t_mpc_ms: Stats::of(&all(&|r| &r.samples.t_mpc_ms)),
             t_total_ms: Stats::of(&all(&|r| &r.samples.t_total_ms)),
             t_mpc_by_group_size_ms: Stats::of_each(&by_size),
+            t_mpc_follower_ms: Stats::of(&all(&|r| &r.samples.t_mpc_follower_ms)),
             t_task_s: Range::of(&arrivals),
             t_solo_s: Range::of(
                 &runs
@@ -157,7 +162,19 @@ impl Summary {
                 .sum::<Option<usize>>()
                 .filter(|_| !runs.is_empty()),
             failed_seeds: runs.iter().filter(|r| !r.success).map(|r| r.seed).collect(),
+            wait_by_cause_s: None,
         }
+        .with_causes(runs)
+    }
+
+    fn with_causes(mut self, runs: &[RunResult]) -> Self {
+        let measured: usize = runs
+            .iter()
+            .filter(|r| r.success)
+            .map(|r| r.wait_s.iter().flatten().count())
+            .sum();
+        self.wait_by_cause_s = crate::waits::ByCause::per_robot(&self.waits, measured);
+        self
     }
 }
 
@@ -453,6 +470,29 @@ pub fn markdown(summaries: &[Summary]) -> String {
         &|s| {
             s.wait_s
                 .map_or_else(dash, |w| format!("[{:.1}, {:.1}]", w.avg, w.max))
+        },
+        &|_| dash(),
+    );
+    table(
+        "Same-direction following: control steps with an area shared (summed over runs); T_mpc of a follower's steps [median, p99], ms; no paper figure",
+        "scenario",
+        &|s| match (s.shared_holds, s.t_mpc_follower_ms) {
+            (Some(n), Some(t)) => format!("{n}; [{:.2}, {:.2}]", t.median, t.p99),
+            (Some(n), None) => format!("{n}; —"),
+            _ => dash(),
+        },
+        &|_| dash(),
+    );
+    table(
+        "Why robots waited: per robot, held by one going the same way / held early (by one two or more areas short of it) / held by one in or next to it going another way / free but not granted, s; no paper figure",
+        "scenario",
+        &|s| {
+            s.wait_by_cause_s.map_or_else(dash, |c| {
+                format!(
+                    "{:.1} / {:.1} / {:.1} / {:.1}",
+                    c.held_same_way_s, c.held_early_s, c.held_other_way_s, c.not_granted_s
+                )
+            })
         },
         &|_| dash(),
     );

@@ -122,9 +122,19 @@ fn prepare(
 /// `delay_pct`).
 pub fn run(map: &SemanticMap, cfg: &RunConfig) -> Result<RunResult, RunError> {
     let drawn = instance::draw_feasible(map, cfg.robots, cfg.seed, cfg.claims.budget_states)?;
-    let mut result = run_drawn(map, &drawn, cfg)?;
+    run_instance(map, &drawn, cfg)
+}
+
+/// Runs a given instance (its robot count, not `cfg.robots`) to the end, and each robot alone
+/// when `cfg.solo`: [`run`] without the drawing.
+pub fn run_instance(
+    map: &SemanticMap,
+    drawn: &instance::Drawn,
+    cfg: &RunConfig,
+) -> Result<RunResult, RunError> {
+    let mut result = run_drawn(map, drawn, cfg)?;
     if cfg.solo {
-        result.t_solo_s = solo_times(map, &drawn, cfg)?;
+        result.t_solo_s = solo_times(map, drawn, cfg)?;
         result.delay_pct = delay_pct(&result.arrival_s, &result.t_solo_s);
     }
     Ok(result)
@@ -221,11 +231,17 @@ fn run_drawn(
     let mut k_phys = vec![0usize; n];
     let mut waits = WaitLog::new(n);
     let mut shared_holds = 0usize;
+    let mut t_mpc_follower: Vec<f64> = Vec::new();
+    // Each robot's measured position (its controller's observation) at the previous control
+    // step, and at this one.
+    let mut measured_before: Vec<Vec2> = starts.iter().map(|p| p.position()).collect();
+    let mut measured_now = measured_before.clone();
     let control_dt_s = ticks_per_control as f64 * cfg.sim.dt_s;
 
     for tick in 0..max_ticks {
         if tick % ticks_per_control == 0 {
             let now = world.time_s();
+            measured_before.clone_from(&measured_now);
             let grouping_started = Instant::now();
             let groups: Vec<Vec<usize>> = match cfg.method {
                 Method::Claim | Method::Exclusive => claim_groups.clone(),
@@ -294,12 +310,14 @@ fn run_drawn(
                         )?;
                         p.step.conf.walls.extend(parked.iter().cloned());
                         if cfg.method.uses_claims() {
+                            // The leader where it was measured the step before: what a
+                            // follower over the network has heard of it by now.
                             let here = Vec2::new(p.step.state[0], p.step.state[1]);
+                            measured_now[i] = here;
                             p.step.leaders = claims
                                 .leaders(&ctx, i)
                                 .into_iter()
-                                .filter_map(|l| world.pose(l).ok())
-                                .map(|q| leader_wall(here, q.position()))
+                                .map(|l| leader_wall(here, measured_before[l]))
                                 .collect();
                         }
                         Some((i, p))
@@ -325,8 +343,13 @@ fn run_drawn(
                     let mut per_qp = Vec::with_capacity(prepared.len());
                     for (i, p) in &prepared {
                         let mpc_started = Instant::now();
-                        outs.push(mpcs[*i].step(&p.input())?);
-                        per_qp.push((1, mpc_started.elapsed().as_secs_f64() * 1e3));
+                        let out = mpcs[*i].step(&p.input())?;
+                        let ms = mpc_started.elapsed().as_secs_f64() * 1e3;
+                        if !p.step.leaders.is_empty() && out.subproblems > 0 {
+                            t_mpc_follower.push(ms);
+                        }
+                        outs.push(out);
+                        per_qp.push((1, ms));
                     }
                     (outs, per_qp)
                 };
@@ -494,6 +517,7 @@ fn run_drawn(
         t_solver_ms: Stats::of(&t_solver),
         t_total_ms: Stats::of(&t_total),
         t_mpc_by_group_size_ms: Stats::of_each(&t_mpc_by_size),
+        t_mpc_follower_ms: Stats::of(&t_mpc_follower),
         arrival_s: arrival,
         makespan_s,
         stranded: unfinished.len(),
@@ -502,6 +526,7 @@ fn run_drawn(
             t_mpc_ms: t_mpc,
             t_total_ms: t_total,
             t_mpc_by_group_size_ms: t_mpc_by_size,
+            t_mpc_follower_ms: t_mpc_follower,
         },
         trajectories,
         contact_points,

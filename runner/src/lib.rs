@@ -14,5 +14,5 @@ pub mod draw;
 pub mod result;
 pub mod waits;
 
-pub use closed_loop::{RunConfig, RunError, run};
+pub use closed_loop::{RunConfig, RunError, run, run_instance};
 pub use result::{Method, RunResult, Stats};

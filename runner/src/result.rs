@@ -90,6 +90,7 @@ pub struct Samples {
     pub t_mpc_ms: Vec<f64>,
     pub t_total_ms: Vec<f64>,
     pub t_mpc_by_group_size_ms: BTreeMap<usize, Vec<f64>>,
+    pub t_mpc_follower_ms: Vec<f64>,
 }
 
 /// Where a robot that did not reach its goal was left.
@@ -174,6 +175,9 @@ pub struct RunResult {
     /// Control steps in which some area was held by two robots at once (one following the
     /// other); `None` where there are no claims or it was not measured.
     pub shared_holds: Option<usize>,
+    /// `t_mpc_ms` of the steps in which the robot followed another (its QP kept behind a
+    /// leader); `None` when no robot followed.
+    pub t_mpc_follower_ms: Option<Stats>,
     /// Every raw timing sample, for aggregating over runs.
     #[serde(skip)]
     pub samples: Samples,

@@ -175,6 +175,31 @@ impl WaitLog {
     }
 }
 
+/// Wait per robot by cause, s (the mean over robots of each cause's time).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ByCause {
+    pub held_same_way_s: f64,
+    pub held_early_s: f64,
+    pub held_other_way_s: f64,
+    pub not_granted_s: f64,
+}
+
+impl ByCause {
+    /// The per-robot means of `areas` (the merged waits of runs with `robots` robots in all);
+    /// `None` for no robot.
+    pub fn per_robot(areas: &[AreaWait], robots: usize) -> Option<Self> {
+        (robots > 0).then(|| {
+            let sum = |f: fn(&AreaWait) -> f64| areas.iter().map(f).sum::<f64>() / robots as f64;
+            Self {
+                held_same_way_s: sum(|w| w.held_same_way_s),
+                held_early_s: sum(|w| w.held_early_s),
+                held_other_way_s: sum(|w| w.held_other_way_s),
+                not_granted_s: sum(|w| w.not_granted_s),
+            }
+        })
+    }
+}
+
 /// Longest wait first; ties by area name, so the order is reproducible.
 pub fn sort_longest_first(areas: &mut [AreaWait]) {
     areas.sort_by(|a, b| b.wait_s.total_cmp(&a.wait_s).then(a.area.cmp(&b.area)));

@@ -21,7 +21,10 @@ fn samples() -> Vec<Vec<u8>> {
         k: 1,
         held_to: 4,
         progress_seen: 9,
-        leader: Some(2),
+        leader: Some(Leader {
+            robot: 3,
+            heard: Some((10, [1.0, 2.0])),
+        }),
     };
     vec![
         encode(&grant),
@@ -76,7 +79,7 @@ fn samples() -> Vec<Vec<u8>> {
 /// Tries every message type on `bytes`; returns how many accepted it.
 fn decode_all(bytes: &[u8]) -> usize {
     [
-        decode::<Grant>(bytes).is_ok(),
+        decode::<Grant>(bytes).is_ok_and(|g| g.validate().is_ok()),
         decode::<Pose>(bytes).is_ok(),
         decode::<Progress>(bytes).is_ok(),
         decode::<Command>(bytes).is_ok(),

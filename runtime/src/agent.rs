@@ -58,16 +58,6 @@ fn valid_pose(
     }
 }
 
-/// The next sample of an optional subscription (never, without one).
-async fn next_sample(
-    sub: Option<&crate::transport::NewestSubscription>,
-) -> Option<zenoh::sample::Sample> {
-    match sub {
-        Some(s) => s.recv_async().await.ok(),
-        None => std::future::pending().await,
-    }
-}
-
 /// Runs the agent until the sim announces the end of the run (or Ctrl-C).
 pub async fn run(cfg: AgentConfig) -> Result<AgentReport> {
     use tracing::Instrument as _;
@@ -92,30 +82,6 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
     let _alive = bus.alive(Role::Agent, Some(id)).await?;
     let setup = bus.fetch_setup(cfg.patience).await?;
     let mut core = AgentCore::new(id, &setup, cfg.mpc)?;
-    // Other robots' plans: where a robot we follow was last measured. Only with sharing on;
-    // newest few per robot (read while waiting for a pose and for a grant).
-    let plan_sub = if setup.sharing {
-        Some(
-            bus.subscribe_newest(
-                &keys.robot_all(RobotTopic::Plan),
-                4 * setup.tasks.len().max(1),
-            )
-            .await?,
-        )
-    } else {
-        None
-    };
-    let hear_plan = |core: &mut AgentCore,
-                     rejected: &mut crate::transport::Rejections,
-                     s: zenoh::sample::Sample| {
-        let from = keys.parse_robot(s.key_expr().as_str()).map(|(r, _)| r);
-        let heard = decode_sample::<Plan>(&s)
-            .map_err(|e| format!("{e:#}"))
-            .and_then(|p| core.receive_plan(from, p));
-        if let Err(why) = heard {
-            rejected.note(&format!("agent {id}"), why);
-        }
-    };
 
     let hello = Hello {
         version: PROTOCOL_VERSION,
@@ -172,10 +138,6 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                     Ok(Err(e)) => { rejected.note(&who, format_args!("{e:#}")); continue; }
                 }
             }
-            Some(s) = next_sample(plan_sub.as_ref()) => {
-                hear_plan(&mut core, &mut rejected, s);
-                continue;
-            }
             _ = tokio::signal::ctrl_c() => break,
         };
         let began = Instant::now();
@@ -208,9 +170,6 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                         },
                         Err(e) => rejected.note(&who, format_args!("{e:#}")),
                     }
-                }
-                Some(s) = next_sample(plan_sub.as_ref()) => {
-                    hear_plan(&mut core, &mut rejected, s);
                 }
                 _ = tokio::time::sleep(Duration::from_millis(20)) => {
                     if patience.expired() {
@@ -296,8 +255,8 @@ pub struct AgentCore {
     /// The last command sent, for a pose the sim sends again.
     cached: Option<Command>,
     last_progress: Option<Progress>,
-    /// The newest plan heard from each robot (where a leader was last measured).
-    plans: Vec<Option<Plan>>,
+    /// Where each robot was last measured, as grants naming it our leader said: (step, x, y).
+    leaders_at: Vec<Option<(u64, [f64; 2])>>,
     /// This robot's plan of its last MPC step, to publish.
     plan: Option<Plan>,
     report: AgentReport,
@@ -351,7 +310,7 @@ impl AgentCore {
             grant: None,
             cached: None,
             last_progress: None,
-            plans: vec![None; setup.tasks.len()],
+            leaders_at: vec![None; setup.tasks.len()],
             plan: None,
             report: AgentReport {
                 robot: id,
@@ -440,28 +399,23 @@ impl AgentCore {
                 g.robot, g.epoch, self.id, self.epoch
             ));
         }
+        g.validate()?;
+        if let Some(l) = g.leader {
+            let Some(slot) = self.leaders_at.get_mut(l.robot as usize) else {
+                return Err(format!(
+                    "grant naming robot {}, not in this run, its leader",
+                    l.robot
+                ));
+            };
+            // Where the leader was is kept: a newer grant may carry an older word of it.
+            if let Some(heard) = l.heard
+                && slot.is_none_or(|old| heard.0 >= old.0)
+            {
+                *slot = Some(heard);
+            }
+        }
         if self.grant.is_none_or(|old| g.newer_than(&old)) {
             self.grant = Some(g);
-        }
-        Ok(())
-    }
-
-    /// Another robot's plan, heard on the key of robot `from_key`. Refused (the reason
-    /// returned, to be counted) when it is not that robot's, is ours, names no robot of the
-    /// run, or does not validate; an older one than we have is ignored.
-    pub fn receive_plan(&mut self, from_key: Option<u32>, p: Plan) -> Result<(), String> {
-        p.validate()?;
-        if from_key != Some(p.robot) || p.robot == self.id {
-            return Err(format!(
-                "plan of robot {} on the key of robot {from_key:?}",
-                p.robot
-            ));
-        }
-        let Some(slot) = self.plans.get_mut(p.robot as usize) else {
-            return Err(format!("plan of robot {}, not in this run", p.robot));
-        };
-        if slot.as_ref().is_none_or(|old| p.step >= old.step) {
-            *slot = Some(p);
         }
         Ok(())
     }
@@ -495,10 +449,10 @@ impl AgentCore {
         let held_to = self.held_to();
         // Following: keep behind the leader where it was last heard of; without word of it,
         // stay out of the area we share with it (the last one we hold), or stop if inside.
-        let leader = self.grant.and_then(|g| g.leader);
+        let leader = self.grant.and_then(|g| g.leader).map(|l| l.robot);
         let leader_at = leader.and_then(|l| {
-            let p = self.plans.get(l as usize)?.as_ref()?;
-            Some(Vec2::new(p.pose[0], p.pose[1]))
+            let (_, p) = (*self.leaders_at.get(l as usize)?)?;
+            Some(Vec2::new(p[0], p[1]))
         });
         let (drive_to, held_back) = match (leader, leader_at) {
             (Some(_), None) if held_to > self.k => (held_to - 1, false),
@@ -515,6 +469,16 @@ impl AgentCore {
         }
         let compute_started = Instant::now();
         let mut solved_qp = false;
+        if held_back {
+            self.plan = Some(Plan {
+                robot: self.id,
+                step: pose.step,
+                t_s: pose.t_s,
+                pose: [pose.x_m, pose.y_m, pose.heading_rad],
+                v_mps: pose.v_mps,
+                predicted: Vec::new(),
+            });
+        }
         let command = if self.arrived || held_back {
             Command {
                 step: pose.step,
@@ -622,6 +586,18 @@ mod tests {
     use crate::test_maps::CORRIDOR;
 
     fn core() -> AgentCore {
+        core_of(1)
+    }
+
+    /// Robot 0's agent in a run of `robots` robots (the others' tasks are robot 0's).
+    fn core_of(robots: u32) -> AgentCore {
+        let task = |robot| Task {
+            robot,
+            route: vec![0, 1, 2],
+            interfaces: vec![0, 1],
+            start: [1.0, 0.5, 0.0],
+            goal: [5.0, 0.5],
+        };
         let setup = Setup {
             version: PROTOCOL_VERSION,
             epoch: 7,
@@ -629,13 +605,7 @@ mod tests {
             map_source: "corridor.toml".into(),
             seed: 1,
             method: Method::Claim,
-            tasks: vec![Task {
-                robot: 0,
-                route: vec![0, 1, 2],
-                interfaces: vec![0, 1],
-                start: [1.0, 0.5, 0.0],
-                goal: [5.0, 0.5],
-            }],
+            tasks: (0..robots).map(task).collect(),
             dt_control_s: 0.2,
             max_time_s: 60.0,
             sharing: true,
@@ -740,6 +710,68 @@ mod tests {
         let r = a.repeat_progress().unwrap();
         assert!(r.seq > p.seq);
         assert_eq!(r.held_to, 2);
+    }
+
+    /// A follower keeps out of the area it shares until a grant says where its leader is;
+    /// inside it without word it stops; a grant naming a leader not in the run, the robot
+    /// itself, or a position that is not finite is refused; older word of the leader does not
+    /// replace newer.
+    #[test]
+    fn a_follower_waits_for_word_of_its_leader() {
+        use claimnav_protocol::msg::Leader;
+        let mut a = core_of(2);
+        let led = |seq, step, k, held_to, heard| Grant {
+            leader: Some(Leader { robot: 1, heard }),
+            ..grant(seq, step, k, held_to)
+        };
+        for bad in [
+            Leader {
+                robot: 7,
+                heard: None,
+            },
+            Leader {
+                robot: 0,
+                heard: None,
+            },
+            Leader {
+                robot: 1,
+                heard: Some((0, [f64::NAN, 0.5])),
+            },
+        ] {
+            let g = Grant {
+                leader: Some(bad),
+                ..grant(1, 0, 0, 1)
+            };
+            assert!(a.receive_grant(g).is_err(), "{bad:?}");
+        }
+        // Granted A..=B behind robot 1, in A, no word of it: it drives, but only in A.
+        let _ = a.observe(&pose(0, 1.0, 0.0));
+        a.receive_grant(led(1, 0, 0, 1, None)).unwrap();
+        let c = a.act(&pose(0, 1.0, 0.0), 0.0).unwrap();
+        assert_ne!(c.outcome, SolveOutcome::HeldBack);
+        // Now in B (say it crossed on an earlier grant), still no word: it stops there.
+        let _ = a.observe(&pose(1, 2.3, 0.2));
+        a.receive_grant(led(2, 1, 1, 1, None)).unwrap();
+        let c = a.act(&pose(1, 2.3, 0.2), 0.0).unwrap();
+        assert_eq!((c.outcome, c.v_mps), (SolveOutcome::HeldBack, 0.0));
+        assert!(a.take_plan().is_some_and(|p| p.predicted.is_empty()));
+        // Word of robot 1 ahead: it plans again, keeping behind it.
+        a.receive_grant(led(3, 1, 1, 1, Some((1, [3.5, 0.5]))))
+            .unwrap();
+        a.receive_grant(led(4, 1, 1, 1, Some((0, [2.9, 0.5]))))
+            .unwrap();
+        assert_eq!(
+            a.leaders_at[1],
+            Some((1, [3.5, 0.5])),
+            "older word kept out"
+        );
+        let _ = a.observe(&pose(2, 2.35, 0.1));
+        a.receive_grant(led(5, 2, 1, 1, None)).unwrap();
+        let c = a.act(&pose(2, 2.35, 0.1), 0.0).unwrap();
+        assert_ne!(c.outcome, SolveOutcome::HeldBack);
+        let mine = a.take_plan().unwrap();
+        assert_eq!((mine.robot, mine.step), (0, 2));
+        assert!(!mine.predicted.is_empty());
     }
 
     /// At its goal and stopped, the robot parks and says so; it solves nothing more.

@@ -16,7 +16,8 @@ use claimnav_protocol::PROTOCOL_VERSION;
 use claimnav_protocol::codec::encode;
 use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{
-    CoordinatorReport, Finished, Grant, Method, Pose, Progress, RobotEnd, Role, Setup, Task,
+    CoordinatorReport, Finished, Grant, Leader, Method, Plan, Pose, Progress, RobotEnd, Role,
+    Setup, Task,
 };
 
 use crate::transport::{Bus, Liveness, Transport, cpu_time_s, decode_sample};
@@ -35,6 +36,33 @@ pub struct CoordinatorConfig {
     pub max_time_s: f64,
     pub dt_control_s: f64,
     pub claims: ClaimParams,
+}
+
+/// Keeps the newest measured position of each robot's plans; a plan that does not decode,
+/// does not validate, names no robot of the run or comes on another robot's key is refused.
+fn hear_plan(
+    keys: &claimnav_protocol::keys::Keys,
+    s: &zenoh::sample::Sample,
+    heard: &mut [Option<(u64, [f64; 2])>],
+    rejected: &mut crate::transport::Rejections,
+) {
+    let from = keys.parse_robot(s.key_expr().as_str()).map(|(r, _)| r);
+    let plan = decode_sample::<Plan>(s)
+        .map_err(|e| format!("{e:#}"))
+        .and_then(|p| p.validate().map(|()| p));
+    match plan {
+        Ok(p) if from == Some(p.robot) && (p.robot as usize) < heard.len() => {
+            let slot = &mut heard[p.robot as usize];
+            if slot.is_none_or(|(step, _)| p.step >= step) {
+                *slot = Some((p.step, [p.pose[0], p.pose[1]]));
+            }
+        }
+        Ok(p) => rejected.note(
+            "coordinator",
+            format_args!("plan of robot {} on the key of {from:?}", p.robot),
+        ),
+        Err(why) => rejected.note("coordinator", why),
+    }
 }
 
 /// Builds the run's setup: the map, and the instance drawn exactly as the in-process runner
@@ -100,6 +128,13 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         .await
         .map_err(|e| Error::zenoh(format!("declaring {}", keys.setup()), e))?;
     let progress_sub = bus.subscribe(&keys.robot_all(RobotTopic::Progress)).await?;
+    // With sharing on: every agent's plan, for where a robot's followers must keep behind it
+    // (agents hear only the coordinator and the sim, so the coordinator passes it on).
+    let plan_sub = match setup.sharing {
+        true => Some(bus.subscribe(&keys.robot_all(RobotTopic::Plan)).await?),
+        false => None,
+    };
+    let mut heard: Vec<Option<(u64, [f64; 2])>> = vec![None; n];
     // Until the claims are rebuilt: where the sim shows each robot (for one whose agent is gone).
     let mut pose_sub = Some(bus.subscribe(&keys.robot_all(RobotTopic::Pose)).await?);
     let mut poses: Vec<Option<Pose>> = vec![None; n];
@@ -142,6 +177,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
 
     let method = setup.method;
     let grant_now = |ctx: &Ctx<'_>,
+                     heard: &[Option<(u64, [f64; 2])>],
                      claims: &Claims,
                      k_never: &[usize],
                      last: &[usize],
@@ -153,7 +189,10 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             Method::Claim => (
                 claims.k(i),
                 claims.held_to(i),
-                claims.leaders(ctx, i).first().map(|&l| l as u32),
+                claims.leaders(ctx, i).first().map(|&l| Leader {
+                    robot: l as u32,
+                    heard: heard[l],
+                }),
             ),
             Method::Never => (k_never[i], last[i], None),
         };
@@ -225,6 +264,16 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     *slot = Some(p);
                 }
             }
+            s = async {
+                match plan_sub.as_ref() {
+                    Some(sub) => sub.recv_async().await.ok(),
+                    None => std::future::pending().await,
+                }
+            }, if plan_sub.is_some() => {
+                if let Some(s) = s {
+                    hear_plan(&keys, &s, &mut heard, &mut rejected);
+                }
+            }
             _ = hello_tick.tick(), if next_step == 0 => {
                 bus.put(&keys.hello(Role::Coordinator, None), &hello).await?;
             }
@@ -258,7 +307,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                         // without it: tell it what it holds now.
                         None if !liveness.dead.contains(&p.robot) => {
                             grant_seq[i] += 1;
-                            let g = grant_now(&ctx, claims, &k_never, &last, grant_seq[i], p.step, &p);
+                            let g = grant_now(&ctx, &heard, claims, &k_never, &last, grant_seq[i], p.step, &p);
                             last_grant[i] = Some(g);
                             g
                         }
@@ -353,6 +402,13 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         let Some(claims) = claims.as_mut() else {
             continue;
         };
+        // Plans sent before the reports of a step came in on the same links first: take them
+        // all, so that a step's grants carry each leader's position of the step before.
+        if let Some(sub) = plan_sub.as_ref() {
+            while let Ok(Some(s)) = sub.try_recv() {
+                hear_plan(&keys, &s, &mut heard, &mut rejected);
+            }
+        }
         while pending.range(next_step..).next().is_some()
             && complete(next_step, &reported, &liveness.dead)
         {
@@ -390,7 +446,16 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             for (&robot, p) in &reports {
                 let i = robot as usize;
                 grant_seq[i] += 1;
-                let g = grant_now(&ctx, claims, &k_never, &last, grant_seq[i], next_step, p);
+                let g = grant_now(
+                    &ctx,
+                    &heard,
+                    claims,
+                    &k_never,
+                    &last,
+                    grant_seq[i],
+                    next_step,
+                    p,
+                );
                 last_grant[i] = Some(g);
                 tracing::debug!(
                     robot,

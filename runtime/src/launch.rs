@@ -150,8 +150,10 @@ pub struct Launch {
     pub events: Vec<ProcessFault>,
     /// Hostile messages per second published onto every key during the run (0: none).
     pub hostile_hz: f64,
-    /// Same-direction following in the coordinator's claim policy.
+    /// The coordinator's claim policy: same-direction following, and when contested areas
+    /// are claimed (`--claim-ahead far` when `false`).
     pub sharing: bool,
+    pub claim_near: bool,
     /// Where the safety monitor connects (default, `None`: the coordinator and the sim).
     /// A run whose monitor cannot start is not started.
     pub monitor_connect: Option<Vec<String>>,
@@ -300,6 +302,8 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         fleet.clone(),
         s("--sharing"),
         s(if l.sharing { "on" } else { "off" }),
+        s("--claim-ahead"),
+        s(if l.claim_near { "near" } else { "far" }),
     ]);
     let coordinator = spawn(s("coordinator"), coordinator_args.clone(), Stdio::null())?;
     children.push(s("coordinator"), coordinator);

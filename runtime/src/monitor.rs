@@ -224,3 +224,57 @@ fn check_grants(
     }
     r.shared_hold_steps += u64::from(shared);
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use super::*;
+    use crate::test_maps::CORRIDOR;
+
+    fn grant(robot: u32, k: u32, held_to: u32) -> Grant {
+        Grant {
+            epoch: 1,
+            seq: 1,
+            step: 5,
+            robot,
+            k,
+            held_to,
+            progress_seen: 0,
+            leader: None,
+        }
+    }
+
+    /// A robot following another through the corridor's middle cell is a shared hold; the same
+    /// holdings with sharing off, or robots meeting head-on, are double grants.
+    #[test]
+    fn following_is_a_shared_hold_and_anything_else_a_double_grant() {
+        let map = SemanticMap::from_toml_str(CORRIDOR, "corridor.toml").unwrap();
+        let east: Vec<AreaId> = (0..4).map(AreaId).collect();
+        let west: Vec<AreaId> = east.iter().rev().copied().collect();
+        // Robot 0 in B holding C; robot 1 in A holding B behind it.
+        let follow = [grant(0, 1, 2), grant(1, 0, 1)];
+        let mut r = MonitorReport::default();
+        check_grants(&map, &[east.clone(), east.clone()], &follow, true, &mut r);
+        assert_eq!(
+            (r.double_grants, r.shared_hold_steps),
+            (0, 1),
+            "{:?}",
+            r.examples
+        );
+        let mut off = MonitorReport::default();
+        check_grants(
+            &map,
+            &[east.clone(), east.clone()],
+            &follow,
+            false,
+            &mut off,
+        );
+        assert_eq!((off.double_grants, off.shared_hold_steps), (1, 0));
+        // Robot 1 comes west, in C holding B, while robot 0 is in B holding C.
+        let mut head_on = MonitorReport::default();
+        let meet = [grant(0, 1, 2), grant(1, 1, 2)];
+        check_grants(&map, &[east, west], &meet, true, &mut head_on);
+        assert_eq!(head_on.double_grants, 1);
+    }
+}

@@ -144,6 +144,11 @@ pub fn scenario(name: &str) -> SemanticMap {
     SemanticMap::load(repo().join(format!("scenarios/{name}.toml"))).unwrap()
 }
 
+/// A test map of `tests/maps/`, loaded.
+pub fn test_map(file: &str) -> SemanticMap {
+    SemanticMap::load(repo().join("tests/maps").join(file)).unwrap()
+}
+
 /// A free loopback port for a process to listen on (as `claimnav run` picks them).
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")

@@ -57,6 +57,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         events,
         hostile_hz: a.hostile,
         sharing: fleet.claims.sharing,
+        claim_near: fleet.claims.short_claims,
         monitor_connect: None,
     };
     let children = std::sync::Arc::new(launch::Children::default());

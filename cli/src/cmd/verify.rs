@@ -17,7 +17,7 @@ const MAX_EXHAUSTIVE_INSTANCES: u64 = 50_000_000;
 pub fn run(a: VerifyArgs) -> Result<ExitCode> {
     let src = scenario::resolve(&a.source)?;
     let (label, map) = (&src.label, &src.map);
-    let params = ClaimParams {
+    let params = a.claim_ahead.apply(ClaimParams {
         n_h: a.n_h,
         n_ch: a.n_ch,
         variant: match a.policy {
@@ -28,7 +28,7 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
         partial_budget_states: a.partial_budget_states,
         sharing: a.sharing.is_on(),
         ..ClaimParams::default()
-    };
+    });
     if a.robots == 0 {
         bail!("--robots must be at least 1");
     }
