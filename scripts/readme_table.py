@@ -3,7 +3,7 @@ table: ours beside the paper's (in brackets). Fails on a missing scenario or met
 import json
 import sys
 
-PAPER = {  # success / collision %, mean T_1 s: claim, joint, never (paper, Validation)
+PAPER = {  # success / collision %: claim, joint, never; mean T_1 s: claim, never (paper, Validation)
     "s1": ((100, 0), (92, 0), (90, 10), 12.2, 10.7),
     "s2": ((100, 0), (48, 10), (48, 52), 22.1, 17.4),
     "s3": ((100, 0), (18, 33), (22, 78), 28.0, 18.4),
@@ -12,8 +12,10 @@ PAPER = {  # success / collision %, mean T_1 s: claim, joint, never (paper, Vali
 v = json.load(sys.stdin)
 res = v["results"]
 print(f"<!-- from claimnav bench at revision {v['revision']} -->")
-print("| scenario | success / collision %: claim | joint | never | T_mpc median / p99 ms: claim | joint | mean T_1 s: claim / never |")
-print("|---|---|---|---|---|---|---|")
+print("| scenario | success / collision %: claim | exclusive | joint | never "
+      "| mean T_1 s: claim / exclusive / joint / never | delay_pct: claim / exclusive / joint "
+      "| T_mpc median / p99 ms: claim | joint |")
+print("|---|---|---|---|---|---|---|---|---|")
 
 
 def sc(r):
@@ -29,9 +31,14 @@ def t1(r):
     return f"{r['t_task_s']['avg']:.1f}" if r["t_task_s"] else "—"
 
 
+def delay(r):
+    return f"{r['delay_pct']:.0f}" if r["delay_pct"] is not None else "—"
+
+
 for s in ["s1", "s2", "s3", "s4"]:
-    c, j, n = (res[s][m] for m in ("claim", "joint", "never"))
+    c, x, j, n = (res[s][m] for m in ("claim", "exclusive", "joint", "never"))
     p = PAPER[s]
-    print(f"| {s} | {sc(c)} ({p[0][0]} / {p[0][1]}) | {sc(j)} ({p[1][0]} / {p[1][1]}) "
-          f"| {sc(n)} ({p[2][0]} / {p[2][1]}) | {t_mpc(c)} | {t_mpc(j)} "
-          f"| {t1(c)} / {t1(n)} ({p[3]} / {p[4]}) |")
+    print(f"| {s} | {sc(c)} ({p[0][0]} / {p[0][1]}) | {sc(x)} | {sc(j)} ({p[1][0]} / {p[1][1]}) "
+          f"| {sc(n)} ({p[2][0]} / {p[2][1]}) "
+          f"| {t1(c)} / {t1(x)} / {t1(j)} / {t1(n)} ({p[3]} / — / — / {p[4]}) "
+          f"| {delay(c)} / {delay(x)} / {delay(j)} | {t_mpc(c)} | {t_mpc(j)} |")
