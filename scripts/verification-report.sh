@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Runs the verification campaign of docs/VERIFICATION.md and prints its tables as Markdown.
-# Usage: scripts/verification-report.sh > /tmp/tables.md   (about two minutes on two cores)
+# Usage: scripts/verification-report.sh > /tmp/tables.md   (about four minutes on two cores)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q -p claimnav
