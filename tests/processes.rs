@@ -237,21 +237,26 @@ fn a_restarted_coordinator_rebuilds_the_holdings_and_the_run_completes() {
     assert!(o["coordinator"].is_object(), "the new coordinator reported");
 }
 
+/// `claimnav run|sim` of a scenario and seed that is the same run step for step however loaded
+/// the machine is: the MPC's wall-clock cap, the one thing in a lockstep run that reads the
+/// clock, is lifted.
+fn reproducible<'a>(command: &'a str, scenario: &'a str, seed: &'a str) -> [&'a str; 7] {
+    [
+        command,
+        "--scenario",
+        scenario,
+        "--seed",
+        seed,
+        "--mpc-time-cap-s",
+        "30",
+    ]
+}
+
 /// A fifth of every message on every key is dropped (and some duplicated and reordered): the
 /// lockstep protocol resends until answered, so the run is the fault-free run, step for step.
 #[test]
 fn a_run_survives_dropped_duplicated_and_reordered_messages() {
-    // The MPC's wall-clock cap is the one thing in a lockstep run that depends on the clock:
-    // lifted here, the two runs must be the same run however loaded the machine is.
-    let base = [
-        "run",
-        "--scenario",
-        "s1",
-        "--seed",
-        "4",
-        "--mpc-time-cap-s",
-        "30",
-    ];
+    let base = reproducible("run", "s1", "4");
     let clean = run_json(&base);
     let faulty = run_json(
         &[
@@ -285,15 +290,7 @@ fn a_run_survives_dropped_duplicated_and_reordered_messages() {
 /// off nothing is shared.
 #[test]
 fn robots_follow_each_other_over_processes_under_message_loss() {
-    let base = [
-        "run",
-        "--scenario",
-        "s4",
-        "--seed",
-        "3",
-        "--mpc-time-cap-s",
-        "30",
-    ];
+    let base = reproducible("run", "s4", "3");
     let clean = run_json(&base);
     let lossy = run_json(&[&base[..], &["--faults", "drop=0.2,seed=3"]].concat());
     for (v, at) in [(&clean, "clean"), (&lossy, "20 % drop")] {
@@ -305,16 +302,7 @@ fn robots_follow_each_other_over_processes_under_message_loss() {
         assert_eq!(v["infeasible_solves"], 0, "{at}");
     }
     assert!(lossy["transport"]["faults_dropped"].as_u64().unwrap() > 100);
-    let sim = json(&claimnav(&[
-        "sim",
-        "--scenario",
-        "s4",
-        "--seed",
-        "3",
-        "--mpc-time-cap-s",
-        "30",
-        "--json",
-    ]));
+    let sim = run_json(&reproducible("sim", "s4", "3"));
     assert_eq!(
         clean["arrival_s"], sim["arrival_s"],
         "the in-process run, step for step"
@@ -468,16 +456,10 @@ fn hostile_messages_are_ignored_and_counted() {
     // A paused agent holds the lockstep for 2 s of wall time (the run is the same run), so the
     // hostile peer gets to send however loaded the machine is.
     let base = [
-        "run",
-        "--scenario",
-        "s1",
-        "--seed",
-        "3",
-        "--pause-agent",
-        "0@2:2",
-        "--mpc-time-cap-s",
-        "30",
-    ];
+        &reproducible("run", "s1", "3")[..],
+        &["--pause-agent", "0@2:2"],
+    ]
+    .concat();
     let clean = run_json(&base);
     let attacked = run_json(&[&base[..], &["--hostile", "300"]].concat());
     assert_success(&attacked, "hostile peer");

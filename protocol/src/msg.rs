@@ -204,6 +204,18 @@ pub struct Plan {
 }
 
 impl Plan {
+    /// The plan made at `pose` (the robot's measurement), with its predicted positions.
+    pub fn at(pose: &Pose, predicted: Vec<[f64; 2]>) -> Self {
+        Self {
+            robot: pose.robot,
+            step: pose.step,
+            t_s: pose.t_s,
+            pose: [pose.x_m, pose.y_m, pose.heading_rad],
+            v_mps: pose.v_mps,
+            predicted,
+        }
+    }
+
     /// Refused: non-finite numbers, or more predicted positions than [`PLAN_MAX_POSITIONS`].
     pub fn validate(&self) -> Result<(), String> {
         let finite = self.t_s.is_finite()

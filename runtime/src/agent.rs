@@ -470,14 +470,7 @@ impl AgentCore {
         let compute_started = Instant::now();
         let mut solved_qp = false;
         if held_back {
-            self.plan = Some(Plan {
-                robot: self.id,
-                step: pose.step,
-                t_s: pose.t_s,
-                pose: [pose.x_m, pose.y_m, pose.heading_rad],
-                v_mps: pose.v_mps,
-                predicted: Vec::new(),
-            });
+            self.plan = Some(Plan::at(pose, Vec::new()));
         }
         let command = if self.arrived || held_back {
             Command {
@@ -515,14 +508,10 @@ impl AgentCore {
             let mpc_started = Instant::now();
             let out = self.mpc.step(&step.input())?;
             let mpc_ms = mpc_started.elapsed().as_secs_f64() * 1e3;
-            self.plan = Some(Plan {
-                robot: self.id,
-                step: pose.step,
-                t_s: pose.t_s,
-                pose: [pose.x_m, pose.y_m, pose.heading_rad],
-                v_mps: pose.v_mps,
-                predicted: out.predicted.iter().skip(1).map(|x| [x[0], x[1]]).collect(),
-            });
+            self.plan = Some(Plan::at(
+                pose,
+                out.predicted.iter().skip(1).map(|x| [x[0], x[1]]).collect(),
+            ));
             solved_qp = out.subproblems > 0;
             let outcome = match out.status {
                 MpcStatus::Solved if out.subproblems == 0 => SolveOutcome::Aligned,
