@@ -250,14 +250,21 @@ impl Claims {
     }
 
     /// The robots robot `j` follows: those it shares an area of its holding with, which are
-    /// ahead of it there. Its controller keeps behind their discs.
+    /// ahead of it there (by the rule, not by which slot holds whom: a restored state fills
+    /// the slots in robot order). Its controller keeps behind their discs.
     pub fn leaders(&self, ctx: &Ctx<'_>, j: usize) -> Vec<usize> {
-        let mut out: Vec<usize> = self
-            .held(ctx, j)
-            .iter()
-            .filter(|a| self.follower[a.index()] == Some(j as u32))
-            .filter_map(|a| self.owner[a.index()].map(|o| o as usize))
+        let route = ctx.table.route(j);
+        let mut out: Vec<usize> = (self.k[j]..=self.held_to[j])
+            .flat_map(|t| {
+                let a = route[t].index();
+                [self.owner[a], self.follower[a]]
+                    .into_iter()
+                    .flatten()
+                    .map(|o| o as usize)
+                    .filter(move |&o| o != j && self.leads(ctx, o, j, t))
+            })
             .collect();
+        out.sort_unstable();
         out.dedup();
         out
     }

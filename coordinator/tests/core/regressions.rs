@@ -150,6 +150,11 @@ fn only_same_direction_following_may_share_a_cell() {
     assert_eq!(c.shared_areas(), 1);
     assert_eq!(c.leaders(&same, 1), vec![0]);
     assert!(c.leaders(&same, 0).is_empty());
+    // Restored with the follower first in robot order: who follows whom is still the rule's.
+    let swapped = ctx(vec![east.clone(), east.clone()], true);
+    let c = Claims::restore(&swapped, &[2, 3], &[3, 4]).expect("the same share, robots swapped");
+    assert_eq!(c.leaders(&swapped, 0), vec![1], "robot 0 is behind robot 1");
+    assert!(c.leaders(&swapped, 1).is_empty());
     // The leader does not hold past the cell: the follower could be stuck behind it.
     assert!(Claims::restore(&same, &[3, 2], &[3, 3]).is_err());
     // With sharing off, no share at all.
