@@ -20,12 +20,19 @@ pub fn leads(
     let (Some(&here), Some(&area)) = (lead.get(k), follow.get(t)) else {
         return false;
     };
-    k >= 1
-        && t >= 1
-        && here == area
+    here == area
         && map.area(area).follow
         && held_to > k
         && held_to < lead.len()
-        && lead[k - 1] == follow[t - 1]
-        && (t + 1 == follow.len() || lead.get(k + 1) == follow.get(t + 1))
+        && same_way(lead, k, follow, t)
+}
+
+/// Whether route `a` passes its area `a[q]` the way route `b` passes `b[t]`: the same area, from
+/// the same area, to the same area (or `b` ends there).
+pub fn same_way(a: &[AreaId], q: usize, b: &[AreaId], t: usize) -> bool {
+    q >= 1
+        && t >= 1
+        && a.get(q).is_some_and(|x| b.get(t) == Some(x))
+        && a[q - 1] == b[t - 1]
+        && (t + 1 == b.len() || a.get(q + 1) == b.get(t + 1))
 }

@@ -241,12 +241,7 @@ impl Claims {
     /// could remove.
     pub fn holds_same_way(&self, ctx: &Ctx<'_>, i: usize, j: usize, t: usize) -> bool {
         let (ri, rj) = (ctx.table.route(i), ctx.table.route(j));
-        t >= 1
-            && (self.k[i].max(1)..=self.held_to[i]).any(|q| {
-                ri[q] == rj[t]
-                    && ri[q - 1] == rj[t - 1]
-                    && (t + 1 == rj.len() || ri.get(q + 1) == rj.get(t + 1))
-            })
+        (self.k[i]..=self.held_to[i]).any(|q| claimnav_map::follow::same_way(ri, q, rj, t))
     }
 
     /// The robots robot `j` follows: those it shares an area of its holding with, which are
@@ -279,9 +274,9 @@ impl Claims {
             && ctx.params.variant == PolicyVariant::Claimnav
         {
             // Robot `i` now holds its next area: robots behind it may follow it into the one it
-            // is in.
+            // is in (if it entered it: a start area has no way in to share).
             let here = ctx.table.route(i)[self.k[i]];
-            if ctx.map.area(here).follow {
+            if self.k[i] >= 1 && ctx.map.area(here).follow {
                 for &j in ctx.table.touching(here) {
                     if j as usize != i {
                         self.dirty[j as usize] = true;
