@@ -176,6 +176,33 @@ pub fn configure(
     }
 }
 
+/// How close to the exit of its last held area a robot must be to count as waiting there, m:
+/// a full-speed braking distance (0.5 m/s at 0.5 m/s², 0.25 m), the path's clearance short of
+/// the interface and 0.1 m.
+pub const WAIT_ZONE_M: f64 = 0.25 + claimnav_map::robot::PATH_CLEARANCE_M + 0.1;
+
+/// A robot slower than this fraction of its top speed near an exit it may not cross is
+/// waiting (braking or stopped).
+pub const WAIT_SPEED_FRACTION: f64 = 0.8;
+
+/// The area a robot waits for this step, if it waits: it does not hold its route to the goal,
+/// is within [`WAIT_ZONE_M`] of the exit of its last held area and is slower than
+/// [`WAIT_SPEED_FRACTION`] of its top speed (stopped, or braking for an interface it may not
+/// cross yet).
+pub fn waiting_for(
+    map: &SemanticMap,
+    holding: Holding<'_>,
+    position: Vec2,
+    speed_mps: f64,
+    v_max_mps: f64,
+) -> Option<AreaId> {
+    let h = holding.held_to;
+    let next = *holding.route.get(h + 1)?;
+    let seg = map.interface(*holding.interfaces.get(h)?).segment;
+    let near = claimnav_map::geometry::distance_to_segment(position, seg[0], seg[1]) <= WAIT_ZONE_M;
+    (near && speed_mps.abs() < WAIT_SPEED_FRACTION * v_max_mps).then_some(next)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

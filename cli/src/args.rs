@@ -37,6 +37,44 @@ pub enum Command {
     Coordinator(CoordinatorArgs),
     /// One robot's agent process: its MPC, configured from its grants.
     Agent(AgentArgs),
+    /// Watch a running fleet: record what crosses the wire (MCAP, HTML replay) and serve it
+    /// live to Foxglove, from outside the fleet's processes.
+    View(ViewCmdArgs),
+}
+
+/// Ways to see a run: a recording for Foxglove or Rerun, a replay page.
+#[derive(Debug, Clone, Default, Args)]
+pub struct ViewArgs {
+    /// Record the run to an indexed MCAP file with Foxglove's schemas (open it in Foxglove or
+    /// Rerun): poses, plans, commands, states, the map, the claims and the events.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
+    /// Write a self-contained HTML replay of the run (opens from disk in any browser).
+    #[arg(long, value_name = "FILE.html")]
+    pub html: Option<PathBuf>,
+}
+
+impl ViewArgs {
+    pub fn any(&self) -> bool {
+        self.record.is_some() || self.html.is_some()
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct ViewCmdArgs {
+    /// Zenoh endpoints of the fleet's processes (each: the recorder hears what each publishes;
+    /// one router's, where the fleet runs through `zenohd`).
+    #[arg(long, required = true)]
+    pub connect: Vec<String>,
+    /// The fleet's name: the key-space prefix of its processes.
+    #[arg(long, default_value = "default", env = "CLAIMNAV_FLEET")]
+    pub fleet: String,
+    /// Serve the run live over the Foxglove WebSocket protocol on HOST:PORT (connect the
+    /// Foxglove app to ws://HOST:PORT).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub serve: Option<String>,
+    #[command(flatten)]
+    pub view: ViewArgs,
 }
 
 /// A map: a scenario by name or a file.
@@ -326,6 +364,12 @@ pub struct RunArgs {
     /// Draw every robot's trajectory to this SVG file.
     #[arg(long, value_name = "FILE")]
     pub svg: Option<PathBuf>,
+    #[command(flatten)]
+    pub view: ViewArgs,
+    /// Serve the run live over the Foxglove WebSocket protocol on HOST:PORT while it goes
+    /// (connect the Foxglove app to ws://HOST:PORT; with --realtime, watch it as it happens).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub serve: Option<String>,
 }
 
 #[derive(Debug, Args)]
@@ -373,6 +417,8 @@ pub struct SimArgs {
     /// Draw every robot's trajectory (start square, goal ring, collisions as red crosses).
     #[arg(long, value_name = "FILE")]
     pub svg: Option<PathBuf>,
+    #[command(flatten)]
+    pub view: ViewArgs,
     /// Run as the sim process of a distributed run, reached over these Zenoh endpoints (the
     /// map, the robots and the method then come from the coordinator).
     #[arg(long)]

@@ -7,6 +7,7 @@ pub mod args;
 mod cmd;
 pub mod report;
 pub mod scenario;
+pub mod view;
 
 use std::io::Write as _;
 use std::process::ExitCode;
@@ -29,6 +30,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Run(a) => cmd::process::run(a),
         Command::Coordinator(a) => cmd::process::coordinator(a),
         Command::Agent(a) => cmd::process::agent(a),
+        Command::View(a) => cmd::process::view(a),
     }
 }
 

@@ -174,7 +174,11 @@ pub fn from_processes(map: &SemanticMap, o: &SimOutcome) -> RunResult {
     if !t_mpc.is_empty() {
         by_size.insert(1, t_mpc.clone());
     }
+    let (start_m, end_m) = claimnav_runner::result::ends(&trajectories);
     RunResult {
+        recording: None,
+        start_m,
+        end_m,
         seed: o.seed,
         method: match o.method {
             WireMethod::Claim => Method::Claim,

@@ -22,6 +22,7 @@ use crate::result::{Method, RunResult, Samples, Stats, Unfinished, mean};
 use crate::waits::{WaitLog, cause, waiting_for};
 use claimnav_map::geometry::disc_in_union;
 use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2, robot};
+use claimnav_record::{EventKind, Meta, Recording, RobotInfo, RobotStep, Step, state_of};
 use claimnav_sim::{Command, Pose2, SimParams, World};
 
 /// Parameters of one closed-loop run.
@@ -38,6 +39,8 @@ pub struct RunConfig {
     /// Also run each robot alone for `t_solo_s` and `delay_pct` (a caller that has the solo
     /// times of the same instance already, such as the benchmark's other methods, skips it).
     pub solo: bool,
+    /// Keep a [`Recording`] of the run ([`RunResult::recording`]).
+    pub record: bool,
 }
 
 impl RunConfig {
@@ -54,6 +57,7 @@ impl RunConfig {
             },
             claims: ClaimParams::default(),
             solo: true,
+            record: false,
         }
     }
 }
@@ -149,6 +153,7 @@ fn solo_times(
     let alone = RunConfig {
         method: Method::Claim,
         robots: 1,
+        record: false,
         ..*cfg
     };
     (0..drawn.routes.len())
@@ -177,6 +182,100 @@ pub fn delay_pct(arrival_s: &[Option<f64>], solo_s: &[Option<f64>]) -> Option<f6
         .unzip();
     let (t1, solo) = (mean(&t1)?, mean(&solo)?);
     (solo > 0.0).then(|| 100.0 * (t1 / solo - 1.0))
+}
+
+/// The run's [`Recording`], a control step at a time: what each robot was commanded and planned
+/// this step, then [`StepLog::push`] once every robot has acted.
+struct StepLog {
+    rec: Recording,
+    cmds: Vec<Option<[f64; 2]>>,
+    plans: Vec<Vec<[f64; 2]>>,
+    step: u64,
+}
+
+impl StepLog {
+    fn new(map: &SemanticMap, drawn: &instance::Drawn, cfg: &RunConfig) -> Self {
+        let n = drawn.routes.len();
+        let robots = (0..n)
+            .map(|i| RobotInfo {
+                id: i as u32,
+                start: drawn.start_poses[i],
+                goal: drawn.goal_points[i],
+                start_area: map.area(drawn.instance.starts[i]).name.clone(),
+                goal_area: map.area(drawn.instance.goals[i]).name.clone(),
+                route: drawn.routes[i].0.iter().map(|a| a.0).collect(),
+                interfaces: drawn.routes[i].1.iter().map(|t| t.0).collect(),
+                colour: claimnav_record::robot_colour(i).to_owned(),
+            })
+            .collect();
+        let mut params = BTreeMap::new();
+        params.insert("robots".to_owned(), n.to_string());
+        params.insert("sharing".to_owned(), cfg.claims.sharing.to_string());
+        params.insert(
+            "claim_ahead".to_owned(),
+            if cfg.claims.claim_lead.is_some() {
+                "near"
+            } else {
+                "far"
+            }
+            .to_owned(),
+        );
+        params.insert("mpc_horizon".to_owned(), cfg.mpc.horizon.to_string());
+        params.insert("v_max_mps".to_owned(), cfg.mpc.v_max_mps.to_string());
+        params.insert("max_time_s".to_owned(), cfg.max_time_s.to_string());
+        let meta = Meta {
+            map: map.name.clone(),
+            map_source: String::new(),
+            seed: cfg.seed,
+            method: cfg.method.name().to_owned(),
+            revision: String::new(),
+            source: "in_process".to_owned(),
+            dt_control_s: cfg.mpc.dt_s,
+            params,
+        };
+        Self {
+            rec: Recording::new(meta, robots),
+            cmds: vec![None; n],
+            plans: vec![Vec::new(); n],
+            step: 0,
+        }
+    }
+
+    /// Records the control step just decided: every robot's true pose, this step's command and
+    /// plan, what it holds (`None` without claims) and its state.
+    fn push(
+        &mut self,
+        map: &SemanticMap,
+        world: &World,
+        held: impl Fn(usize) -> Option<(u32, u32)>,
+        arrival: &[Option<f64>],
+        v_max_mps: f64,
+    ) {
+        let robots = (0..self.rec.robots.len())
+            .map(|i| {
+                let (pose, (v, _)) = (world.pose(i).ok()?, world.velocity(i).ok()?);
+                let pose = [pose.x_m, pose.y_m, pose.heading_rad];
+                let held = held(i);
+                let info = &self.rec.robots[i];
+                let state = state_of(map, info, held, pose, v, v_max_mps, arrival[i].is_some());
+                Some(RobotStep {
+                    pose,
+                    v_mps: v,
+                    cmd: self.cmds[i].take(),
+                    plan: std::mem::take(&mut self.plans[i]),
+                    held,
+                    state,
+                })
+            })
+            .collect();
+        let step = Step {
+            step: self.step,
+            t_s: world.time_s(),
+            robots,
+        };
+        self.step += 1;
+        self.rec.push(map, step);
+    }
 }
 
 /// Runs `drawn` to the end.
@@ -237,6 +336,12 @@ fn run_drawn(
     let mut measured_before: Vec<Vec2> = starts.iter().map(|p| p.position()).collect();
     let mut measured_now = measured_before.clone();
     let control_dt_s = ticks_per_control as f64 * cfg.sim.dt_s;
+    let mut log = cfg.record.then(|| StepLog::new(map, drawn, cfg));
+    let held_of = |claims: &Claims, i: usize| {
+        cfg.method
+            .uses_claims()
+            .then(|| (claims.k(i) as u32, claims.held_to(i) as u32))
+    };
 
     for tick in 0..max_ticks {
         if tick % ticks_per_control == 0 {
@@ -388,6 +493,11 @@ fn run_drawn(
                             stamp_s: now,
                         },
                     );
+                    if let Some(log) = log.as_mut() {
+                        log.cmds[*i] = Some([out.v_mps, out.omega_radps]);
+                        log.plans[*i] =
+                            out.predicted.iter().skip(1).map(|x| [x[0], x[1]]).collect();
+                    }
                 }
                 // Sampled on the same steps as `t_mpc` (those that solved a QP), so the two
                 // compare: total = configuration + MPC + claims on every such step.
@@ -407,6 +517,15 @@ fn run_drawn(
                         }
                     }
                 }
+            }
+            if let Some(log) = log.as_mut() {
+                log.push(
+                    map,
+                    &world,
+                    |i| held_of(&claims, i),
+                    &arrival,
+                    cfg.mpc.v_max_mps,
+                );
             }
         }
         world.step();
@@ -457,6 +576,26 @@ fn run_drawn(
             break;
         }
     }
+    let recording = log.map(|mut log| {
+        // Where the run ended: every robot's last pose, those that arrived at their goals.
+        log.push(
+            map,
+            &world,
+            |i| held_of(&claims, i),
+            &arrival,
+            cfg.mpc.v_max_mps,
+        );
+        let done = arrival.iter().filter(|a| a.is_some()).count();
+        log.rec.note(
+            None,
+            EventKind::End,
+            format!(
+                "{done}/{n} robots at their goals at {:.1} s",
+                world.time_s()
+            ),
+        );
+        log.rec
+    });
     let m = world.metrics();
     let contact_points = world
         .robot_contact_samples(cfg.sim.dt_s)
@@ -464,6 +603,7 @@ fn run_drawn(
         .filter_map(|(robot, k)| trajectories.get(robot)?.get(k).copied())
         .collect();
     let robots_done = arrival.iter().filter(|a| a.is_some()).count();
+    let (start_m, end_m) = crate::result::ends(&trajectories);
     let (wait_s, waits) = match cfg.method {
         Method::Claim | Method::Exclusive => {
             let (per_robot, areas) = waits.finish();
@@ -535,5 +675,8 @@ fn run_drawn(
         wait_s,
         waits,
         shared_holds: cfg.method.uses_claims().then_some(shared_holds),
+        recording,
+        start_m,
+        end_m,
     })
 }

@@ -5,19 +5,7 @@ use claimnav_map::{SemanticMap, Vec2};
 
 use crate::result::RunResult;
 
-/// Twenty colours that stay apart from each other and from the map's own (Sasha Trubetskoy's
-/// "20 distinct colours", without white and the map's pale tones); past twenty robots the
-/// palette repeats, and the robot's number beside its start tells them apart.
-const ROBOT_COLOURS: [&str; 20] = [
-    "#e6194b", "#3cb44b", "#4363d8", "#f58231", "#911eb4", "#42d4f4", "#f032e6", "#9a6324",
-    "#469990", "#800000", "#000075", "#808000", "#bfef45", "#dcbeff", "#aaffc3", "#ffe119",
-    "#fabed4", "#a9a9a9", "#ffd8b1", "#000000",
-];
-
-/// The drawing colour of robot `i`.
-pub fn robot_colour(i: usize) -> &'static str {
-    ROBOT_COLOURS[i % ROBOT_COLOURS.len()]
-}
+pub use claimnav_record::robot_colour;
 
 /// The caption under the map, in `colour`, and under it, in room made below the map, a legend:
 /// what the marks mean, then each robot's number in its colour.

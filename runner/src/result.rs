@@ -178,6 +178,10 @@ pub struct RunResult {
     /// `t_mpc_ms` of the steps in which the robot followed another (its QP kept behind a
     /// leader); `None` when no robot followed.
     pub t_mpc_follower_ms: Option<Stats>,
+    /// Each robot's position at the start and where it ended, `[x_m, y_m]` (`None`: no
+    /// position of it known).
+    pub start_m: Vec<Option<[f64; 2]>>,
+    pub end_m: Vec<Option<[f64; 2]>>,
     /// Every raw timing sample, for aggregating over runs.
     #[serde(skip)]
     pub samples: Samples,
@@ -185,6 +189,18 @@ pub struct RunResult {
     pub trajectories: Vec<Vec<Vec2>>,
     #[serde(skip)]
     pub contact_points: Vec<Vec2>,
+    /// The run step by step, when asked for (`RunConfig::record`).
+    #[serde(skip)]
+    pub recording: Option<claimnav_record::Recording>,
+}
+
+/// Each trajectory's first and last position: [`RunResult::start_m`], [`RunResult::end_m`].
+pub fn ends(trajectories: &[Vec<Vec2>]) -> (Vec<Option<[f64; 2]>>, Vec<Option<[f64; 2]>>) {
+    let at = |p: Option<&Vec2>| p.map(|p| [p.x, p.y]);
+    trajectories
+        .iter()
+        .map(|t| (at(t.first()), at(t.last())))
+        .unzip()
 }
 
 #[cfg(test)]

@@ -9,35 +9,11 @@
 
 use std::collections::BTreeMap;
 
-use claimnav_agent::config::Holding;
 use claimnav_coordinator::{Claims, Ctx};
-use claimnav_map::geometry::distance_to_segment;
-use claimnav_map::{AreaId, SemanticMap, Vec2};
+use claimnav_map::{AreaId, SemanticMap};
 use serde::Serialize;
 
-/// How close to the exit of its last held area a robot must be to count as waiting there, m:
-/// a full-speed braking distance (0.5 m/s at 0.5 m/s², 0.25 m), the path's clearance short of
-/// the interface and 0.1 m.
-pub const WAIT_ZONE_M: f64 = 0.25 + claimnav_map::robot::PATH_CLEARANCE_M + 0.1;
-
-/// A robot slower than this fraction of its top speed near an exit it may not cross is
-/// waiting (braking or stopped).
-pub const WAIT_SPEED_FRACTION: f64 = 0.8;
-
-/// The area robot waits for this step, if it waits (see the module doc).
-pub fn waiting_for(
-    map: &SemanticMap,
-    holding: Holding<'_>,
-    position: Vec2,
-    speed_mps: f64,
-    v_max_mps: f64,
-) -> Option<AreaId> {
-    let h = holding.held_to;
-    let next = *holding.route.get(h + 1)?;
-    let seg = map.interface(*holding.interfaces.get(h)?).segment;
-    let near = distance_to_segment(position, seg[0], seg[1]) <= WAIT_ZONE_M;
-    (near && speed_mps.abs() < WAIT_SPEED_FRACTION * v_max_mps).then_some(next)
-}
+pub use claimnav_agent::config::{WAIT_SPEED_FRACTION, WAIT_ZONE_M, waiting_for};
 
 /// Why the area waited for was not granted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

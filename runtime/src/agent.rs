@@ -194,7 +194,9 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
         heartbeat.reset();
         let command = core.act(&pose, prepare_s)?;
         bus.put(&keys.robot(id, RobotTopic::Cmd), &command).await?;
-        if let (true, Some(plan)) = (setup.sharing, core.take_plan()) {
+        // Every step it acts: the coordinator passes its position on to a follower, and the
+        // recorder shows its plan.
+        if let Some(plan) = core.take_plan() {
             bus.put(&keys.robot(id, RobotTopic::Plan), &plan).await?;
         }
     }

@@ -237,11 +237,38 @@ pub struct Launched {
     /// Each coordinator restart: (sim time, s of wall time from the new coordinator's start
     /// until the sim moved on again).
     pub restarts: Vec<(f64, f64)>,
+    /// What the recorder heard, when the run had one ([`launch_recorded`]).
+    pub recording: Option<crate::recorder::Recorded>,
 }
 
 /// Starts the run's processes and the safety monitor, waits for the sim's outcome, stops
 /// everything.
 pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
+    launch_recorded(l, children, None)
+}
+
+/// A recorder to run beside the monitor ([`crate::recorder`]): the revision to stamp on the
+/// recording, and what to do with it after each step (a live view).
+pub struct RecordHook {
+    pub revision: String,
+    pub on_step: Box<dyn FnMut(&claimnav_map::SemanticMap, &claimnav_record::Recording) + Send>,
+}
+
+impl std::fmt::Debug for RecordHook {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RecordHook")
+            .field("revision", &self.revision)
+            .finish_non_exhaustive()
+    }
+}
+
+/// [`launch`], with a recorder when `record` is given: it hears every process (it connects to
+/// each), is ready before the agents start, and its recording is in [`Launched::recording`].
+pub fn launch_recorded(
+    l: &Launch,
+    children: &Arc<Children>,
+    record: Option<RecordHook>,
+) -> Result<Launched> {
     let exe = &l.exe;
     // Every process listens on a known endpoint. The agents and the monitor connect to the
     // coordinator and the sim, the sim to the coordinator (the lockstep's links, each a
@@ -354,6 +381,43 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
             )));
         }
     }
+    let (recorder_stop, recorder_stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let recorder = match record {
+        None => None,
+        Some(hook) => {
+            let transport = Transport {
+                listen: vec![],
+                connect: both.iter().chain(&agent_endpoints).cloned().collect(),
+                faults: None,
+            };
+            let fleet = fleet.clone();
+            let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
+            let thread = std::thread::spawn(move || {
+                let rt = crate::transport::runtime(1)?;
+                let stop = async {
+                    let _ = recorder_stop_rx.await;
+                };
+                rt.block_on(crate::recorder::run(
+                    transport,
+                    fleet,
+                    hook.revision,
+                    stop,
+                    Some(ready_tx),
+                    hook.on_step,
+                ))
+            });
+            if ready_rx.recv_timeout(Duration::from_secs(30)).is_err() {
+                children.kill_all();
+                let why = match thread.join() {
+                    Ok(Err(e)) => format!("{e:#}"),
+                    Ok(Ok(_)) => "it ended before the run".to_owned(),
+                    Err(_) => "it panicked".to_owned(),
+                };
+                return Err(Error::Run(format!("the recorder could not start: {why}")));
+            }
+            Some(thread)
+        }
+    };
     for (i, agent_endpoint) in agent_endpoints.iter().enumerate() {
         let agent = spawn(
             format!("agent-{i}"),
@@ -535,6 +599,18 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         }
     };
     let hostile_sent = hostile.and_then(|h| h.join().ok()).unwrap_or(0);
+    // The recorder ends on the sim's `finished`; a recorder that missed it is stopped.
+    let _ = recorder_stop.send(());
+    let recording = match recorder.map(|r| r.join()) {
+        None => None,
+        Some(Ok(Ok(r))) => Some(r),
+        Some(Ok(Err(e))) => {
+            return Err(Error::Run(format!(
+                "the recorder failed during the run: {e:#}"
+            )));
+        }
+        Some(Err(_)) => return Err(Error::Run("the recorder panicked during the run".into())),
+    };
     let bad = children.finish(Duration::from_secs(10), &ended);
     if !sim_status.success() {
         return Err(Error::Run(format!(
@@ -559,6 +635,7 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
         monitor,
         hostile_sent,
         restarts,
+        recording,
     })
 }
 

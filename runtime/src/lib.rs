@@ -17,6 +17,7 @@ pub mod faults;
 pub mod hostile;
 pub mod launch;
 pub mod monitor;
+pub mod recorder;
 pub mod sim;
 #[cfg(test)]
 mod test_maps;

@@ -69,7 +69,10 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     });
     // Everything after this point is the run, not its arguments: a run that cannot be
     // carried through (its monitor did not start, a process failed) fails with exit 1.
-    let launched = match launch::launch(&l, &children) {
+    let hook = (a.view.any() || a.serve.is_some())
+        .then(|| live_hook(a.serve.as_deref()))
+        .transpose()?;
+    let launched = match launch::launch_recorded(&l, &children, hook) {
         Ok(l) => l,
         Err(e) => {
             eprintln!("error: the run failed: {e:#}");
@@ -85,7 +88,85 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         .iter()
         .map(|(at, after)| serde_json::json!({ "at_sim_s": at, "moving_again_after_s": after }))
         .collect();
+    if let Some(recorded) = launched.recording {
+        let mut rec = recorded.recording;
+        transport["recorder"] = serde_json::to_value(recorded.counts)?;
+        if let Some(f) = &a.faults {
+            rec.meta.params.insert("faults".into(), format!("{f:?}"));
+        }
+        crate::view::write_files(&a.view, &src.map, &rec)?;
+    }
     report::run(&src, &result, a.svg.as_deref(), a.json, Some(transport))
+}
+
+/// The recorder's hook of a run: the live view's, when serving one.
+fn live_hook(serve: Option<&str>) -> Result<launch::RecordHook> {
+    let mut live = match serve {
+        Some(addr) => {
+            let (live, port) = crate::view::Live::start(addr)?;
+            eprintln!(
+                "live view: connect Foxglove to ws://{}",
+                with_port(addr, port)
+            );
+            Some(live)
+        }
+        None => None,
+    };
+    Ok(launch::RecordHook {
+        revision: crate::REVISION.to_owned(),
+        on_step: Box::new(move |map, rec| {
+            if let Some(live) = live.as_mut() {
+                live.update(map, rec);
+            }
+        }),
+    })
+}
+
+/// `addr` with its port replaced by the one actually bound (`--serve 127.0.0.1:0`).
+fn with_port(addr: &str, port: u16) -> String {
+    match addr.rsplit_once(':') {
+        Some((host, _)) => format!("{host}:{port}"),
+        None => addr.to_owned(),
+    }
+}
+
+/// `claimnav view`: the recorder attached to a running fleet, until the run ends or Ctrl-C.
+pub fn view(a: crate::args::ViewCmdArgs) -> Result<ExitCode> {
+    if !a.view.any() && a.serve.is_none() {
+        bail!(
+            "give --serve HOST:PORT, --record FILE.mcap or --html FILE.html: what to do with what is heard"
+        );
+    }
+    let hook = live_hook(a.serve.as_deref())?;
+    let transport = claimnav_runtime::Transport {
+        listen: vec![],
+        connect: a.connect.clone(),
+        faults: None,
+    };
+    let rt = claimnav_runtime::transport::runtime(2)?;
+    let stop = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    let recorded = rt.block_on(claimnav_runtime::recorder::run(
+        transport,
+        a.fleet.clone(),
+        hook.revision,
+        stop,
+        None,
+        hook.on_step,
+    ))?;
+    crate::view::write_files(&a.view, &recorded.map, &recorded.recording)?;
+    let c = recorded.counts;
+    eprintln!(
+        "view: {} steps recorded ({} poses, {} commands, {} plans, {} grants heard; {} refused)",
+        recorded.recording.steps.len(),
+        c.poses,
+        c.commands,
+        c.plans,
+        c.grants,
+        c.refused
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 pub fn coordinator(a: CoordinatorArgs) -> Result<ExitCode> {

@@ -44,7 +44,13 @@ pub fn run(a: SimArgs) -> Result<ExitCode> {
     };
     cfg.mpc = fleet.mpc;
     cfg.claims = fleet.claims;
-    let result = claimnav_runner::run(&src.map, &cfg).with_context(|| src.label.clone())?;
+    cfg.record = a.view.any();
+    let mut result = claimnav_runner::run(&src.map, &cfg).with_context(|| src.label.clone())?;
+    if let Some(mut rec) = result.recording.take() {
+        rec.meta.map_source = src.label.clone();
+        rec.meta.revision = crate::REVISION.to_owned();
+        crate::view::write_files(&a.view, &src.map, &rec)?;
+    }
     report::run(&src, &result, a.svg.as_deref(), a.json, None)
 }
 
@@ -64,9 +70,15 @@ fn process(a: SimArgs) -> Result<ExitCode> {
     if a.svg.is_some() {
         refused.push("--svg");
     }
+    if a.view.record.is_some() {
+        refused.push("--record");
+    }
+    if a.view.html.is_some() {
+        refused.push("--html");
+    }
     if !refused.is_empty() {
         bail!(
-            "the sim process takes the map, the robots and the method from the coordinator: {} would be ignored (draw a distributed run with `claimnav run --svg`)",
+            "the sim process takes the map, the robots and the method from the coordinator: {} would be ignored (draw or record a distributed run with `claimnav run --svg`, `--record`, `--html`)",
             refused.join(", ")
         );
     }

@@ -1,0 +1,372 @@
+//! The recorder of a distributed run: its own Zenoh session, like the safety monitor, hearing
+//! what crossed the wire (poses from the sim; commands and plans from the agents; grants from
+//! the coordinator; the agents' liveliness) and building a [`Recording`] of it, step by step.
+//! Nothing here comes from a process's inner state: a robot whose messages were lost is missing
+//! from those steps.
+//!
+//! A control step is complete, and recorded, once the poses of every robot for a step
+//! [`SETTLE_STEPS`] later have been heard (the commands and plans of a step arrive after its
+//! poses), or at the end of the run. Each step recorded is passed to `on_step` as it is, for a
+//! live view.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use claimnav_map::SemanticMap;
+use claimnav_protocol::keys::RobotTopic;
+use claimnav_protocol::msg::{Command, Finished, Grant, Plan, Pose, Setup};
+use claimnav_record::{
+    EventKind, Meta, Recording, RobotInfo, RobotStep, State, Step, robot_colour, state_of,
+};
+
+use crate::error::Result;
+use crate::transport::{AgentLiveness, Bus, Liveness, Transport, decode_sample};
+
+/// Steps after a step's poses by which its commands and plans are taken to have arrived.
+pub const SETTLE_STEPS: u64 = 2;
+
+/// What was heard of one step so far.
+#[derive(Debug, Clone, Default)]
+struct Heard {
+    poses: Vec<Option<Pose>>,
+    cmds: Vec<Option<Command>>,
+    plans: Vec<Option<Plan>>,
+}
+
+/// What the recorder heard, counted.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct RecorderCounts {
+    pub poses: u64,
+    pub commands: u64,
+    pub plans: u64,
+    pub grants: u64,
+    /// Messages it ignored: undecodable, out of range, or on another robot's key.
+    pub refused: u64,
+}
+
+/// The recording being built, and what it needs to build the next step.
+struct Builder {
+    map: SemanticMap,
+    rec: Recording,
+    heard: BTreeMap<u64, Heard>,
+    /// Each robot's grants by the step they answer (the newest per step).
+    grants: Vec<BTreeMap<u64, Grant>>,
+    arrived: Vec<bool>,
+    epoch: Option<u64>,
+    v_max_mps: f64,
+    n: usize,
+}
+
+impl Builder {
+    fn new(setup: &Setup, map: SemanticMap, revision: &str) -> Self {
+        let n = setup.tasks.len();
+        let area = |route: &[u32], last: bool| {
+            let a = if last { route.last() } else { route.first() };
+            a.and_then(|&a| map.areas.get(a as usize))
+                .map_or_else(String::new, |a| a.name.clone())
+        };
+        let robots = setup
+            .tasks
+            .iter()
+            .enumerate()
+            .map(|(i, t)| RobotInfo {
+                id: t.robot,
+                start: t.start,
+                goal: t.goal,
+                start_area: area(&t.route, false),
+                goal_area: area(&t.route, true),
+                route: t.route.clone(),
+                interfaces: t.interfaces.clone(),
+                colour: robot_colour(i).to_owned(),
+            })
+            .collect();
+        let mut params = BTreeMap::new();
+        params.insert("robots".to_owned(), n.to_string());
+        params.insert("sharing".to_owned(), setup.sharing.to_string());
+        params.insert("max_time_s".to_owned(), setup.max_time_s.to_string());
+        params.insert("protocol_version".to_owned(), setup.version.to_string());
+        let meta = Meta {
+            map: map.name.clone(),
+            map_source: setup.map_source.clone(),
+            seed: setup.seed,
+            method: match setup.method {
+                claimnav_protocol::msg::Method::Claim if setup.sharing => "claim",
+                claimnav_protocol::msg::Method::Claim => "exclusive",
+                claimnav_protocol::msg::Method::Never => "never",
+            }
+            .to_owned(),
+            revision: revision.to_owned(),
+            source: "wire".to_owned(),
+            dt_control_s: setup.dt_control_s,
+            params,
+        };
+        Self {
+            rec: Recording::new(meta, robots),
+            map,
+            heard: BTreeMap::new(),
+            grants: vec![BTreeMap::new(); n],
+            arrived: vec![false; n],
+            epoch: None,
+            v_max_mps: claimnav_agent::MpcParams::default().v_max_mps,
+            n,
+        }
+    }
+
+    fn slot(&mut self, step: u64) -> &mut Heard {
+        let n = self.n;
+        self.heard.entry(step).or_insert_with(|| Heard {
+            poses: vec![None; n],
+            cmds: vec![None; n],
+            plans: vec![None; n],
+        })
+    }
+
+    /// Records every step that is complete (all `through` when given: the end of the run).
+    fn settle(
+        &mut self,
+        through: Option<u64>,
+        dead: &[u32],
+        on_step: &mut dyn FnMut(&SemanticMap, &Recording),
+    ) {
+        loop {
+            let Some((&first, _)) = self.heard.iter().next() else {
+                return;
+            };
+            let complete =
+                match through {
+                    Some(last) => first <= last,
+                    None => self.heard.range(first + SETTLE_STEPS..).next().is_some_and(
+                        |(&later, h)| {
+                            later > first + SETTLE_STEPS || h.poses.iter().all(Option::is_some)
+                        },
+                    ),
+                };
+            if !complete {
+                return;
+            }
+            let Some(h) = self.heard.remove(&first) else {
+                return;
+            };
+            self.record(first, h, dead);
+            on_step(&self.map, &self.rec);
+        }
+    }
+
+    fn record(&mut self, step: u64, h: Heard, dead: &[u32]) {
+        let t_s = h
+            .poses
+            .iter()
+            .flatten()
+            .map(|p| p.t_s)
+            .next()
+            .unwrap_or(step as f64 * self.rec.meta.dt_control_s);
+        let robots = (0..self.n)
+            .map(|i| {
+                let p = h.poses[i]?;
+                let cmd = h.cmds[i];
+                if cmd.is_some_and(|c| c.arrived) {
+                    self.arrived[i] = true;
+                }
+                let held = self.grants[i]
+                    .range(..=step)
+                    .next_back()
+                    .map(|(_, g)| (g.k, g.held_to));
+                let pose = [p.x_m, p.y_m, p.heading_rad];
+                let state = if dead.contains(&(i as u32)) {
+                    State::Gone
+                } else {
+                    state_of(
+                        &self.map,
+                        &self.rec.robots[i],
+                        held,
+                        pose,
+                        p.v_mps,
+                        self.v_max_mps,
+                        self.arrived[i],
+                    )
+                };
+                Some(RobotStep {
+                    pose,
+                    v_mps: p.v_mps,
+                    cmd: cmd.map(|c| [c.v_mps, c.omega_radps]),
+                    plan: h.plans[i]
+                        .as_ref()
+                        .map_or_else(Vec::new, |p| p.predicted.clone()),
+                    held,
+                    state,
+                })
+            })
+            .collect();
+        self.rec.push(&self.map, Step { step, t_s, robots });
+        // Grants older than the newest at or before this step are no longer needed.
+        for g in &mut self.grants {
+            let keep = g.range(..=step).next_back().map(|(&s, _)| s);
+            if let Some(keep) = keep {
+                g.retain(|&s, _| s >= keep);
+            }
+        }
+    }
+}
+
+/// Records the fleet until the sim announces the end, or `stop` resolves; then every step
+/// heard is recorded and the recording returned. `ready` is told once the recorder listens and
+/// knows the run; `on_step` is called with the map and the recording after each step is
+/// added.
+pub async fn run(
+    transport: Transport,
+    fleet: String,
+    revision: String,
+    stop: impl std::future::Future<Output = ()>,
+    ready: Option<std::sync::mpsc::Sender<()>>,
+    mut on_step: impl FnMut(&SemanticMap, &Recording) + Send,
+) -> Result<Recorded> {
+    let bus = Bus::open(&transport, &fleet).await?;
+    let keys = bus.keys.clone();
+    let pose_sub = bus.subscribe(&keys.robot_all(RobotTopic::Pose)).await?;
+    let cmd_sub = bus.subscribe(&keys.robot_all(RobotTopic::Cmd)).await?;
+    let plan_sub = bus.subscribe(&keys.robot_all(RobotTopic::Plan)).await?;
+    let grant_sub = bus.subscribe(&keys.robot_all(RobotTopic::Grant)).await?;
+    let finished_sub = bus.subscribe(&keys.finished()).await?;
+    let setup = bus.fetch_setup(Duration::from_secs(60)).await?;
+    let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
+    let mut b = Builder::new(&setup, map, &revision);
+    let mut liveness = AgentLiveness::new(&bus).await?;
+    if let Some(ready) = ready {
+        let _ = ready.send(());
+    }
+    let n = b.n;
+    let mut counts = RecorderCounts::default();
+    let mut finished: Option<Finished> = None;
+    // The robot a sample's key names, when it is one of the run's.
+    let robot_of = |s: &zenoh::sample::Sample| {
+        keys.parse_robot(s.key_expr().as_str())
+            .map(|(id, _)| id)
+            .filter(|&id| (id as usize) < n)
+    };
+    tokio::pin!(stop);
+    loop {
+        let dead: Vec<u32> = liveness.dead.iter().copied().collect();
+        tokio::select! {
+            change = liveness.next(&keys) => {
+                match change {
+                    Some(Liveness::Gone(id)) => b.rec.note(Some(id), EventKind::Gone, format!("robot {id}: agent process gone (its liveliness token went)")),
+                    Some(Liveness::Back(id)) => b.rec.note(Some(id), EventKind::Back, format!("robot {id}: agent process back")),
+                    None => {}
+                }
+            }
+            s = pose_sub.recv_async() => {
+                let Ok(s) = s else { break };
+                match decode_sample::<Pose>(&s) {
+                    Ok(p) if robot_of(&s) == Some(p.robot) && pose_ok(&p) => {
+                        counts.poses += 1;
+                        b.slot(p.step).poses[p.robot as usize] = Some(p);
+                        b.settle(None, &dead, &mut on_step);
+                    }
+                    _ => counts.refused += 1,
+                }
+            }
+            s = cmd_sub.recv_async() => {
+                let Ok(s) = s else { break };
+                match decode_sample::<Command>(&s) {
+                    Ok(c) if robot_of(&s) == Some(c.robot) && c.v_mps.is_finite() && c.omega_radps.is_finite() => {
+                        counts.commands += 1;
+                        if b.heard.keys().next().is_none_or(|&first| c.step >= first) {
+                            b.slot(c.step).cmds[c.robot as usize] = Some(c);
+                        }
+                    }
+                    _ => counts.refused += 1,
+                }
+            }
+            s = plan_sub.recv_async() => {
+                let Ok(s) = s else { break };
+                match decode_sample::<Plan>(&s) {
+                    Ok(p) if robot_of(&s) == Some(p.robot) && p.validate().is_ok() => {
+                        counts.plans += 1;
+                        if b.heard.keys().next().is_none_or(|&first| p.step >= first) {
+                            let (robot, step) = (p.robot as usize, p.step);
+                            b.slot(step).plans[robot] = Some(p);
+                        }
+                    }
+                    _ => counts.refused += 1,
+                }
+            }
+            s = grant_sub.recv_async() => {
+                let Ok(s) = s else { break };
+                match decode_sample::<Grant>(&s) {
+                    Ok(g) if robot_of(&s) == Some(g.robot) && g.validate().is_ok() && g.epoch >= setup.epoch => {
+                        counts.grants += 1;
+                        if b.epoch.is_some_and(|e| g.epoch > e) {
+                            b.rec.note(None, EventKind::Fault, format!("a new coordinator grants (epoch {}): the old one is gone", g.epoch));
+                        }
+                        b.epoch = Some(b.epoch.map_or(g.epoch, |e| e.max(g.epoch)));
+                        let slot = b.grants[g.robot as usize].entry(g.step).or_insert(g);
+                        if g.newer_than(slot) {
+                            *slot = g;
+                        }
+                    }
+                    _ => counts.refused += 1,
+                }
+            }
+            f = finished_sub.recv_async() => {
+                match f.map(|s| decode_sample::<Finished>(&s)) {
+                    Ok(Ok(f)) => { finished = Some(f); break; }
+                    Ok(Err(_)) => counts.refused += 1,
+                    Err(_) => break,
+                }
+            }
+            () = &mut stop => break,
+        }
+    }
+    // The last commands and plans may still be on their way.
+    let linger = tokio::time::sleep(Duration::from_millis(200));
+    tokio::pin!(linger);
+    loop {
+        tokio::select! {
+            s = cmd_sub.recv_async() => {
+                let Ok(s) = s else { break };
+                if let Ok(c) = decode_sample::<Command>(&s) {
+                    if robot_of(&s) == Some(c.robot) && c.v_mps.is_finite() && c.omega_radps.is_finite() {
+                        b.slot(c.step).cmds[c.robot as usize] = Some(c);
+                    }
+                }
+            }
+            () = &mut linger => break,
+        }
+    }
+    let dead: Vec<u32> = liveness.dead.iter().copied().collect();
+    // A step with no pose heard at all is not a step of the run (a late command's).
+    b.heard.retain(|_, h| h.poses.iter().any(Option::is_some));
+    b.settle(Some(u64::MAX), &dead, &mut on_step);
+    if let Some(f) = finished {
+        let text = if f.all_arrived {
+            format!("every robot at its goal at {:.1} s", f.t_s)
+        } else {
+            format!(
+                "the run ended at {:.1} s with robots short of their goals",
+                f.t_s
+            )
+        };
+        b.rec.note(None, EventKind::End, text);
+    }
+    bus.close().await;
+    Ok(Recorded {
+        map: b.map,
+        recording: b.rec,
+        counts,
+    })
+}
+
+/// What [`run`] heard: the run's map, its recording, and the messages counted.
+#[derive(Debug)]
+pub struct Recorded {
+    pub map: SemanticMap,
+    pub recording: Recording,
+    pub counts: RecorderCounts,
+}
+
+/// A pose the recorder keeps: finite numbers.
+fn pose_ok(p: &Pose) -> bool {
+    [p.t_s, p.x_m, p.y_m, p.heading_rad, p.v_mps]
+        .iter()
+        .all(|x| x.is_finite())
+}
