@@ -28,6 +28,42 @@ fn s1_runs_complete_without_collisions_inside_held_areas() {
     }
 }
 
+/// A recorded run tells what the run did: every robot at every step from its start to where it
+/// ended, its grants and its arrival, no conflicting holdings; the replay page carries it all.
+#[test]
+fn a_recording_follows_the_run_step_by_step() {
+    let map = scenario("s4");
+    let cfg = RunConfig {
+        record: true,
+        ..RunConfig::new(12, 1)
+    };
+    let r = run(&map, &cfg).unwrap();
+    assert!(r.success);
+    let rec = r.recording.as_ref().unwrap();
+    claimnav_tests::check_recording(&map, rec, &(&r).into(), 1e-9);
+    // Waiting is seen where the breakdown books waits.
+    let waited = rec
+        .steps
+        .iter()
+        .flat_map(|s| s.robots.iter().flatten())
+        .filter(|x| matches!(x.state, claimnav_record::State::Waiting { .. }))
+        .count();
+    let wait_s: f64 = r.wait_s.iter().flatten().sum();
+    assert!(
+        (waited as f64 * cfg.mpc.dt_s - wait_s).abs() < 1e-6,
+        "{waited} waiting steps, {wait_s} s of waits"
+    );
+    let page = claimnav_record::html::render(&map, rec);
+    assert!(page.len() < 2_000_000, "{} bytes", page.len());
+    // Not recorded unless asked.
+    assert!(
+        run(&map, &RunConfig::new(12, 1))
+            .unwrap()
+            .recording
+            .is_none()
+    );
+}
+
 /// The 12-robot warehouse with its lanes and its single-robot divider zone.
 #[test]
 fn s4_twelve_robots_complete() {

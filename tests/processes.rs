@@ -473,6 +473,56 @@ fn hostile_messages_are_ignored_and_counted() {
     assert_eq!(attacked["arrival_s"], clean["arrival_s"], "the same run");
 }
 
+/// The recorder hears a whole run off the wire: every robot at (nearly) every step from its start
+/// to where the sim says it ended, grants and arrivals, no conflicting holdings, and its hook
+/// (the live view's) called once per step as the run goes; a robot's plan is heard too.
+#[test]
+fn the_recorder_hears_a_whole_run_off_the_wire() {
+    let l = claimnav_runtime::launch::Launch {
+        exe: claimnav_tests::exe(),
+        map_args: vec!["--scenario".into(), "s2".into()],
+        robots: 6,
+        seed: 2,
+        method: claimnav_protocol::msg::Method::Claim,
+        max_time_s: 120.0,
+        mpc: claimnav_agent::MpcParams::default(),
+        realtime: false,
+        faults: None,
+        events: vec![],
+        hostile_hz: 0.0,
+        sharing: true,
+        claim_near: true,
+        monitor_connect: None,
+    };
+    let calls = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let counted = calls.clone();
+    let hook = claimnav_runtime::launch::RecordHook {
+        revision: "test".into(),
+        on_step: Box::new(move |_, rec| {
+            counted.store(rec.steps.len(), std::sync::atomic::Ordering::Relaxed);
+        }),
+    };
+    let children = std::sync::Arc::new(claimnav_runtime::launch::Children::default());
+    let launched = claimnav_runtime::launch::launch_recorded(&l, &children, Some(hook)).unwrap();
+    assert!(launched.outcome.arrival_s.iter().all(Option::is_some));
+    let recorded = launched.recording.unwrap();
+    let rec = &recorded.recording;
+    assert_eq!(rec.meta.source, "wire");
+    assert_eq!(
+        calls.load(std::sync::atomic::Ordering::Relaxed),
+        rec.steps.len()
+    );
+    claimnav_tests::check_recording(&recorded.map, rec, &(&launched.outcome).into(), 0.08);
+    let planned = rec
+        .steps
+        .iter()
+        .flat_map(|s| s.robots.iter().flatten())
+        .filter(|r| !r.plan.is_empty())
+        .count();
+    assert!(planned > rec.steps.len(), "{planned} plans heard");
+    assert_eq!(recorded.counts.refused, 0);
+}
+
 /// A run does not start without its independent safety monitor: the launcher gives up, stops
 /// every process it started and says why (`claimnav run` then exits 1). Process faults are
 /// timed off the monitor's clock, so a run without it would also silently skip them.

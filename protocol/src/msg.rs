@@ -82,6 +82,23 @@ pub struct Pose {
     pub v_mps: f64,
 }
 
+impl Pose {
+    /// Refused: a non-finite number.
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = [self.t_s, self.x_m, self.y_m, self.heading_rad, self.v_mps]
+            .iter()
+            .all(|x| x.is_finite());
+        if finite {
+            Ok(())
+        } else {
+            Err(format!(
+                "pose of robot {} with a non-finite number",
+                self.robot
+            ))
+        }
+    }
+}
+
 /// How an agent's MPC step ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum SolveOutcome {
@@ -111,6 +128,20 @@ pub struct Command {
     pub mpc_ms: f64,
     /// Observation, configuration and MPC, ms (without waiting for a grant).
     pub total_ms: f64,
+}
+
+impl Command {
+    /// Refused: a non-finite speed or turn rate.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.v_mps.is_finite() && self.omega_radps.is_finite() {
+            Ok(())
+        } else {
+            Err(format!(
+                "command of robot {} with a non-finite speed or turn rate",
+                self.robot
+            ))
+        }
+    }
 }
 
 /// An agent's report to the coordinator, sent every control step: where it is (`k`, the index

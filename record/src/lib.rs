@@ -294,12 +294,12 @@ impl Recording {
 
     /// Each robot's first and last recorded pose.
     pub fn first_and_last_pose(&self, i: usize) -> Option<([f64; 3], [f64; 3])> {
-        let poses = self
+        let mut poses = self
             .steps
             .iter()
             .filter_map(|s| s.robots.get(i)?.as_ref().map(|r| r.pose));
-        let first = poses.clone().next()?;
-        Some((first, poses.last()?))
+        let first = poses.next()?;
+        Some((first, poses.next_back().unwrap_or(first)))
     }
 }
 

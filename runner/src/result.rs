@@ -194,8 +194,11 @@ pub struct RunResult {
     pub recording: Option<claimnav_record::Recording>,
 }
 
+/// `[x_m, y_m]`.
+pub type Point = [f64; 2];
+
 /// Each trajectory's first and last position: [`RunResult::start_m`], [`RunResult::end_m`].
-pub fn ends(trajectories: &[Vec<Vec2>]) -> (Vec<Option<[f64; 2]>>, Vec<Option<[f64; 2]>>) {
+pub fn ends(trajectories: &[Vec<Vec2>]) -> (Vec<Option<Point>>, Vec<Option<Point>>) {
     let at = |p: Option<&Vec2>| p.map(|p| [p.x, p.y]);
     trajectories
         .iter()

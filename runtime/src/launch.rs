@@ -247,11 +247,14 @@ pub fn launch(l: &Launch, children: &Arc<Children>) -> Result<Launched> {
     launch_recorded(l, children, None)
 }
 
+/// What a recorder does with the recording after each step it adds.
+pub type OnStep = Box<dyn FnMut(&claimnav_map::SemanticMap, &claimnav_record::Recording) + Send>;
+
 /// A recorder to run beside the monitor ([`crate::recorder`]): the revision to stamp on the
 /// recording, and what to do with it after each step (a live view).
 pub struct RecordHook {
     pub revision: String,
-    pub on_step: Box<dyn FnMut(&claimnav_map::SemanticMap, &claimnav_record::Recording) + Send>,
+    pub on_step: OnStep,
 }
 
 impl std::fmt::Debug for RecordHook {

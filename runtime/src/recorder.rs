@@ -257,7 +257,7 @@ pub async fn run(
             s = pose_sub.recv_async() => {
                 let Ok(s) = s else { break };
                 match decode_sample::<Pose>(&s) {
-                    Ok(p) if robot_of(&s) == Some(p.robot) && pose_ok(&p) => {
+                    Ok(p) if robot_of(&s) == Some(p.robot) && p.validate().is_ok() => {
                         counts.poses += 1;
                         b.slot(p.step).poses[p.robot as usize] = Some(p);
                         b.settle(None, &dead, &mut on_step);
@@ -268,7 +268,7 @@ pub async fn run(
             s = cmd_sub.recv_async() => {
                 let Ok(s) = s else { break };
                 match decode_sample::<Command>(&s) {
-                    Ok(c) if robot_of(&s) == Some(c.robot) && c.v_mps.is_finite() && c.omega_radps.is_finite() => {
+                    Ok(c) if robot_of(&s) == Some(c.robot) && c.validate().is_ok() => {
                         counts.commands += 1;
                         if b.heard.keys().next().is_none_or(|&first| c.step >= first) {
                             b.slot(c.step).cmds[c.robot as usize] = Some(c);
@@ -324,10 +324,11 @@ pub async fn run(
         tokio::select! {
             s = cmd_sub.recv_async() => {
                 let Ok(s) = s else { break };
-                if let Ok(c) = decode_sample::<Command>(&s) {
-                    if robot_of(&s) == Some(c.robot) && c.v_mps.is_finite() && c.omega_radps.is_finite() {
-                        b.slot(c.step).cmds[c.robot as usize] = Some(c);
-                    }
+                if let Ok(c) = decode_sample::<Command>(&s)
+                    && robot_of(&s) == Some(c.robot)
+                    && c.validate().is_ok()
+                {
+                    b.slot(c.step).cmds[c.robot as usize] = Some(c);
                 }
             }
             () = &mut linger => break,
@@ -362,11 +363,4 @@ pub struct Recorded {
     pub map: SemanticMap,
     pub recording: Recording,
     pub counts: RecorderCounts,
-}
-
-/// A pose the recorder keeps: finite numbers.
-fn pose_ok(p: &Pose) -> bool {
-    [p.t_s, p.x_m, p.y_m, p.heading_rad, p.v_mps]
-        .iter()
-        .all(|x| x.is_finite())
 }

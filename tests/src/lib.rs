@@ -157,3 +157,141 @@ pub fn free_port() -> u16 {
         .unwrap()
         .port()
 }
+
+/// What a run says of itself, to hold its recording to.
+#[derive(Debug, Clone)]
+pub struct RunFacts {
+    pub arrival_s: Vec<Option<f64>>,
+    pub start_m: Vec<Option<[f64; 2]>>,
+    pub end_m: Vec<Option<[f64; 2]>>,
+    /// In process: the steps with a shared hold (the recording must count the same).
+    pub shared_holds: Option<usize>,
+}
+
+impl From<&claimnav_runner::RunResult> for RunFacts {
+    fn from(r: &claimnav_runner::RunResult) -> Self {
+        Self {
+            arrival_s: r.arrival_s.clone(),
+            start_m: r.start_m.clone(),
+            end_m: r.end_m.clone(),
+            shared_holds: r.shared_holds,
+        }
+    }
+}
+
+impl From<&claimnav_runtime::sim::SimOutcome> for RunFacts {
+    fn from(o: &claimnav_runtime::sim::SimOutcome) -> Self {
+        Self {
+            arrival_s: o.arrival_s.clone(),
+            start_m: o.trajectories.iter().map(|t| t.first().copied()).collect(),
+            end_m: o.trajectories.iter().map(|t| t.last().copied()).collect(),
+            shared_holds: None,
+        }
+    }
+}
+
+/// Holds a run's [`claimnav_record::Recording`] to what the run says of itself: every robot at
+/// every step (off the wire, at least 98 % of them), its first pose its start and its last
+/// where it ended (within `tol_m`: the sim's pose noise off the wire), log times increasing,
+/// every robot granted something and, where it arrived, an arrival event at that time; and no
+/// two robots holding conflicting areas in any step unless one follows the other through a
+/// single area that allows it.
+pub fn check_recording(
+    map: &SemanticMap,
+    rec: &claimnav_record::Recording,
+    r: &RunFacts,
+    tol_m: f64,
+) {
+    use claimnav_map::AreaId;
+    use claimnav_record::EventKind;
+    let n = r.arrival_s.len();
+    assert_eq!(rec.robots.len(), n);
+    assert!(rec.steps.len() > 10, "{} steps", rec.steps.len());
+    assert!(
+        rec.steps
+            .windows(2)
+            .all(|w| w[0].t_s < w[1].t_s && w[0].step < w[1].step),
+        "steps out of order"
+    );
+    let wire = rec.meta.source == "wire";
+    for i in 0..n {
+        let seen = rec.steps.iter().filter(|s| s.robots[i].is_some()).count();
+        if wire {
+            assert!(
+                seen * 100 >= rec.steps.len() * 98,
+                "robot {i}: {seen} of {} steps",
+                rec.steps.len()
+            );
+        } else {
+            assert_eq!(seen, rec.steps.len(), "robot {i}");
+        }
+        let (first, last) = rec.first_and_last_pose(i).unwrap();
+        let d = |p: [f64; 3], q: Option<[f64; 2]>| {
+            let q = q.unwrap();
+            (p[0] - q[0]).hypot(p[1] - q[1])
+        };
+        assert!(
+            d(first, r.start_m[i]) <= tol_m,
+            "robot {i}: first pose {first:?}, start {:?}",
+            r.start_m[i]
+        );
+        assert!(
+            d(last, r.end_m[i]) <= tol_m,
+            "robot {i}: last pose {last:?}, end {:?}",
+            r.end_m[i]
+        );
+        let of = |kind| {
+            rec.events
+                .iter()
+                .filter(move |e| e.robot == Some(i as u32) && e.kind == kind)
+        };
+        assert!(
+            of(EventKind::Grant).count() > 0,
+            "robot {i} never granted anything"
+        );
+        match r.arrival_s[i] {
+            Some(t) => {
+                let arrived: Vec<f64> = of(EventKind::Arrive).map(|e| e.t_s).collect();
+                assert_eq!(arrived.len(), 1, "robot {i}: arrivals {arrived:?}");
+                assert!(
+                    arrived[0] >= t - 1e-6 && arrived[0] <= t + rec.meta.dt_control_s + 0.05,
+                    "robot {i}: arrival event at {} s, arrived at {t} s",
+                    arrived[0]
+                );
+            }
+            None => assert_eq!(of(EventKind::Arrive).count(), 0, "robot {i}"),
+        }
+    }
+    let mut shared_steps = 0;
+    for s in &rec.steps {
+        let held: Vec<(usize, &[u32])> = (0..n)
+            .filter_map(|i| Some((i, rec.held_areas(i, s.robots[i].as_ref()?.held))))
+            .collect();
+        let mut shared = false;
+        for (x, &(i, a)) in held.iter().enumerate() {
+            for &(j, b) in &held[x + 1..] {
+                let common: Vec<(u32, u32)> = a
+                    .iter()
+                    .flat_map(|&p| b.iter().map(move |&q| (p, q)))
+                    .filter(|&(p, q)| map.conflicts(AreaId(p), AreaId(q)))
+                    .collect();
+                let legal =
+                    matches!(common.as_slice(), [(p, q)] if p == q && map.area(AreaId(*p)).follow);
+                assert!(
+                    common.is_empty() || legal,
+                    "step {}: robots {i} and {j} hold conflicting areas {common:?}",
+                    s.step
+                );
+                shared |= legal;
+            }
+        }
+        shared_steps += usize::from(shared);
+    }
+    if let (Some(holds), false) = (r.shared_holds, wire) {
+        // In process the recording is the claims themselves: the same count.
+        assert_eq!(
+            shared_steps, holds,
+            "shared holds in the recording and in the run"
+        );
+    }
+}
