@@ -33,7 +33,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from PIL import Image
 from websockets.sync.client import connect
 
-WINDOW = (1280, 1000)
+WINDOW = (1280, 1120)
 
 
 def fail(msg):
