@@ -523,6 +523,61 @@ fn the_recorder_hears_a_whole_run_off_the_wire() {
     assert_eq!(recorded.counts.refused, 0);
 }
 
+/// Faults are events of the recording: a killed agent is a fault injected, then its robot gone
+/// (its liveliness token went), and the recording still holds to the run.
+#[test]
+fn a_recording_shows_the_faults_injected() {
+    let l = claimnav_runtime::launch::Launch {
+        exe: claimnav_tests::exe(),
+        map_args: vec!["--scenario".into(), "s2".into()],
+        robots: 6,
+        seed: 2,
+        method: claimnav_protocol::msg::Method::Claim,
+        max_time_s: 30.0,
+        mpc: claimnav_agent::MpcParams::default(),
+        realtime: false,
+        faults: None,
+        events: vec![claimnav_runtime::launch::ProcessFault::KillAgent {
+            robot: 1,
+            at_s: 4.0,
+        }],
+        hostile_hz: 0.0,
+        sharing: true,
+        claim_near: true,
+        monitor_connect: None,
+    };
+    let hook = claimnav_runtime::launch::RecordHook {
+        revision: "test".into(),
+        on_step: Box::new(|_, _| {}),
+    };
+    let children = std::sync::Arc::new(claimnav_runtime::launch::Children::default());
+    let launched = claimnav_runtime::launch::launch_recorded(&l, &children, Some(hook)).unwrap();
+    let recorded = launched.recording.unwrap();
+    let rec = &recorded.recording;
+    claimnav_tests::check_recording(&recorded.map, rec, &(&launched.outcome).into(), 0.08);
+    use claimnav_record::EventKind;
+    let at = |kind, text: &str| {
+        rec.events
+            .iter()
+            .find(|e| e.kind == kind && e.robot == Some(1) && e.text.contains(text))
+            .map(|e| e.t_s)
+    };
+    let killed = at(EventKind::Fault, "agent 1 killed").expect("the fault is an event");
+    let gone = at(EventKind::Gone, "agent gone").expect("its robot is gone");
+    assert_eq!(
+        rec.events
+            .iter()
+            .filter(|e| e.kind == EventKind::Gone)
+            .count(),
+        1,
+        "one robot gone, once"
+    );
+    assert!((4.0..=4.5).contains(&killed), "killed at {killed} s");
+    assert!(gone >= killed, "gone at {gone} s, killed at {killed} s");
+    let last = rec.steps.last().unwrap().robots[1].as_ref().unwrap();
+    assert_eq!(last.state, claimnav_record::State::Gone);
+}
+
 /// A run does not start without its independent safety monitor: the launcher gives up, stops
 /// every process it started and says why (`claimnav run` then exits 1). Process faults are
 /// timed off the monitor's clock, so a run without it would also silently skip them.

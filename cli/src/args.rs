@@ -435,6 +435,10 @@ pub struct SimArgs {
     /// Sim process: inject faults into what it sends (see `claimnav run --help`).
     #[arg(long)]
     pub faults: Option<claimnav_runtime::faults::FaultSpec>,
+    /// Sim process: wait for this many recorders (`claimnav view`) to hear every agent before
+    /// the first step, so that they record the whole run.
+    #[arg(long, default_value_t = 0)]
+    pub watchers: usize,
 }
 
 impl SimArgs {

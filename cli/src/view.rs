@@ -201,6 +201,33 @@ impl Channels {
                 ..Default::default()
             });
         }
+        // One-way lanes: an arrow beside the label, in the direction of travel.
+        let arrows: Vec<LinePrimitive> = map
+            .areas
+            .iter()
+            .filter_map(|a| {
+                let d = a.one_way?;
+                let side = Vec2::new(d.y, -d.x).scale(0.15);
+                let (from, to) = (
+                    a.centroid - d.scale(0.3) + side,
+                    a.centroid + d.scale(0.3) + side,
+                );
+                let back = d.scale(-0.12);
+                let wing = Vec2::new(-d.y, d.x).scale(0.07);
+                let points = [from, to, to, to + back + wing, to, to + back - wing];
+                Some(LinePrimitive {
+                    r#type: 2,
+                    ..line(&points, false, 0.03, colour([0.33, 0.33, 0.33], 1.0))
+                })
+            })
+            .collect();
+        entities.push(SceneEntity {
+            timestamp: stamp(t_s),
+            frame_id: FRAME.into(),
+            id: "one_way".into(),
+            lines: arrows,
+            ..Default::default()
+        });
         let interfaces = map
             .interfaces
             .iter()

@@ -65,6 +65,7 @@ fn role_chunk(role: Role) -> &'static str {
         Role::Coordinator => "coordinator",
         Role::Agent => "agent",
         Role::Sim => "sim",
+        Role::Recorder => "recorder",
     }
 }
 
@@ -147,6 +148,11 @@ impl Keys {
             .strip_prefix("/alive/agent/")?
             .parse()
             .ok()
+    }
+
+    /// Every recorder's liveliness token.
+    pub fn alive_recorders(&self) -> String {
+        format!("{}/alive/recorder/**", self.prefix)
     }
 
     pub fn alive_all(&self) -> String {

@@ -13,6 +13,8 @@ pub enum Role {
     Coordinator,
     Agent,
     Sim,
+    /// A recorder of the run (it sends nothing; its liveliness token says it hears everyone).
+    Recorder,
 }
 
 /// Sent by every process until the sim has seen it: the protocol version it speaks.

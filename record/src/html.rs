@@ -58,6 +58,7 @@ fn data(map: &SemanticMap, rec: &Recording) -> Value {
                 "kind": kind,
                 "sub": a.parent.is_some(),
                 "sup": !a.children.is_empty(),
+                "ow": a.one_way.map(|d| [r3(d.x), r3(d.y)]),
             })
         })
         .collect();

@@ -283,6 +283,20 @@ impl Recording {
     /// step's time.
     pub fn note(&mut self, robot: Option<u32>, kind: EventKind, text: String) {
         let (t_s, step) = self.steps.last().map_or((0.0, 0), |s| (s.t_s, s.step));
+        self.note_at(t_s, step, robot, kind, text);
+    }
+
+    /// Records an event at a given sim time and step (at or after the events recorded so far:
+    /// events stay in time order).
+    pub fn note_at(
+        &mut self,
+        t_s: f64,
+        step: u64,
+        robot: Option<u32>,
+        kind: EventKind,
+        text: String,
+    ) {
+        let t_s = self.events.last().map_or(t_s, |e| t_s.max(e.t_s));
         self.events.push(Event {
             t_s,
             step,

@@ -385,6 +385,10 @@ pub fn launch_recorded(
         }
     }
     let (recorder_stop, recorder_stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let (fault_tx, fault_rx) = tokio::sync::mpsc::unbounded_channel::<crate::recorder::FaultNote>();
+    let note = |t: f64, robot: Option<usize>, text: String| {
+        let _ = fault_tx.send((t, robot.map(|r| r as u32), text));
+    };
     let recorder = match record {
         None => None,
         Some(hook) => {
@@ -407,6 +411,7 @@ pub fn launch_recorded(
                     stop,
                     Some(ready_tx),
                     hook.on_step,
+                    Some(fault_rx),
                 ))
             });
             if ready_rx.recv_timeout(Duration::from_secs(30)).is_err() {
@@ -459,6 +464,9 @@ pub fn launch_recorded(
     ];
     if l.realtime {
         sim_args.push(s("--realtime"));
+    }
+    if recorder.is_some() {
+        sim_args.extend([s("--watchers"), s("1")]);
     }
     let mut sim = spawn(s("sim"), sim_args, Stdio::piped())?;
     // Read the sim's output while it runs (a full pipe would block it).
@@ -525,6 +533,7 @@ pub fn launch_recorded(
                     }
                     ended.push(s("coordinator"));
                     tracing::info!(sim_s = t, "fault: coordinator killed; starting a new one");
+                    note(t, None, "fault injected: coordinator killed (SIGKILL), a new one started on its endpoint".into());
                     let fresh = spawn(s("coordinator-2"), coordinator_args.clone(), Stdio::null())?;
                     children.push(s("coordinator-2"), fresh);
                     restarting.push((Instant::now(), t));
@@ -534,6 +543,11 @@ pub fn launch_recorded(
                         signal(pid, "-KILL");
                         ended.push(format!("agent-{robot}"));
                         tracing::info!(robot, sim_s = t, "fault: agent killed");
+                        note(
+                            t,
+                            Some(robot),
+                            format!("fault injected: agent {robot} killed (SIGKILL)"),
+                        );
                     }
                 }
                 ProcessFault::PauseAgent { robot, for_s, .. } => {
@@ -541,6 +555,11 @@ pub fn launch_recorded(
                         signal(pid, "-STOP");
                         resume.push((Instant::now() + Duration::from_secs_f64(for_s), pid));
                         tracing::info!(robot, sim_s = t, for_s, "fault: agent paused");
+                        note(
+                            t,
+                            Some(robot),
+                            format!("fault injected: agent {robot} paused (SIGSTOP) for {for_s} s"),
+                        );
                     }
                 }
             }

@@ -20,7 +20,7 @@ use claimnav_record::{
 };
 
 use crate::error::Result;
-use crate::transport::{AgentLiveness, Bus, Liveness, Transport, decode_sample};
+use crate::transport::{AgentLiveness, Bus, Transport, decode_sample};
 
 /// Steps after a step's poses by which its commands and plans are taken to have arrived.
 pub const SETTLE_STEPS: u64 = 2;
@@ -55,6 +55,12 @@ struct Builder {
     epoch: Option<u64>,
     v_max_mps: f64,
     n: usize,
+    /// Events heard ahead of the steps recorded (faults the launcher injected, a new
+    /// coordinator), at the sim time they came, until a step that late is
+    /// recorded: events stay in time order.
+    pending: Vec<(f64, Option<u32>, EventKind, String)>,
+    /// The newest sim time heard in a pose.
+    latest_t_s: f64,
 }
 
 impl Builder {
@@ -109,7 +115,14 @@ impl Builder {
             epoch: None,
             v_max_mps: claimnav_agent::MpcParams::default().v_max_mps,
             n,
+            pending: Vec::new(),
+            latest_t_s: 0.0,
         }
+    }
+
+    /// An event heard now, recorded with the step it came at.
+    fn later(&mut self, robot: Option<u32>, kind: EventKind, text: String) {
+        self.pending.push((self.latest_t_s, robot, kind, text));
     }
 
     fn slot(&mut self, step: u64) -> &mut Heard {
@@ -198,6 +211,10 @@ impl Builder {
             })
             .collect();
         self.rec.push(&self.map, Step { step, t_s, robots });
+        while let Some(k) = self.pending.iter().position(|f| f.0 <= t_s) {
+            let (_, robot, kind, text) = self.pending.remove(k);
+            self.rec.note_at(t_s, step, robot, kind, text);
+        }
         // Grants older than the newest at or before this step are no longer needed.
         for g in &mut self.grants {
             let keep = g.range(..=step).next_back().map(|(&s, _)| s);
@@ -211,7 +228,8 @@ impl Builder {
 /// Records the fleet until the sim announces the end, or `stop` resolves; then every step
 /// heard is recorded and the recording returned. `ready` is told once the recorder listens and
 /// knows the run; `on_step` is called with the map and the recording after each step is
-/// added.
+/// added; `faults` brings the faults a launcher injects (sim time, robot, what), recorded as
+/// events.
 pub async fn run(
     transport: Transport,
     fleet: String,
@@ -219,6 +237,7 @@ pub async fn run(
     stop: impl std::future::Future<Output = ()>,
     ready: Option<std::sync::mpsc::Sender<()>>,
     mut on_step: impl FnMut(&SemanticMap, &Recording) + Send,
+    mut faults: Option<tokio::sync::mpsc::UnboundedReceiver<FaultNote>>,
 ) -> Result<Recorded> {
     let bus = Bus::open(&transport, &fleet).await?;
     let keys = bus.keys.clone();
@@ -235,6 +254,9 @@ pub async fn run(
         let _ = ready.send(());
     }
     let n = b.n;
+    // Once every agent's token is heard (a link to each), this recorder's own token says so: a
+    // sim told to wait for recorders starts then. Until then, what comes is recorded as usual.
+    let mut token = None;
     let mut counts = RecorderCounts::default();
     let mut finished: Option<Finished> = None;
     // The robot a sample's key names, when it is one of the run's.
@@ -247,11 +269,17 @@ pub async fn run(
     loop {
         let dead: Vec<u32> = liveness.dead.iter().copied().collect();
         tokio::select! {
-            change = liveness.next(&keys) => {
-                match change {
-                    Some(Liveness::Gone(id)) => b.rec.note(Some(id), EventKind::Gone, format!("robot {id}: agent process gone (its liveliness token went)")),
-                    Some(Liveness::Back(id)) => b.rec.note(Some(id), EventKind::Back, format!("robot {id}: agent process back")),
-                    None => {}
+            Some(f) = async {
+                match faults.as_mut() {
+                    Some(rx) => rx.recv().await,
+                    None => std::future::pending().await,
+                }
+            } => b.pending.push((f.0, f.1, EventKind::Fault, f.2)),
+            // Who is gone is read at each step recorded: the robot's state is `Gone` then, and
+            // the step's events say so.
+            _ = liveness.next(&keys) => {
+                if token.is_none() && liveness.alive.len() == n {
+                    token = Some(bus.alive(claimnav_protocol::msg::Role::Recorder, None).await?);
                 }
             }
             s = pose_sub.recv_async() => {
@@ -259,6 +287,7 @@ pub async fn run(
                 match decode_sample::<Pose>(&s) {
                     Ok(p) if robot_of(&s) == Some(p.robot) && p.validate().is_ok() => {
                         counts.poses += 1;
+                        b.latest_t_s = b.latest_t_s.max(p.t_s);
                         b.slot(p.step).poses[p.robot as usize] = Some(p);
                         b.settle(None, &dead, &mut on_step);
                     }
@@ -296,7 +325,7 @@ pub async fn run(
                     Ok(g) if robot_of(&s) == Some(g.robot) && g.validate().is_ok() && g.epoch >= setup.epoch => {
                         counts.grants += 1;
                         if b.epoch.is_some_and(|e| g.epoch > e) {
-                            b.rec.note(None, EventKind::Fault, format!("a new coordinator grants (epoch {}): the old one is gone", g.epoch));
+                            b.later(None, EventKind::Fault, format!("a new coordinator grants (epoch {}): the old one is gone", g.epoch));
                         }
                         b.epoch = Some(b.epoch.map_or(g.epoch, |e| e.max(g.epoch)));
                         let slot = b.grants[g.robot as usize].entry(g.step).or_insert(g);
@@ -338,6 +367,9 @@ pub async fn run(
     // A step with no pose heard at all is not a step of the run (a late command's).
     b.heard.retain(|_, h| h.poses.iter().any(Option::is_some));
     b.settle(Some(u64::MAX), &dead, &mut on_step);
+    for (_, robot, kind, text) in std::mem::take(&mut b.pending) {
+        b.rec.note(robot, kind, text);
+    }
     if let Some(f) = finished {
         let text = if f.all_arrived {
             format!("every robot at its goal at {:.1} s", f.t_s)
@@ -349,6 +381,7 @@ pub async fn run(
         };
         b.rec.note(None, EventKind::End, text);
     }
+    drop(token);
     bus.close().await;
     Ok(Recorded {
         map: b.map,
@@ -356,6 +389,9 @@ pub async fn run(
         counts,
     })
 }
+
+/// A fault a launcher injected: its sim time, the robot it hit (if one) and what it was.
+pub type FaultNote = (f64, Option<u32>, String);
 
 /// What [`run`] heard: the run's map, its recording, and the messages counted.
 #[derive(Debug)]

@@ -27,6 +27,43 @@ pub struct SimConfig {
     pub realtime: bool,
     /// How long to wait for the coordinator and every agent, and for a missing command.
     pub patience: Duration,
+    /// Recorders to wait for before the first step (`claimnav run --record`): each declares
+    /// its liveliness token once it hears every agent, so it misses none of the run.
+    pub watchers: usize,
+}
+
+/// Waits until `n` recorders' liveliness tokens are there (a recorder declares its token once it
+/// hears every agent, so the run's first step is recorded).
+async fn wait_for_watchers(bus: &Bus, n: usize, patience: Duration) -> Result<()> {
+    let sub = bus
+        .session
+        .liveliness()
+        .declare_subscriber(bus.keys.alive_recorders())
+        .history(true)
+        .await
+        .map_err(|e| Error::zenoh("liveliness subscriber", e))?;
+    let mut seen = BTreeSet::new();
+    let deadline = tokio::time::Instant::now() + patience;
+    while seen.len() < n {
+        tokio::select! {
+            s = sub.recv_async() => {
+                let Ok(s) = s else {
+                    return Err(Error::zenoh("receiving", "the session closed"));
+                };
+                if s.kind() == zenoh::sample::SampleKind::Put {
+                    seen.insert(s.key_expr().as_str().to_owned());
+                }
+            }
+            _ = tokio::time::sleep_until(deadline) => {
+                return Err(Error::Timeout {
+                    what: format!("{} of {n} recorders ready", seen.len()),
+                    after: patience,
+                    hint: " (a recorder connects to the coordinator, this sim and every agent)".into(),
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 /// A pose whose command has not come is published again after this long.
@@ -172,6 +209,9 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
     // Hellos are not read from here on: an unread subscription would fill and stall the link
     // it comes over (a hostile peer sends them hundreds a second).
     drop(hello_sub);
+    if cfg.watchers > 0 {
+        wait_for_watchers(&bus, cfg.watchers, cfg.patience).await?;
+    }
 
     let mut liveness = crate::transport::AgentLiveness::new(&bus).await?;
     let mut rejected = crate::transport::Rejections::default();

@@ -154,6 +154,7 @@ pub fn view(a: crate::args::ViewCmdArgs) -> Result<ExitCode> {
         stop,
         None,
         hook.on_step,
+        None,
     ))?;
     crate::view::write_files(&a.view, &recorded.map, &recorded.recording)?;
     let c = recorded.counts;

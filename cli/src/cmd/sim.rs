@@ -22,6 +22,9 @@ pub fn run(a: SimArgs) -> Result<ExitCode> {
     if a.faults.is_some() {
         ignored.push("--faults");
     }
+    if a.watchers > 0 {
+        ignored.push("--watchers");
+    }
     if a.fleet_name.is_some() && !from_env("CLAIMNAV_FLEET") {
         ignored.push("--fleet");
     }
@@ -95,6 +98,7 @@ fn process(a: SimArgs) -> Result<ExitCode> {
         },
         realtime: a.realtime,
         patience: std::time::Duration::from_secs(60),
+        watchers: a.watchers,
     };
     let rt = claimnav_runtime::transport::runtime(2)?;
     let outcome = rt.block_on(claimnav_runtime::sim::run(cfg))?;
