@@ -523,6 +523,111 @@ fn the_recorder_hears_a_whole_run_off_the_wire() {
     assert_eq!(recorded.counts.refused, 0);
 }
 
+/// `claimnav view` attached to a fleet started by hand (as a deployment would): the sim, told to
+/// wait for one recorder, starts once the recorder hears every agent, and the replay it writes
+/// holds every robot from its start at every step the sim made.
+#[test]
+fn claimnav_view_records_a_fleet_started_by_hand() {
+    let at = |port: u16| format!("tcp/127.0.0.1:{port}");
+    let (c, s) = (at(free_port()), at(free_port()));
+    let agents: Vec<String> = (0..3).map(|_| at(free_port())).collect();
+    let fleet = format!("view{}", std::process::id());
+    let dir = std::env::temp_dir().join(format!("claimnav-view-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let html = dir.join("run.html");
+    let mut procs = Procs::default();
+    procs.0.push(spawn(
+        &[
+            "coordinator",
+            "--scenario",
+            "s1",
+            "--seed",
+            "1",
+            "--listen",
+            &c,
+            "--fleet",
+            &fleet,
+        ],
+        Stdio::null(),
+    ));
+    let sim = command(&[
+        "sim",
+        "--connect",
+        &c,
+        "--listen",
+        &s,
+        "--fleet",
+        &fleet,
+        "--json",
+        "--watchers",
+        "1",
+    ])
+    .stdout(Stdio::piped())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    procs.0.push(sim);
+    let mut view_args = vec!["view", "--fleet", &fleet, "--html", html.to_str().unwrap()];
+    for e in std::iter::once(&c).chain([&s]).chain(&agents) {
+        view_args.extend(["--connect", e.as_str()]);
+    }
+    let view = command(&view_args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    procs.0.push(view);
+    for (i, e) in agents.iter().enumerate() {
+        let id = i.to_string();
+        procs.0.push(spawn(
+            &[
+                "agent",
+                "--id",
+                &id,
+                "--connect",
+                &c,
+                "--connect",
+                &s,
+                "--listen",
+                e,
+                "--fleet",
+                &fleet,
+            ],
+            Stdio::null(),
+        ));
+    }
+    let sim = procs.0.remove(1);
+    let out = sim.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let outcome: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let view = procs.0.remove(1);
+    let out = view.wait_with_output().unwrap();
+    let said = text(&out.stderr);
+    assert!(out.status.success(), "{said}");
+    assert!(said.contains("steps recorded"), "{said}");
+    let page = std::fs::read_to_string(&html).unwrap();
+    let start = page.find("id=\"data\"").unwrap();
+    let body = &page[page[start..].find('>').unwrap() + start + 1..];
+    let data: serde_json::Value =
+        serde_json::from_str(&body[..body.find("</script>").unwrap()]).unwrap();
+    // One recorded step per sim step, from the first.
+    let steps = outcome["steps"].as_u64().unwrap() as usize;
+    let recorded = data["t"].as_array().unwrap().len();
+    assert!(
+        recorded + 1 >= steps && recorded <= steps + 1,
+        "{recorded} of {steps} steps"
+    );
+    assert_eq!(data["t"][0], 0.0);
+    for i in 0..3 {
+        let start = &outcome["trajectories"][i][0];
+        let pose = &data["pose"][i];
+        let d = (pose[0].as_f64().unwrap() - start[0].as_f64().unwrap())
+            .hypot(pose[1].as_f64().unwrap() - start[1].as_f64().unwrap());
+        assert!(d < 0.08, "robot {i} first recorded {d} m from its start");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Faults are events of the recording: a killed agent is a fault injected, then its robot gone
 /// (its liveliness token went), and the recording still holds to the run.
 #[test]

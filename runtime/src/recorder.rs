@@ -279,7 +279,12 @@ pub async fn run(
             // the step's events say so.
             _ = liveness.next(&keys) => {
                 if token.is_none() && liveness.alive.len() == n {
-                    token = Some(bus.alive(claimnav_protocol::msg::Role::Recorder, None).await?);
+                    // A name of its own among the fleet's recorders: the process and its count.
+                    static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+                    let id = std::process::id()
+                        .wrapping_mul(64)
+                        .wrapping_add(NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed));
+                    token = Some(bus.alive(claimnav_protocol::msg::Role::Recorder, Some(id)).await?);
                 }
             }
             s = pose_sub.recv_async() => {
