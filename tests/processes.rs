@@ -478,22 +478,7 @@ fn hostile_messages_are_ignored_and_counted() {
 /// (the live view's) called once per step as the run goes; a robot's plan is heard too.
 #[test]
 fn the_recorder_hears_a_whole_run_off_the_wire() {
-    let l = claimnav_runtime::launch::Launch {
-        exe: claimnav_tests::exe(),
-        map_args: vec!["--scenario".into(), "s2".into()],
-        robots: 6,
-        seed: 2,
-        method: claimnav_protocol::msg::Method::Claim,
-        max_time_s: 120.0,
-        mpc: claimnav_agent::MpcParams::default(),
-        realtime: false,
-        faults: None,
-        events: vec![],
-        hostile_hz: 0.0,
-        sharing: true,
-        claim_near: true,
-        monitor_connect: None,
-    };
+    let l = launch_of("s2", 6, 2, 120.0, vec![]);
     let calls = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
     let counted = calls.clone();
     let hook = claimnav_runtime::launch::RecordHook {
@@ -521,6 +506,33 @@ fn the_recorder_hears_a_whole_run_off_the_wire() {
         .count();
     assert!(planned > rec.steps.len(), "{planned} plans heard");
     assert_eq!(recorded.counts.refused, 0);
+}
+
+/// A launch of `robots` robots on a built-in scenario, claims with sharing, lockstep, no faults
+/// but `events`.
+fn launch_of(
+    scenario: &str,
+    robots: usize,
+    seed: u64,
+    max_time_s: f64,
+    events: Vec<claimnav_runtime::launch::ProcessFault>,
+) -> claimnav_runtime::launch::Launch {
+    claimnav_runtime::launch::Launch {
+        exe: claimnav_tests::exe(),
+        map_args: vec!["--scenario".into(), scenario.into()],
+        robots,
+        seed,
+        method: claimnav_protocol::msg::Method::Claim,
+        max_time_s,
+        mpc: claimnav_agent::MpcParams::default(),
+        realtime: false,
+        faults: None,
+        events,
+        hostile_hz: 0.0,
+        sharing: true,
+        claim_near: true,
+        monitor_connect: None,
+    }
 }
 
 /// `claimnav view` attached to a fleet started by hand (as a deployment would): the sim, told to
@@ -632,25 +644,11 @@ fn claimnav_view_records_a_fleet_started_by_hand() {
 /// (its liveliness token went), and the recording still holds to the run.
 #[test]
 fn a_recording_shows_the_faults_injected() {
-    let l = claimnav_runtime::launch::Launch {
-        exe: claimnav_tests::exe(),
-        map_args: vec!["--scenario".into(), "s2".into()],
-        robots: 6,
-        seed: 2,
-        method: claimnav_protocol::msg::Method::Claim,
-        max_time_s: 30.0,
-        mpc: claimnav_agent::MpcParams::default(),
-        realtime: false,
-        faults: None,
-        events: vec![claimnav_runtime::launch::ProcessFault::KillAgent {
-            robot: 1,
-            at_s: 4.0,
-        }],
-        hostile_hz: 0.0,
-        sharing: true,
-        claim_near: true,
-        monitor_connect: None,
+    let kill = claimnav_runtime::launch::ProcessFault::KillAgent {
+        robot: 1,
+        at_s: 4.0,
     };
+    let l = launch_of("s2", 6, 2, 30.0, vec![kill]);
     let hook = claimnav_runtime::launch::RecordHook {
         revision: "test".into(),
         on_step: Box::new(|_, _| {}),
@@ -688,25 +686,14 @@ fn a_recording_shows_the_faults_injected() {
 /// timed off the monitor's clock, so a run without it would also silently skip them.
 #[test]
 fn a_run_is_refused_without_its_safety_monitor() {
+    let kill = claimnav_runtime::launch::ProcessFault::KillAgent {
+        robot: 1,
+        at_s: 5.0,
+    };
     let l = claimnav_runtime::launch::Launch {
-        exe: claimnav_tests::exe(),
-        map_args: vec!["--scenario".into(), "s1".into()],
-        robots: 3,
-        seed: 1,
-        method: claimnav_protocol::msg::Method::Claim,
-        max_time_s: 60.0,
-        mpc: claimnav_agent::MpcParams::default(),
-        realtime: false,
-        faults: None,
-        events: vec![claimnav_runtime::launch::ProcessFault::KillAgent {
-            robot: 1,
-            at_s: 5.0,
-        }],
-        hostile_hz: 0.0,
-        sharing: true,
-        claim_near: true,
         // Nothing listens there: the monitor cannot hear the run.
         monitor_connect: Some(vec![format!("tcp/127.0.0.1:{}", free_port())]),
+        ..launch_of("s1", 3, 1, 60.0, vec![kill])
     };
     let children = std::sync::Arc::new(claimnav_runtime::launch::Children::default());
     let started = Instant::now();

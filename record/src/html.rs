@@ -188,34 +188,17 @@ mod tests {
     #![allow(clippy::unwrap_used)]
 
     use super::*;
-    use crate::{Meta, RobotInfo, RobotStep, Step};
+    use crate::{Meta, RobotStep, Step};
 
     /// The data are inline and cannot end their script early; the page fetches nothing.
     #[test]
     fn the_page_is_self_contained() {
         let map = SemanticMap::from_toml_str(crate::tests::CORRIDOR_MAP, "c.toml").unwrap();
-        let mut rec = Recording::new(
-            Meta {
-                map: "</script><b>".into(),
-                map_source: "c.toml".into(),
-                seed: 1,
-                method: "claim".into(),
-                revision: "test".into(),
-                source: "in_process".into(),
-                dt_control_s: 0.1,
-                params: Default::default(),
-            },
-            vec![RobotInfo {
-                id: 0,
-                start: [1.0, 0.5, 0.0],
-                goal: [5.0, 0.5],
-                start_area: "A".into(),
-                goal_area: "C".into(),
-                route: vec![0, 1, 2],
-                interfaces: vec![0, 1],
-                colour: "#e6194b".into(),
-            }],
-        );
+        let meta = Meta {
+            map: "</script><b>".into(),
+            ..crate::tests::meta()
+        };
+        let mut rec = Recording::new(meta, vec![crate::tests::robot()]);
         rec.push(
             &map,
             Step {

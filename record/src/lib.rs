@@ -380,7 +380,20 @@ areas = ["B", "C"]
 segment = [[4, 0], [4, 1]]
 "#;
 
-    fn robot() -> RobotInfo {
+    pub(crate) fn meta() -> Meta {
+        Meta {
+            map: "corridor".into(),
+            map_source: "corridor.toml".into(),
+            seed: 1,
+            method: "claim".into(),
+            revision: "test".into(),
+            source: "in_process".into(),
+            dt_control_s: 0.1,
+            params: BTreeMap::new(),
+        }
+    }
+
+    pub(crate) fn robot() -> RobotInfo {
         RobotInfo {
             id: 0,
             start: [1.0, 0.5, 0.0],
@@ -414,19 +427,7 @@ segment = [[4, 0], [4, 1]]
     fn events_follow_what_changed_between_steps() {
         let map = SemanticMap::from_toml_str(CORRIDOR_MAP, "corridor.toml").unwrap();
         let info = robot();
-        let mut rec = Recording::new(
-            Meta {
-                map: map.name.clone(),
-                map_source: "corridor.toml".into(),
-                seed: 1,
-                method: "claim".into(),
-                revision: "test".into(),
-                source: "in_process".into(),
-                dt_control_s: 0.1,
-                params: BTreeMap::new(),
-            },
-            vec![info.clone()],
-        );
+        let mut rec = Recording::new(meta(), vec![info.clone()]);
         let waiting = state_of(&map, &info, Some((0, 0)), [1.7, 0.5, 0.0], 0.0, 0.5, false);
         assert_eq!(waiting, State::Waiting { area: 1 });
         let moving = state_of(&map, &info, Some((0, 0)), [0.5, 0.5, 0.0], 0.5, 0.5, false);

@@ -35,13 +35,7 @@ pub struct SimConfig {
 /// Waits until `n` recorders' liveliness tokens are there (a recorder declares its token once it
 /// hears every agent, so the run's first step is recorded).
 async fn wait_for_watchers(bus: &Bus, n: usize, patience: Duration) -> Result<()> {
-    let sub = bus
-        .session
-        .liveliness()
-        .declare_subscriber(bus.keys.alive_recorders())
-        .history(true)
-        .await
-        .map_err(|e| Error::zenoh("liveliness subscriber", e))?;
+    let sub = bus.liveliness(&bus.keys.alive_recorders()).await?;
     let mut seen = BTreeSet::new();
     let deadline = tokio::time::Instant::now() + patience;
     while seen.len() < n {

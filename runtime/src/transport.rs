@@ -198,6 +198,16 @@ impl Bus {
             .map_err(|e| Error::zenoh(format!("subscribing to {key}"), e))
     }
 
+    /// Follows the liveliness tokens under `key`, those already there first.
+    pub async fn liveliness(&self, key: &str) -> Result<Subscription> {
+        self.session
+            .liveliness()
+            .declare_subscriber(key)
+            .history(true)
+            .await
+            .map_err(|e| Error::zenoh(format!("liveliness subscriber {key}"), e))
+    }
+
     /// Declares this process's liveliness token (held until dropped).
     pub async fn alive(
         &self,
@@ -311,13 +321,7 @@ impl std::fmt::Debug for AgentLiveness {
 
 impl AgentLiveness {
     pub async fn new(bus: &Bus) -> Result<Self> {
-        let sub = bus
-            .session
-            .liveliness()
-            .declare_subscriber(bus.keys.alive_agents())
-            .history(true)
-            .await
-            .map_err(|e| Error::zenoh("liveliness subscriber", e))?;
+        let sub = bus.liveliness(&bus.keys.alive_agents()).await?;
         Ok(Self {
             sub,
             dead: Default::default(),
