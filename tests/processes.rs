@@ -676,7 +676,12 @@ fn a_recording_shows_the_faults_injected() {
         "one robot gone, once"
     );
     assert!((4.0..=4.5).contains(&killed), "killed at {killed} s");
-    assert!(gone >= killed, "gone at {gone} s, killed at {killed} s");
+    // Gone at the newest step the recorder had heard when the token went: its poses come from
+    // the sim, the launcher's clock from the monitor's, so it may be a step or two behind.
+    assert!(
+        gone >= killed - 2.0 * 0.2 + 1e-9,
+        "gone at {gone} s, killed at {killed} s"
+    );
     let last = rec.steps.last().unwrap().robots[1].as_ref().unwrap();
     assert_eq!(last.state, claimnav_record::State::Gone);
 }

@@ -20,7 +20,7 @@ use claimnav_record::{
 };
 
 use crate::error::Result;
-use crate::transport::{AgentLiveness, Bus, Transport, decode_sample};
+use crate::transport::{AgentLiveness, Bus, Liveness, Transport, decode_sample};
 
 /// Steps after a step's poses by which its commands and plans are taken to have arrived.
 pub const SETTLE_STEPS: u64 = 2;
@@ -61,6 +61,8 @@ struct Builder {
     pending: Vec<(f64, Option<u32>, EventKind, String)>,
     /// The newest sim time heard in a pose.
     latest_t_s: f64,
+    /// Since when (sim time) each robot's agent has been gone.
+    gone_since: Vec<Option<f64>>,
 }
 
 impl Builder {
@@ -117,6 +119,7 @@ impl Builder {
             n,
             pending: Vec::new(),
             latest_t_s: 0.0,
+            gone_since: vec![None; n],
         }
     }
 
@@ -135,12 +138,7 @@ impl Builder {
     }
 
     /// Records every step that is complete (all `through` when given: the end of the run).
-    fn settle(
-        &mut self,
-        through: Option<u64>,
-        dead: &[u32],
-        on_step: &mut dyn FnMut(&SemanticMap, &Recording),
-    ) {
+    fn settle(&mut self, through: Option<u64>, on_step: &mut dyn FnMut(&SemanticMap, &Recording)) {
         loop {
             let Some((&first, _)) = self.heard.iter().next() else {
                 return;
@@ -160,12 +158,12 @@ impl Builder {
             let Some(h) = self.heard.remove(&first) else {
                 return;
             };
-            self.record(first, h, dead);
+            self.record(first, h);
             on_step(&self.map, &self.rec);
         }
     }
 
-    fn record(&mut self, step: u64, h: Heard, dead: &[u32]) {
+    fn record(&mut self, step: u64, h: Heard) {
         let t_s = h
             .poses
             .iter()
@@ -185,7 +183,8 @@ impl Builder {
                     .next_back()
                     .map(|(_, g)| (g.k, g.held_to));
                 let pose = [p.x_m, p.y_m, p.heading_rad];
-                let state = if dead.contains(&(i as u32)) {
+                // Gone from the step its token went at (steps are recorded later than that).
+                let state = if self.gone_since[i].is_some_and(|t| t <= t_s) {
                     State::Gone
                 } else {
                     state_of(
@@ -267,7 +266,6 @@ pub async fn run(
     };
     tokio::pin!(stop);
     loop {
-        let dead: Vec<u32> = liveness.dead.iter().copied().collect();
         tokio::select! {
             Some(f) = async {
                 match faults.as_mut() {
@@ -275,9 +273,18 @@ pub async fn run(
                     None => std::future::pending().await,
                 }
             } => b.pending.push((f.0, f.1, EventKind::Fault, f.2)),
-            // Who is gone is read at each step recorded: the robot's state is `Gone` then, and
-            // the step's events say so.
-            _ = liveness.next(&keys) => {
+            // A robot is gone from the newest step heard when its agent's token went: its
+            // state is `Gone` from then on, and that step's events say so.
+            change = liveness.next(&keys) => {
+                let (id, since) = match change {
+                    Some(Liveness::Gone(id)) => (id, Some(b.latest_t_s)),
+                    Some(Liveness::Back(id)) => (id, None),
+                    None => (u32::MAX, None),
+                };
+                // A token of a robot the run does not have changes nothing.
+                if let Some(slot) = b.gone_since.get_mut(id as usize) {
+                    *slot = since;
+                }
                 if token.is_none() && liveness.alive.len() == n {
                     // A name of its own among the fleet's recorders: the process and its count.
                     static NEXT: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
@@ -294,7 +301,7 @@ pub async fn run(
                         counts.poses += 1;
                         b.latest_t_s = b.latest_t_s.max(p.t_s);
                         b.slot(p.step).poses[p.robot as usize] = Some(p);
-                        b.settle(None, &dead, &mut on_step);
+                        b.settle(None, &mut on_step);
                     }
                     _ => counts.refused += 1,
                 }
@@ -368,10 +375,9 @@ pub async fn run(
             () = &mut linger => break,
         }
     }
-    let dead: Vec<u32> = liveness.dead.iter().copied().collect();
     // A step with no pose heard at all is not a step of the run (a late command's).
     b.heard.retain(|_, h| h.poses.iter().any(Option::is_some));
-    b.settle(Some(u64::MAX), &dead, &mut on_step);
+    b.settle(Some(u64::MAX), &mut on_step);
     for (_, robot, kind, text) in std::mem::take(&mut b.pending) {
         b.rec.note(robot, kind, text);
     }
