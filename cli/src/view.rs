@@ -17,7 +17,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use anyhow::{Context as _, Result};
-use claimnav_map::{BoundaryShape, SemanticMap, Vec2};
+use claimnav_map::{AreaKind, BoundaryShape, SemanticMap, Vec2};
 use claimnav_record::{EventKind, Recording, State, robot_rgb};
 use foxglove::messages::{
     Color, CylinderPrimitive, LinePrimitive, Log, Point3, Pose, PoseInFrame, PosesInFrame,
@@ -62,14 +62,6 @@ fn pose(x: f64, y: f64, heading_rad: f64) -> Pose {
 
 fn colour([r, g, b]: [f64; 3], a: f64) -> Option<Color> {
     Some(Color { r, g, b, a })
-}
-
-fn hex(c: &str, a: f64) -> Option<Color> {
-    let h = c.trim_start_matches('#');
-    let ch = |k: usize| {
-        u8::from_str_radix(h.get(2 * k..2 * k + 2).unwrap_or("0"), 16).unwrap_or(0) as f64 / 255.0
-    };
-    colour([ch(0), ch(1), ch(2)], a)
 }
 
 /// A convex polygon as a triangle fan at height `z`.
@@ -169,14 +161,12 @@ impl Channels {
     pub fn log_map(&self, map: &SemanticMap, t_s: f64) {
         let mut entities = Vec::new();
         for a in &map.areas {
-            let fill = if a.station {
-                [0.80, 0.92, 0.77]
-            } else if !a.wait_allowed {
-                [0.96, 0.87, 0.69]
-            } else if a.single_robot {
-                [0.95, 0.79, 0.79]
-            } else {
-                [0.90, 0.90, 0.90]
+            // The replay's and the SVG's colours.
+            let fill = match a.kind() {
+                AreaKind::Station => [0.80, 0.92, 0.77],
+                AreaKind::NoWait => [0.96, 0.87, 0.69],
+                AreaKind::SingleRobot => [0.95, 0.79, 0.79],
+                AreaKind::Plain => [0.90, 0.90, 0.90],
             };
             let z = if a.parent.is_some() { -0.01 } else { -0.02 };
             entities.push(SceneEntity {
@@ -412,17 +402,18 @@ impl Channels {
                 .iter()
                 .filter_map(|(&a, who)| {
                     let area = map.areas.get(a as usize)?;
-                    let first = rec.robots.get(*who.first()? as usize)?;
+                    let first = *who.first()? as usize;
                     let mut lines = Vec::new();
                     // A second holder (one following the other) outlines the area.
-                    if let Some(second) = who.get(1).and_then(|&j| rec.robots.get(j as usize)) {
-                        lines.push(line(&area.polygon, true, 0.08, hex(&second.colour, 0.9)));
+                    if let Some(&second) = who.get(1) {
+                        let c = colour(robot_rgb(second as usize), 0.9);
+                        lines.push(line(&area.polygon, true, 0.08, c));
                     }
                     Some(SceneEntity {
                         timestamp: at,
                         frame_id: FRAME.into(),
                         id: format!("held/{}", area.name),
-                        triangles: vec![fan(&area.polygon, 0.0, hex(&first.colour, 0.4))],
+                        triangles: vec![fan(&area.polygon, 0.0, colour(robot_rgb(first), 0.4))],
                         lines,
                         ..Default::default()
                     })

@@ -78,6 +78,31 @@ pub struct Area {
 }
 
 /// The shared edge between two areas (paper: *Interface*); joins them in the topology.
+/// What an area is for, as pictures show it: the first of these that applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AreaKind {
+    Station,
+    /// Robots may not wait in it.
+    NoWait,
+    /// Part of a single-robot zone.
+    SingleRobot,
+    Plain,
+}
+
+impl Area {
+    pub fn kind(&self) -> AreaKind {
+        if self.station {
+            AreaKind::Station
+        } else if !self.wait_allowed {
+            AreaKind::NoWait
+        } else if self.single_robot {
+            AreaKind::SingleRobot
+        } else {
+            AreaKind::Plain
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct Interface {
     pub name: String,

@@ -147,14 +147,11 @@ pub fn draw_map(canvas: &mut Canvas, map: &SemanticMap) {
     order.sort_by_key(|a| (depth(*a), *a));
     for &id in &order {
         let a = map.area(id);
-        let fill = if a.station {
-            "#cdebc5"
-        } else if !a.wait_allowed {
-            "#f6ddb0"
-        } else if a.single_robot {
-            "#f3c9c9"
-        } else {
-            "#e6e6e6"
+        let fill = match a.kind() {
+            crate::AreaKind::Station => "#cdebc5",
+            crate::AreaKind::NoWait => "#f6ddb0",
+            crate::AreaKind::SingleRobot => "#f3c9c9",
+            crate::AreaKind::Plain => "#e6e6e6",
         };
         if a.parent.is_some() {
             canvas.polygon(

@@ -8,7 +8,7 @@
 //! transform, each robot's marker in page pixels, the shown time and any script error; the URL
 //! fragment `#t=12.5` (or `#t=end`) opens it paused at a time, `#bench` times its drawing.
 
-use claimnav_map::{BoundaryShape, SemanticMap};
+use claimnav_map::{AreaKind, BoundaryShape, SemanticMap};
 use serde_json::{Value, json};
 
 use crate::{Recording, State};
@@ -42,14 +42,11 @@ fn data(map: &SemanticMap, rec: &Recording) -> Value {
         .areas
         .iter()
         .map(|a| {
-            let kind = if a.station {
-                "station"
-            } else if !a.wait_allowed {
-                "nowait"
-            } else if a.single_robot {
-                "single"
-            } else {
-                "plain"
+            let kind = match a.kind() {
+                AreaKind::Station => "station",
+                AreaKind::NoWait => "nowait",
+                AreaKind::SingleRobot => "single",
+                AreaKind::Plain => "plain",
             };
             json!({
                 "n": a.name,

@@ -143,6 +143,9 @@ pub struct Event {
     pub text: String,
 }
 
+/// What a robot held (`route[k..=held_to]`) and was doing, at a step.
+type Seen = (Option<(u32, u32)>, State);
+
 /// A whole run, step by step.
 #[derive(Debug, Clone, Serialize)]
 pub struct Recording {
@@ -150,9 +153,10 @@ pub struct Recording {
     pub robots: Vec<RobotInfo>,
     pub steps: Vec<Step>,
     pub events: Vec<Event>,
-    /// Each robot's newest step, to derive the events of the next one.
+    /// What each robot held and was doing at its newest step, to derive the events of the
+    /// next one.
     #[serde(skip)]
-    last: Vec<Option<RobotStep>>,
+    last: Vec<Option<Seen>>,
 }
 
 impl Recording {
@@ -196,14 +200,13 @@ impl Recording {
                 .get(a as usize)
                 .map_or_else(|| format!("area {a}"), |x| x.name.clone())
         };
+        let mut events = Vec::new();
         for (i, now) in step.robots.iter().enumerate() {
             let Some(now) = now else { continue };
-            let before = self.last.get(i).cloned().flatten();
-            let route = self
-                .robots
-                .get(i)
-                .map(|r| r.route.clone())
-                .unwrap_or_default();
+            let before = self.last.get(i).copied().flatten();
+            let (route, goal) = self.robots.get(i).map_or((&[][..], ""), |r| {
+                (r.route.as_slice(), r.goal_area.as_str())
+            });
             let names = |range: std::ops::Range<usize>| {
                 route
                     .get(range)
@@ -214,7 +217,7 @@ impl Recording {
                     .join(", ")
             };
             let mut event = |kind, text: String| {
-                self.events.push(Event {
+                events.push(Event {
                     t_s: step.t_s,
                     step: step.step,
                     robot: Some(i as u32),
@@ -222,7 +225,7 @@ impl Recording {
                     text,
                 })
             };
-            let (k_before, h_before) = match before.as_ref().and_then(|b| b.held) {
+            let (k_before, h_before) = match before.and_then(|b| b.0) {
                 Some((k, h)) => (Some(k as usize), Some(h as usize)),
                 None => (None, None),
             };
@@ -246,7 +249,7 @@ impl Recording {
                     );
                 }
             }
-            let was = before.as_ref().map(|b| b.state);
+            let was = before.map(|b| b.1);
             if was != Some(now.state) {
                 match now.state {
                     State::Waiting { area } => event(
@@ -255,13 +258,7 @@ impl Recording {
                     ),
                     State::Done => event(
                         EventKind::Arrive,
-                        format!(
-                            "robot {i} arrived at {} ({:.1} s)",
-                            self.robots
-                                .get(i)
-                                .map_or_else(String::new, |r| r.goal_area.clone()),
-                            step.t_s
-                        ),
+                        format!("robot {i} arrived at {goal} ({:.1} s)", step.t_s),
                     ),
                     State::Gone => event(EventKind::Gone, format!("robot {i}: agent gone")),
                     State::Moving if was == Some(State::Gone) => {
@@ -271,11 +268,12 @@ impl Recording {
                 }
             }
         }
-        for (i, now) in step.robots.iter().enumerate() {
-            if let (Some(slot), Some(now)) = (self.last.get_mut(i), now) {
-                *slot = Some(now.clone());
+        for (slot, now) in self.last.iter_mut().zip(&step.robots) {
+            if let Some(now) = now {
+                *slot = Some((now.held, now.state));
             }
         }
+        self.events.extend(events);
         self.steps.push(step);
     }
 
