@@ -9,6 +9,7 @@
 pub mod feasibility;
 pub mod fleet;
 pub mod instance;
+pub mod lifelong;
 pub mod policy;
 pub mod verify;
 

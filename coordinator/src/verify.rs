@@ -270,6 +270,11 @@ pub struct VerifyReport {
     pub complete: bool,
     /// The instances (random mode) or start/goal combinations (exhaustive mode) planned.
     pub planned: u64,
+    /// Lifelong modes: tasks per robot in every stream, and the tasks done over all streams.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tasks_per_robot: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tasks_done: Option<u64>,
     pub counterexample: Option<Counterexample>,
 }
 
@@ -294,7 +299,7 @@ impl Progress {
         }
     }
 
-    fn stopped(&self) -> bool {
+    pub(crate) fn stopped(&self) -> bool {
         use std::sync::atomic::Ordering::Relaxed;
         if self.stop.load(Relaxed) {
             return true;
@@ -306,7 +311,7 @@ impl Progress {
         false
     }
 
-    fn tick(&self) {
+    pub(crate) fn tick(&self) {
         self.done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     }
 }
@@ -322,6 +327,9 @@ impl VerifyReport {
         self.deadlocks += o.deadlocks;
         self.states_explored += o.states_explored;
         self.shared_states += o.shared_states;
+        if let Some(t) = o.tasks_done {
+            *self.tasks_done.get_or_insert(0) += t;
+        }
         if self.counterexample.is_none() {
             self.counterexample = o.counterexample;
         }
@@ -356,7 +364,7 @@ fn threads() -> usize {
 }
 
 /// Splits `0..total` over the cores; results merged in chunk order (deterministic).
-fn parallel(total: u64, work: impl Fn(u64, u64) -> VerifyReport + Sync) -> VerifyReport {
+pub(crate) fn parallel(total: u64, work: impl Fn(u64, u64) -> VerifyReport + Sync) -> VerifyReport {
     let n = threads() as u64;
     let chunk = total.div_ceil(n.max(1)).max(1);
     let parts: Vec<VerifyReport> = std::thread::scope(|s| {

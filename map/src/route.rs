@@ -13,7 +13,7 @@ use std::ops::Sub;
 
 use serde::Serialize;
 
-use crate::{AreaId, InterfaceId, SemanticMap, Vec2};
+use crate::{AreaId, AreaSet, InterfaceId, SemanticMap, Vec2};
 
 /// An ordered list of areas (paper: route `p_i`), with the interfaces crossed between them.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -67,6 +67,19 @@ impl SemanticMap {
         self.route_between(start, sp, goal, gp)
     }
 
+    /// The shortest route from `start` to `goal` that enters no area of `avoid` (nor one
+    /// whose sub- or super-area is in it): how a route is found around a closed area or a
+    /// dead robot. `start` itself may be in `avoid` (a robot leaves the area it is in).
+    pub fn route_avoiding(
+        &self,
+        start: AreaId,
+        goal: AreaId,
+        avoid: &AreaSet,
+    ) -> Result<Route, RouteError> {
+        let (sp, gp) = (self.area(start).centroid, self.area(goal).centroid);
+        self.search(start, sp, goal, gp, Some(avoid))
+    }
+
     /// The shortest route from point `start_m` in area `start` to point `goal_m` in `goal`.
     pub fn route_between(
         &self,
@@ -75,6 +88,24 @@ impl SemanticMap {
         goal: AreaId,
         goal_m: Vec2,
     ) -> Result<Route, RouteError> {
+        self.search(start, start_m, goal, goal_m, None)
+    }
+
+    fn search(
+        &self,
+        start: AreaId,
+        start_m: Vec2,
+        goal: AreaId,
+        goal_m: Vec2,
+        avoid: Option<&AreaSet>,
+    ) -> Result<Route, RouteError> {
+        let avoided = |a: AreaId| avoid.is_some_and(|s| s.intersects(self.exclusive_set(a)));
+        if start != goal && avoided(goal) {
+            return Err(RouteError::Unreachable {
+                from: self.area(start).name.clone(),
+                to: self.area(goal).name.clone(),
+            });
+        }
         if start == goal {
             return Ok(Route {
                 areas: vec![start],
@@ -131,6 +162,9 @@ impl SemanticMap {
                 let Some(next_area) = itf.other(area) else {
                     continue;
                 };
+                if avoided(next_area) {
+                    continue;
+                }
                 let side = usize::from(itf.areas[1] == next_area);
                 let next = 1 + 2 * iface.index() + side;
                 let c = cost_m + here.distance(exit);

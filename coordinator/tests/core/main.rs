@@ -5,6 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a failed setup should panic
 
 mod exhaustive;
+mod lifelong;
 mod properties;
 mod regressions;
 

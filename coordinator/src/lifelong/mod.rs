@@ -1,0 +1,428 @@
+//! Lifelong operation: a fleet whose routes change as robots take task after task.
+//!
+//! [`Fleet`] is the claim state of [`crate::policy`] under changing routes. A robot at the end
+//! of its route is *idle*; [`Fleet::assign`] gives it a new route (to the next station of a
+//! task), and moves idle robots that stand in the way out to a parking place first. A route is
+//! adopted only if a schedule still exists from the state where every robot has reached the end
+//! of its claims ([`crate::feasibility::schedule_exists`]): the invariant every grant of the
+//! policy keeps, so the policy's safety and progress arguments carry over unchanged from one
+//! route to the next. Claims already granted stay valid: a robot keeps what it holds, and only
+//! the part of a route beyond its claims is ever replaced ([`Fleet::reroute`]).
+//!
+//! [`Dispatcher`] is the task queue over a [`Fleet`]: tasks (stations to visit in order, a
+//! dwell at each, an optional robot, a priority, an earliest start, or a patrol that repeats),
+//! assigned to the nearest free robot by route length, their status kept with times. Pure: the
+//! caller passes the time and tells which robots have physically arrived.
+
+use std::collections::BTreeMap;
+
+use claimnav_map::{AreaId, AreaSet, InterfaceId, SemanticMap};
+use serde::Serialize;
+
+use crate::feasibility::{self, Feasibility};
+use crate::instance;
+use crate::policy::{ClaimParams, Claims, CrossError, Ctx, UpdateReport, update};
+
+mod dispatch;
+pub mod verify;
+
+pub use dispatch::{Change, Dispatcher, Task, TaskRejection, TaskSpec, TaskState, TickReport};
+
+/// Why a route was not adopted now. Every refusal leaves the fleet as it was.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, thiserror::Error)]
+#[serde(tag = "reason", rename_all = "snake_case")]
+pub enum Refusal {
+    #[error("robot {robot} is not part of the fleet")]
+    UnknownRobot { robot: usize },
+    #[error("robot {robot} is still on its way (only an idle robot takes a new route)")]
+    Busy { robot: usize },
+    #[error("area \"{area}\" does not allow waiting")]
+    NoWait { area: String },
+    #[error("\"{area}\" is held by robot {by}, or it is bound there")]
+    GoalTaken { area: String, by: usize },
+    #[error("no route from \"{from}\" to \"{to}\"")]
+    Unreachable { from: String, to: String },
+    #[error("robot {robot} stands in the way and no parking place is free of every route")]
+    NoParking { robot: usize },
+    #[error("no schedule brings every robot to the end of its route with this route adopted")]
+    NoSchedule,
+    #[error("no schedule found within {budget_states} states with this route adopted")]
+    Undecided { budget_states: usize },
+}
+
+impl Refusal {
+    /// A short, stable name for counting refusals by reason.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::UnknownRobot { .. } => "unknown_robot",
+            Self::Busy { .. } => "busy",
+            Self::NoWait { .. } => "no_wait",
+            Self::GoalTaken { .. } => "goal_taken",
+            Self::Unreachable { .. } => "unreachable",
+            Self::NoParking { .. } => "no_parking",
+            Self::NoSchedule => "no_schedule",
+            Self::Undecided { .. } => "undecided",
+        }
+    }
+}
+
+/// What an adopted assignment changed.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Adopted {
+    /// Idle robots sent out of the way first, each with its parking area.
+    pub moved_out: Vec<(usize, AreaId)>,
+    /// The robot itself was sent to this parking place instead: the robots in its way could
+    /// not get out past it. Its new route is not under way; it is asked again from there.
+    pub stepped_aside: Option<AreaId>,
+}
+
+/// The claim state of a fleet whose routes change (module doc).
+#[derive(Debug, Clone)]
+pub struct Fleet<'m> {
+    map: &'m SemanticMap,
+    ctx: Ctx<'m>,
+    claims: Claims,
+    interfaces: Vec<Vec<InterfaceId>>,
+    /// Where idle robots may be parked out of the way: stations first, then every other area
+    /// a robot can wait in.
+    parking: Vec<AreaId>,
+    /// Areas closed by an operator: no new route passes them.
+    closed: AreaSet,
+}
+
+impl<'m> Fleet<'m> {
+    /// Every robot idle in its start area. Start areas must not conflict pairwise.
+    pub fn new(
+        map: &'m SemanticMap,
+        starts: &[AreaId],
+        params: ClaimParams,
+    ) -> Result<Self, instance::Rejection> {
+        if let Some((a, b)) = (0..starts.len())
+            .flat_map(|a| (a + 1..starts.len()).map(move |b| (a, b)))
+            .find(|&(a, b)| map.conflicts(starts[a], starts[b]))
+        {
+            return Err(instance::Rejection::SharedStart {
+                a,
+                b,
+                area_a: map.area(starts[a]).name.clone(),
+                area_b: map.area(starts[b]).name.clone(),
+            });
+        }
+        let ctx = Ctx::new(map, starts.iter().map(|&s| vec![s]).collect(), params);
+        let claims = Claims::new(&ctx);
+        let stations = map.stations();
+        let parking = stations
+            .iter()
+            .copied()
+            .chain(
+                instance::wait_areas(map)
+                    .into_iter()
+                    .filter(|a| !stations.contains(a)),
+            )
+            .collect();
+        Ok(Self {
+            map,
+            ctx,
+            claims,
+            interfaces: vec![Vec::new(); starts.len()],
+            parking,
+            closed: AreaSet::with_capacity(map.areas.len()),
+        })
+    }
+
+    pub fn ctx(&self) -> &Ctx<'m> {
+        &self.ctx
+    }
+
+    pub fn claims(&self) -> &Claims {
+        &self.claims
+    }
+
+    pub fn n_robots(&self) -> usize {
+        self.claims.n_robots()
+    }
+
+    /// Robot `i`'s route: its areas and the interfaces between them.
+    pub fn route(&self, i: usize) -> (&[AreaId], &[InterfaceId]) {
+        (self.ctx.table.route(i), &self.interfaces[i])
+    }
+
+    /// The area robot `i` is in.
+    pub fn area(&self, i: usize) -> AreaId {
+        self.ctx.table.route(i)[self.claims.k(i)]
+    }
+
+    /// Where robot `i`'s route ends.
+    pub fn goal(&self, i: usize) -> AreaId {
+        *self
+            .ctx
+            .table
+            .route(i)
+            .last()
+            .expect("routes are never empty")
+    }
+
+    /// At the end of its route: free to take a new one.
+    pub fn is_idle(&self, i: usize) -> bool {
+        self.claims.is_done(&self.ctx, i)
+    }
+
+    /// Robot `i` crossed into its next area: release the one it left and let the policy grant
+    /// again.
+    pub fn cross(&mut self, i: usize) -> Result<UpdateReport, CrossError> {
+        self.claims.cross(&self.ctx, i)?;
+        Ok(update(&self.ctx, &mut self.claims))
+    }
+
+    /// The route length from robot `i`'s area to `goal`, metres (`None`: unreachable).
+    pub fn distance_m(&self, i: usize, goal: AreaId) -> Option<f64> {
+        self.route_avoiding_closed(self.area(i), goal)
+            .map(|r| r.length_m)
+    }
+
+    fn route_avoiding_closed(&self, from: AreaId, to: AreaId) -> Option<claimnav_map::Route> {
+        self.map.route_avoiding(from, to, &self.closed).ok()
+    }
+
+    /// Closes (`true`) or reopens an area: no route adopted from now on passes it. Routes
+    /// already under way keep it until they are rerouted ([`Fleet::reroute`]).
+    pub fn set_closed(&mut self, area: AreaId, closed: bool) {
+        if closed {
+            self.closed.insert(area);
+        } else {
+            self.closed.remove(area);
+        }
+    }
+
+    pub fn is_closed(&self, area: AreaId) -> bool {
+        self.closed.contains(area)
+    }
+
+    /// The state as numbers, for the verifier's memo: every robot's route, area index and
+    /// last area held.
+    pub fn key(&self) -> Vec<u32> {
+        let mut out = Vec::new();
+        for i in 0..self.n_robots() {
+            let route = self.ctx.table.route(i);
+            out.push(route.len() as u32);
+            out.extend(route.iter().map(|a| a.0));
+            out.push(self.claims.k(i) as u32);
+            out.push(self.claims.held_to(i) as u32);
+        }
+        out
+    }
+
+    /// Whether `area` meets what robot `j` holds or still needs.
+    fn needed_by(&self, j: usize, area: AreaId) -> bool {
+        self.ctx
+            .table
+            .remaining(j, self.claims.k(j))
+            .is_some_and(|s| s.intersects(self.map.exclusive_set(area)))
+    }
+
+    /// Gives idle robot `i` a new route to `goal`. Idle robots for which `movable` is true and
+    /// that stand in the way (on the new route, or on a move-out route before them) are first
+    /// sent to the nearest parking place that no robot's route needs. Adopted only if a
+    /// schedule still exists for every robot (module doc); otherwise nothing changes.
+    pub fn assign(
+        &mut self,
+        i: usize,
+        goal: AreaId,
+        movable: impl Fn(usize) -> bool,
+    ) -> Result<Adopted, Refusal> {
+        let n = self.n_robots();
+        if i >= n {
+            return Err(Refusal::UnknownRobot { robot: i });
+        }
+        if !self.is_idle(i) {
+            return Err(Refusal::Busy { robot: i });
+        }
+        let name = |a: AreaId| self.map.area(a).name.clone();
+        if !self.map.area(goal).wait_allowed {
+            return Err(Refusal::NoWait { area: name(goal) });
+        }
+        // Nobody else holds the goal, needs it later or is bound for it (idle robots that can
+        // be moved out excepted).
+        if let Some(by) = (0..n).find(|&j| {
+            j != i
+                && (!self.is_idle(j) || !movable(j))
+                && (self.needed_by(j, goal) || self.map.conflicts(self.goal(j), goal))
+        }) {
+            return Err(Refusal::GoalTaken {
+                area: name(goal),
+                by,
+            });
+        }
+        let from = self.area(i);
+        let route = self
+            .route_avoiding_closed(from, goal)
+            .ok_or_else(|| Refusal::Unreachable {
+                from: name(from),
+                to: name(goal),
+            })?;
+        let mut new_routes: BTreeMap<usize, claimnav_map::Route> = BTreeMap::new();
+        new_routes.insert(i, route);
+        let mut adopted = Adopted::default();
+        // Move idle robots out of every new route's way, until no new route meets one.
+        loop {
+            // Idle robots that cannot be moved stay: the schedule check below refuses if one
+            // is truly in the way.
+            let in_way = (0..n).find(|&j| {
+                !new_routes.contains_key(&j)
+                    && self.is_idle(j)
+                    && movable(j)
+                    && new_routes
+                        .values()
+                        .any(|r| r.areas.iter().any(|a| self.map.conflicts(*a, self.area(j))))
+            });
+            let Some(j) = in_way else { break };
+            let park = self
+                .parking_for(j, &new_routes)
+                .ok_or(Refusal::NoParking { robot: j })?;
+            adopted
+                .moved_out
+                .push((j, park.areas[park.areas.len() - 1]));
+            new_routes.insert(j, park);
+        }
+        match self.adopt(new_routes) {
+            Err(Refusal::NoSchedule) if !adopted.moved_out.is_empty() => {
+                // The robots in the way cannot get out past this one (a dead end it stands
+                // at the mouth of): it steps aside to a parking place first and tries again
+                // from there.
+                let park = self
+                    .parking_for(i, &BTreeMap::new())
+                    .ok_or(Refusal::NoParking { robot: i })?;
+                let to = park.areas[park.areas.len() - 1];
+                self.adopt(BTreeMap::from([(i, park)]))?;
+                Ok(Adopted {
+                    moved_out: Vec::new(),
+                    stepped_aside: Some(to),
+                })
+            }
+            Err(e) => Err(e),
+            Ok(()) => Ok(adopted),
+        }
+    }
+
+    /// The nearest parking place for idle robot `j` that meets no robot's held areas or
+    /// remaining route (with `new_routes` in place of the ones they replace), nor another
+    /// robot's goal.
+    fn parking_for(
+        &self,
+        j: usize,
+        new_routes: &BTreeMap<usize, claimnav_map::Route>,
+    ) -> Option<claimnav_map::Route> {
+        let here = self.area(j);
+        let free = |p: AreaId| {
+            !self.closed.contains(p)
+                && (0..self.n_robots())
+                    .filter(|&l| l != j)
+                    .all(|l| match new_routes.get(&l) {
+                        Some(r) => !r.areas.iter().any(|a| self.map.conflicts(*a, p)),
+                        None => !self.needed_by(l, p) && !self.map.conflicts(self.area(l), p),
+                    })
+        };
+        let mut best: Option<(bool, claimnav_map::Route)> = None;
+        let stations = self.map.stations();
+        for &p in self.parking.iter().filter(|&&p| p != here && free(p)) {
+            let is_station = stations.contains(&p);
+            if best.as_ref().is_some_and(|(s, _)| *s && !is_station) {
+                break;
+            }
+            let Some(r) = self.route_avoiding_closed(here, p) else {
+                continue;
+            };
+            if best
+                .as_ref()
+                .is_none_or(|(s, b)| (is_station && !*s) || r.length_m < b.length_m)
+            {
+                best = Some((is_station, r));
+            }
+        }
+        best.map(|(_, r)| r)
+    }
+
+    /// Replaces the part of robot `i`'s route beyond what it holds with the shortest way to
+    /// the same goal that avoids the closed areas and `avoid`: claims granted stay as they
+    /// are. `Ok(false)`: the route needs no change.
+    pub fn reroute(&mut self, i: usize, avoid: &AreaSet) -> Result<bool, Refusal> {
+        if i >= self.n_robots() {
+            return Err(Refusal::UnknownRobot { robot: i });
+        }
+        let route = self.ctx.table.route(i);
+        let held_to = self.claims.held_to(i);
+        let mut blocked = self.closed.clone();
+        blocked.union_with(avoid);
+        if !route[held_to + 1..].iter().any(|a| blocked.contains(*a)) {
+            return Ok(false);
+        }
+        let (end, goal) = (route[held_to], self.goal(i));
+        let name = |a: AreaId| self.map.area(a).name.clone();
+        let tail =
+            self.map
+                .route_avoiding(end, goal, &blocked)
+                .map_err(|_| Refusal::Unreachable {
+                    from: name(end),
+                    to: name(goal),
+                })?;
+        let mut areas = route[..=held_to].to_vec();
+        areas.extend_from_slice(&tail.areas[1..]);
+        let mut interfaces = self.interfaces[i][..held_to].to_vec();
+        interfaces.extend_from_slice(&tail.interfaces);
+        self.adopt_routes(BTreeMap::from([(i, (areas, interfaces, self.claims.k(i)))]))?;
+        Ok(true)
+    }
+
+    /// Adopts routes that start in each robot's current area.
+    fn adopt(&mut self, new_routes: BTreeMap<usize, claimnav_map::Route>) -> Result<(), Refusal> {
+        self.adopt_routes(
+            new_routes
+                .into_iter()
+                .map(|(j, r)| (j, (r.areas, r.interfaces, 0)))
+                .collect(),
+        )
+    }
+
+    /// Adopts `(areas, interfaces, k)` for the robots given, each holding
+    /// `areas[k..=k + (held_to − old k)]` as before, if a schedule still exists.
+    fn adopt_routes(
+        &mut self,
+        new_routes: BTreeMap<usize, (Vec<AreaId>, Vec<InterfaceId>, usize)>,
+    ) -> Result<(), Refusal> {
+        let n = self.n_robots();
+        let mut routes = Vec::with_capacity(n);
+        let (mut k, mut held_to) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for j in 0..n {
+            let (kj, hj) = (self.claims.k(j), self.claims.held_to(j));
+            match new_routes.get(&j) {
+                Some((areas, _, nk)) => {
+                    routes.push(areas.clone());
+                    k.push(*nk);
+                    held_to.push(nk + (hj - kj));
+                }
+                None => {
+                    routes.push(self.ctx.table.route(j).to_vec());
+                    k.push(kj);
+                    held_to.push(hj);
+                }
+            }
+        }
+        let ctx = Ctx::new(self.map, routes, self.ctx.params);
+        let budget_states = self.ctx.params.budget_states;
+        match feasibility::schedule_exists(self.map, &ctx.table, &held_to, budget_states) {
+            Feasibility::Feasible => {}
+            Feasibility::Infeasible => return Err(Refusal::NoSchedule),
+            Feasibility::Unknown => return Err(Refusal::Undecided { budget_states }),
+        }
+        // The holdings are the ones the current state has, so this cannot overlap; a refusal
+        // would still leave the fleet as it was.
+        let mut claims = Claims::restore(&ctx, &k, &held_to).map_err(|_| Refusal::NoSchedule)?;
+        update(&ctx, &mut claims);
+        for (j, (_, interfaces, _)) in new_routes {
+            self.interfaces[j] = interfaces;
+        }
+        self.ctx = ctx;
+        self.claims = claims;
+        Ok(())
+    }
+}

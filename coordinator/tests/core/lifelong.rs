@@ -1,0 +1,181 @@
+//! Lifelong operation in the discrete model: routes change as robots take task after task.
+//! Every stream of two tasks per robot on the small maps, every interleaving of crossings and
+//! dispatches; random streams on the scenarios; the fleet's move-outs and reroutes.
+
+use claimnav_coordinator::lifelong::{Dispatcher, Fleet, Refusal, TaskSpec, TaskState, verify};
+use claimnav_coordinator::{ClaimParams, instance};
+use claimnav_map::AreaSet;
+
+use crate::load;
+
+fn clean(r: &claimnav_coordinator::verify::VerifyReport, what: &str, per_stream: u64) {
+    assert!(r.instances > 0, "{what}: nothing verified");
+    assert_eq!(r.safety_violations, 0, "{what}: {:#?}", r.counterexample);
+    assert_eq!(r.deadlocks, 0, "{what}: {:#?}", r.counterexample);
+    assert_eq!(
+        r.tasks_done,
+        Some(r.instances * per_stream),
+        "{what}: every task of every stream is done"
+    );
+}
+
+#[test]
+fn every_two_task_stream_and_interleaving_on_the_small_maps_is_safe_and_deadlock_free() {
+    for rel in [
+        "tests/maps/t_junction.toml",
+        "tests/maps/dead_end.toml",
+        "tests/maps/single_lane.toml",
+    ] {
+        let map = load(rel);
+        let candidates = instance::wait_areas(&map);
+        let r = verify::verify_exhaustive(
+            &map,
+            &candidates,
+            2,
+            2,
+            ClaimParams::default(),
+            &claimnav_coordinator::verify::Progress::default(),
+        );
+        assert!(r.complete);
+        assert_eq!(r.instances + r.rejected, r.planned, "{rel}");
+        clean(&r, rel, 4);
+    }
+}
+
+#[test]
+fn random_task_streams_on_the_scenarios_are_safe_and_deadlock_free() {
+    for (rel, robots) in [
+        ("scenarios/s1.toml", 3),
+        ("scenarios/s2.toml", 4),
+        ("scenarios/s3.toml", 8),
+        ("scenarios/s4.toml", 12),
+    ] {
+        let map = load(rel);
+        let candidates = instance::candidate_areas(&map);
+        let r = verify::verify_random(
+            &map,
+            &candidates,
+            robots,
+            5,
+            40,
+            7,
+            ClaimParams::default(),
+            &claimnav_coordinator::verify::Progress::default(),
+        );
+        clean(&r, rel, robots as u64 * 5);
+    }
+}
+
+/// Drives the discrete fleet: crossings in robot order, a dispatch after each round, until no
+/// task is open (or a bound of rounds), checking safety after every move.
+fn drive(fleet: &mut Fleet<'_>, d: &mut Dispatcher, rounds: usize) -> usize {
+    for round in 0..rounds {
+        d.tick(fleet, round as f64, |_| true);
+        if d.open() == 0 {
+            return round;
+        }
+        for i in 0..fleet.n_robots() {
+            if fleet.claims().can_move(i) {
+                fleet.cross(i).unwrap();
+                assert_eq!(fleet.claims().safety_violation(fleet.ctx()), None);
+            }
+        }
+    }
+    panic!("tasks still open after {rounds} rounds");
+}
+
+/// The swap Open-RMF's users report deadlocking: two robots on a T-junction of single lanes
+/// trade places. Robot 1 idles at robot 0's goal and is sent out of the way first.
+#[test]
+fn an_idle_robot_in_the_way_is_moved_out_and_robots_swap_places() {
+    let map = load("scenarios/s1.toml");
+    let id = |n: &str| map.area_by_name(n).unwrap();
+    let mut fleet = Fleet::new(&map, &[id("W3"), id("E3")], ClaimParams::default()).unwrap();
+    let mut d = Dispatcher::new(2);
+    let t0 = d
+        .submit(
+            &fleet,
+            TaskSpec {
+                robot: Some(0),
+                ..TaskSpec::goto(id("E3"))
+            },
+            0.0,
+        )
+        .unwrap();
+    let t1 = d
+        .submit(
+            &fleet,
+            TaskSpec {
+                robot: Some(1),
+                ..TaskSpec::goto(id("W3"))
+            },
+            0.0,
+        )
+        .unwrap();
+    let r = d.tick(&mut fleet, 0.0, |_| true);
+    assert_eq!(r.moved_out, 1, "robot 1 leaves E3 for robot 0: {r:?}");
+    assert_ne!(fleet.goal(1), id("E3"));
+    drive(&mut fleet, &mut d, 200);
+    assert_eq!(d.task(t0).unwrap().state, TaskState::Done);
+    assert_eq!(d.task(t1).unwrap().state, TaskState::Done);
+    assert_eq!((fleet.area(0), fleet.area(1)), (id("E3"), id("W3")));
+}
+
+#[test]
+fn a_goal_another_robot_is_bound_for_is_refused_and_the_fleet_is_unchanged() {
+    let map = load("scenarios/s1.toml");
+    let id = |n: &str| map.area_by_name(n).unwrap();
+    let mut fleet = Fleet::new(&map, &[id("W3"), id("E3")], ClaimParams::default()).unwrap();
+    fleet.assign(0, id("S3"), |_| true).unwrap();
+    let before = fleet.key();
+    let err = fleet.assign(1, id("S3"), |_| true).unwrap_err();
+    assert!(matches!(err, Refusal::GoalTaken { by: 0, .. }), "{err}");
+    assert_eq!(fleet.key(), before);
+    // An idle robot that may not be moved stays, and a route through it has no schedule.
+    let mut fleet = Fleet::new(&map, &[id("W3"), id("W1")], ClaimParams::default()).unwrap();
+    let err = fleet.assign(0, id("E3"), |_| false).unwrap_err();
+    assert_eq!(err, Refusal::NoSchedule);
+}
+
+/// A closed area: a new route goes around it, a route under way is changed only beyond what
+/// its robot holds, and a task for a closed station is refused.
+#[test]
+fn routes_go_around_a_closed_area_and_keep_what_is_held() {
+    // S4's aisles make loops between its two corridors.
+    let map = load("scenarios/s4.toml");
+    let id = |n: &str| map.area_by_name(n).unwrap();
+    let mut fleet = Fleet::new(&map, &[id("N0")], ClaimParams::default()).unwrap();
+    fleet.assign(0, id("S4"), |_| true).unwrap();
+    let (route, _) = fleet.route(0);
+    let held = fleet.claims().held(fleet.ctx(), 0).to_vec();
+    let end = route[fleet.claims().held_to(0)];
+    let beyond = route[fleet.claims().held_to(0) + 1..].to_vec();
+    assert!(!beyond.is_empty());
+    // The first area beyond the claims that has a way around it.
+    let closed = beyond
+        .iter()
+        .copied()
+        .find(|&a| {
+            let mut avoid = AreaSet::with_capacity(map.areas.len());
+            avoid.insert(a);
+            map.route_avoiding(end, id("S4"), &avoid).is_ok()
+        })
+        .expect("s4 has loops");
+    fleet.set_closed(closed, true);
+    let mut avoid = AreaSet::with_capacity(map.areas.len());
+    avoid.insert(closed);
+    assert_eq!(fleet.reroute(0, &avoid), Ok(true));
+    let (route, ifaces) = fleet.route(0);
+    assert!(!route.contains(&closed), "the new route avoids it");
+    assert_eq!(fleet.claims().held(fleet.ctx(), 0), held.as_slice());
+    assert_eq!(ifaces.len() + 1, route.len());
+    assert_eq!(*route.last().unwrap(), id("S4"));
+    assert_eq!(
+        fleet.reroute(0, &avoid),
+        Ok(false),
+        "nothing left to change"
+    );
+    let d = &mut Dispatcher::new(1);
+    let err = d.submit(&fleet, TaskSpec::goto(closed), 0.0);
+    assert!(err.is_err());
+}
