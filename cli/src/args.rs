@@ -77,6 +77,45 @@ pub struct ViewCmdArgs {
     pub view: ViewArgs,
 }
 
+/// A fleet that runs continuously: tasks keep coming (docs/tasks.md).
+#[derive(Debug, Clone, Default, Args)]
+pub struct LifelongArgs {
+    /// Run continuously for --duration-s: a random station for any robot each time a robot is
+    /// free (drawn with the seed).
+    #[arg(long)]
+    pub lifelong: bool,
+    /// Run continuously on the tasks of this file instead (TOML, docs/tasks.md); implies
+    /// --lifelong.
+    #[arg(long, value_name = "FILE")]
+    pub tasks: Option<PathBuf>,
+    /// Lifelong: simulated time to run, s [default: 600].
+    #[arg(long, value_name = "S")]
+    pub duration_s: Option<f64>,
+    /// Lifelong, random tasks: how long a robot stays at each station, s [default: 0].
+    #[arg(long, value_name = "S")]
+    pub dwell_s: Option<f64>,
+}
+
+impl LifelongArgs {
+    pub fn any(&self) -> bool {
+        self.lifelong || self.tasks.is_some()
+    }
+
+    /// The flags given without --lifelong or --tasks (which they would be ignored without).
+    pub fn stray(&self) -> Vec<&'static str> {
+        let mut out = Vec::new();
+        if !self.any() {
+            if self.duration_s.is_some() {
+                out.push("--duration-s");
+            }
+            if self.dwell_s.is_some() {
+                out.push("--dwell-s");
+            }
+        }
+        out
+    }
+}
+
 /// A map: a scenario by name or a file.
 #[derive(Debug, Clone, Args)]
 pub struct MapSource {
@@ -419,6 +458,8 @@ pub struct SimArgs {
     pub svg: Option<PathBuf>,
     #[command(flatten)]
     pub view: ViewArgs,
+    #[command(flatten)]
+    pub lifelong: LifelongArgs,
     /// Run as the sim process of a distributed run, reached over these Zenoh endpoints (the
     /// map, the robots and the method then come from the coordinator).
     #[arg(long)]

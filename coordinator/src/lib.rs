@@ -17,5 +17,5 @@ pub use feasibility::{Feasibility, schedule_exists};
 pub use instance::{Instance, Rejection};
 pub use policy::{
     Blocked, ClaimParams, Claims, Ctx, PolicyVariant, RestoreError, SafetyViolation, UpdateReport,
-    update,
+    nudge, update,
 };

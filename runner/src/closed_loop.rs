@@ -71,23 +71,26 @@ pub enum RunError {
     /// A controller could not run (bad settings, a QP the solver refused).
     #[error(transparent)]
     Mpc(#[from] claimnav_agent::MpcError),
+    /// A run that cannot be asked for this way (the message says why).
+    #[error("{0}")]
+    Unsupported(String),
 }
 
 /// One robot's MPC input for a control step, and the time it took to observe and configure.
-struct Prepared {
-    step: StepInput,
+pub(crate) struct Prepared {
+    pub(crate) step: StepInput,
     prepare_s: f64,
 }
 
 impl Prepared {
-    fn input(&self) -> MpcInput<'_> {
+    pub(crate) fn input(&self) -> MpcInput<'_> {
         self.step.input()
     }
 }
 
 /// Observes robot `i` and configures its controller for holding `route[k..=held_to]`.
 #[allow(clippy::too_many_arguments)]
-fn prepare(
+pub(crate) fn prepare(
     map: &SemanticMap,
     world: &mut World,
     i: usize,

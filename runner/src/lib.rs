@@ -11,6 +11,7 @@
 pub mod bench;
 pub mod closed_loop;
 pub mod draw;
+pub mod lifelong;
 pub mod result;
 pub mod waits;
 

@@ -79,6 +79,126 @@ impl Stats {
     }
 }
 
+/// A sample kept in fixed memory however long the run: exact count, sum, min and max, and
+/// log-spaced bins (40 per decade, from 1 µ to 10⁷ of the unit) for the quantiles, which are
+/// then within 3 % of the true value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Histogram {
+    bins: Vec<u64>,
+    count: u64,
+    sum: f64,
+    min: f64,
+    max: f64,
+}
+
+impl Default for Histogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Histogram {
+    const PER_DECADE: f64 = 40.0;
+    const LOW: f64 = 1e-6;
+    const DECADES: usize = 13;
+
+    pub fn new() -> Self {
+        Self {
+            bins: vec![0; Self::DECADES * Self::PER_DECADE as usize + 2],
+            count: 0,
+            sum: 0.0,
+            min: f64::INFINITY,
+            max: f64::NEG_INFINITY,
+        }
+    }
+
+    fn bin(x: f64) -> usize {
+        if x < Self::LOW {
+            return 0;
+        }
+        let b = ((x / Self::LOW).log10() * Self::PER_DECADE).floor() as usize + 1;
+        b.min(Self::DECADES * Self::PER_DECADE as usize + 1)
+    }
+
+    /// The middle of bin `b` (geometric), clamped to what was seen.
+    fn value(&self, b: usize) -> f64 {
+        let mid = if b == 0 {
+            0.0
+        } else {
+            Self::LOW * 10f64.powf((b as f64 - 0.5) / Self::PER_DECADE)
+        };
+        mid.clamp(self.min, self.max)
+    }
+
+    /// Adds `x`; a value that is not finite is not a measurement and is left out.
+    pub fn add(&mut self, x: f64) {
+        if !x.is_finite() {
+            return;
+        }
+        self.bins[Self::bin(x.max(0.0))] += 1;
+        self.count += 1;
+        self.sum += x;
+        self.min = self.min.min(x);
+        self.max = self.max.max(x);
+    }
+
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    /// The `q`-quantile (0 ≤ q ≤ 1); `None` of an empty sample.
+    pub fn quantile(&self, q: f64) -> Option<f64> {
+        if self.count == 0 {
+            return None;
+        }
+        let rank = ((self.count - 1) as f64 * q.clamp(0.0, 1.0)).round() as u64;
+        let mut seen = 0;
+        for (b, &n) in self.bins.iter().enumerate() {
+            seen += n;
+            if seen > rank {
+                return Some(self.value(b));
+            }
+        }
+        Some(self.max)
+    }
+
+    /// min / avg / median / p99 / max, as [`Stats::of`] gives of a kept sample.
+    pub fn stats(&self) -> Option<Stats> {
+        Some(Stats {
+            min: (self.count > 0).then_some(self.min)?,
+            avg: self.sum / self.count as f64,
+            median: self.quantile(0.5)?,
+            p99: self.quantile(0.99)?,
+            max: self.max,
+        })
+    }
+}
+
+/// min / avg / median / p95 / max of a sample, and its size.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Spread {
+    pub count: u64,
+    pub min: f64,
+    pub avg: f64,
+    pub median: f64,
+    pub p95: f64,
+    pub max: f64,
+}
+
+impl Spread {
+    pub fn of(h: &Histogram) -> Option<Self> {
+        let s = h.stats()?;
+        Some(Self {
+            count: h.count(),
+            min: s.min,
+            avg: s.avg,
+            median: s.median,
+            p95: h.quantile(0.95)?,
+            max: s.max,
+        })
+    }
+}
+
 /// The mean of a sample; `None` when it is empty.
 pub fn mean(xs: &[f64]) -> Option<f64> {
     (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
@@ -213,6 +333,23 @@ mod tests {
     use super::*;
 
     /// Nothing measured is `null`, never a row of zeros or a group size of 1.
+    #[test]
+    fn a_histogram_keeps_extremes_exact_and_quantiles_within_its_bins() {
+        let mut h = Histogram::new();
+        assert_eq!(h.stats(), None, "nothing measured is no statistic");
+        for i in 1..=1000 {
+            h.add(f64::from(i) * 0.01);
+        }
+        h.add(f64::NAN);
+        let s = h.stats().unwrap();
+        assert_eq!((h.count(), s.min, s.max), (1000, 0.01, 10.0));
+        assert!((s.avg - 5.005).abs() < 1e-9);
+        for (q, exact) in [(0.5, 5.0), (0.99, 9.9)] {
+            let got = h.quantile(q).unwrap();
+            assert!((got / exact - 1.0).abs() < 0.03, "q{q}: {got} vs {exact}");
+        }
+    }
+
     #[test]
     fn an_empty_sample_is_null_not_zero() {
         assert_eq!(Stats::of(&[]), None);

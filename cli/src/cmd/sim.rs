@@ -37,9 +37,24 @@ pub fn run(a: SimArgs) -> Result<ExitCode> {
     if !a.source.is_given() {
         bail!("give --scenario or --map (or --connect, for the sim process of a distributed run)");
     }
+    let stray = a.lifelong.stray();
+    if !stray.is_empty() {
+        bail!(
+            "{}: only a lifelong run (--lifelong or --tasks) takes these",
+            stray.join(", ")
+        );
+    }
     let src = scenario::resolve(&a.source)?;
     let fleet = a.fleet.validate(&src.label, src.default_robots)?;
     let method = claimnav_runner::Method::from(a.method.unwrap_or(crate::args::MethodArg::Claim));
+    if a.lifelong.any() {
+        if a.view.any() || a.svg.is_some() {
+            bail!(
+                "--record, --html and --svg draw one instance from start to end; a lifelong run keeps no trajectory (its memory stays bounded for hours)"
+            );
+        }
+        return super::lifelong::sim(&src, &fleet, method, &a.lifelong, a.json);
+    }
     let mut cfg = claimnav_runner::RunConfig {
         max_time_s: fleet.max_time_s,
         method,

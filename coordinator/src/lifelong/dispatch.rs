@@ -65,6 +65,8 @@ pub struct Task {
     pub laps: u32,
     /// The index of the station it is bound for next.
     pub stop: usize,
+    /// When the current lap began (a patrol): its last lap's end, else its submission.
+    pub lap_started_s: f64,
     pub failure: Option<String>,
 }
 
@@ -96,6 +98,8 @@ pub struct Change {
     /// Lap just completed (a patrol's lap counts as a task done: state `done` with the patrol
     /// going on).
     pub lap: Option<u32>,
+    /// A task done: from its submission (a patrol's lap: from the lap's start) to now, s.
+    pub latency_s: Option<f64>,
 }
 
 /// What one [`Dispatcher::tick`] did.
@@ -189,8 +193,11 @@ impl Dispatcher {
         }
         let legs = spec.stations.windows(2).map(|w| (w[0], w[1]));
         let back = spec
-            .patrol
-            .then(|| (*spec.stations.last().unwrap(), spec.stations[0]));
+            .stations
+            .last()
+            .copied()
+            .zip(spec.stations.first().copied())
+            .filter(|_| spec.patrol);
         for (a, b) in legs.chain(back) {
             if fleet.route_avoiding_closed(a, b).is_none() {
                 return Err(TaskRejection::Unreachable {
@@ -213,6 +220,7 @@ impl Dispatcher {
                 done_s: None,
                 laps: 0,
                 stop: 0,
+                lap_started_s: now_s,
                 failure: None,
             },
         );
@@ -231,6 +239,11 @@ impl Dispatcher {
         self.open.values().chain(&self.finished)
     }
 
+    /// Open tasks (queued, assigned, active), by id.
+    pub fn open_tasks(&self) -> impl Iterator<Item = &Task> {
+        self.open.values()
+    }
+
     /// Tasks waiting for a robot.
     pub fn queued(&self) -> usize {
         self.open
@@ -247,6 +260,11 @@ impl Dispatcher {
     /// Robot `i` has nothing to do (no task, not moving out of the way).
     pub fn is_free(&self, i: usize) -> bool {
         self.duty[i] == Duty::Free
+    }
+
+    /// Robot `i` is driving out of another's way (or stepping aside for it).
+    pub fn is_moving_out(&self, i: usize) -> bool {
+        matches!(self.duty[i], Duty::MovingOut { .. })
     }
 
     /// The task robot `i` is bound to.
@@ -311,12 +329,18 @@ impl Dispatcher {
             .collect();
         self.duty[i] = Duty::Free;
         ids.into_iter()
-            .map(|id| self.finish(id, TaskState::Failed, now_s, Some(why.to_owned())))
+            .filter_map(|id| self.finish(id, TaskState::Failed, now_s, Some(why.to_owned())))
             .collect()
     }
 
-    fn finish(&mut self, id: u64, state: TaskState, now_s: f64, why: Option<String>) -> Change {
-        let mut t = self.open.remove(&id).expect("an open task");
+    fn finish(
+        &mut self,
+        id: u64,
+        state: TaskState,
+        now_s: f64,
+        why: Option<String>,
+    ) -> Option<Change> {
+        let mut t = self.open.remove(&id)?;
         t.state = state;
         t.done_s = Some(now_s);
         t.failure = why;
@@ -329,12 +353,13 @@ impl Dispatcher {
             robot: t.robot,
             t_s: now_s,
             lap: (state == TaskState::Done).then_some(t.laps),
+            latency_s: (state == TaskState::Done).then_some(now_s - t.submitted_s),
         };
         if self.finished.len() == FINISHED_KEPT {
             self.finished.pop_front();
         }
         self.finished.push_back(t);
-        change
+        Some(change)
     }
 
     fn set_state(&mut self, id: u64, state: TaskState, now_s: f64) -> Option<Change> {
@@ -347,6 +372,7 @@ impl Dispatcher {
                 robot: t.robot,
                 t_s: now_s,
                 lap: None,
+                latency_s: None,
             }
         })
     }
@@ -399,6 +425,12 @@ impl Dispatcher {
     ) -> TickReport {
         let mut report = TickReport::default();
         let n = self.duty.len();
+        fleet.set_reserved(
+            self.open
+                .values()
+                .flat_map(|t| t.spec.stations.iter().copied())
+                .collect::<Vec<_>>(),
+        );
         for i in 0..n {
             let at_end = fleet.is_idle(i) && arrived(i);
             match self.duty[i] {
@@ -462,13 +494,15 @@ impl Dispatcher {
         if t.spec.patrol {
             t.stop = 0;
             t.laps += 1;
-            let lap = t.laps;
+            let (lap, started) = (t.laps, t.lap_started_s);
+            t.lap_started_s = now_s;
             report.changes.push(Change {
                 task: id,
                 state: TaskState::Done,
                 robot: Some(i),
                 t_s: now_s,
                 lap: Some(lap),
+                latency_s: Some(now_s - started),
             });
             self.duty[i] = Duty::Task {
                 id,
@@ -479,7 +513,7 @@ impl Dispatcher {
         self.duty[i] = Duty::Free;
         report
             .changes
-            .push(self.finish(id, TaskState::Done, now_s, None));
+            .extend(self.finish(id, TaskState::Done, now_s, None));
     }
 
     /// Binds queued tasks (highest priority first, then oldest) to free robots: the nearest
@@ -506,17 +540,19 @@ impl Dispatcher {
             }
             candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             for (_, i) in candidates {
+                let Some(t) = self.open.get_mut(&id) else {
+                    break;
+                };
+                t.robot = Some(i);
+                t.assigned_s = Some(now_s);
+                t.state = TaskState::Assigned;
                 self.duty[i] = Duty::Task {
                     id,
                     phase: Phase::Pending,
                 };
-                let t = self.open.get_mut(&id).expect("an open task");
-                t.robot = Some(i);
-                t.assigned_s = Some(now_s);
-                t.state = TaskState::Assigned;
                 let before = report.changes.len();
                 self.try_leg(fleet, i, now_s, report);
-                if self.open[&id].state == TaskState::Active {
+                if self.open.get(&id).map(|t| t.state) == Some(TaskState::Active) {
                     report.changes.insert(
                         before,
                         Change {
@@ -525,16 +561,18 @@ impl Dispatcher {
                             robot: Some(i),
                             t_s: now_s,
                             lap: None,
+                            latency_s: None,
                         },
                     );
                     break;
                 }
                 // Its leg cannot be adopted now: unbind and try the next robot.
                 self.duty[i] = Duty::Free;
-                let t = self.open.get_mut(&id).expect("an open task");
-                t.robot = None;
-                t.assigned_s = None;
-                t.state = TaskState::Queued;
+                if let Some(t) = self.open.get_mut(&id) {
+                    t.robot = None;
+                    t.assigned_s = None;
+                    t.state = TaskState::Queued;
+                }
             }
         }
     }

@@ -21,9 +21,10 @@ use serde::Serialize;
 
 use crate::feasibility::{self, Feasibility};
 use crate::instance;
-use crate::policy::{ClaimParams, Claims, CrossError, Ctx, UpdateReport, update};
+use crate::policy::{self, ClaimParams, Claims, CrossError, Ctx, UpdateReport, update};
 
 mod dispatch;
+pub mod file;
 pub mod verify;
 
 pub use dispatch::{Change, Dispatcher, Task, TaskRejection, TaskSpec, TaskState, TickReport};
@@ -38,7 +39,7 @@ pub enum Refusal {
     Busy { robot: usize },
     #[error("area \"{area}\" does not allow waiting")]
     NoWait { area: String },
-    #[error("\"{area}\" is held by robot {by}, or it is bound there")]
+    #[error("robot {by} is bound for \"{area}\" (or stays there)")]
     GoalTaken { area: String, by: usize },
     #[error("no route from \"{from}\" to \"{to}\"")]
     Unreachable { from: String, to: String },
@@ -83,11 +84,12 @@ pub struct Fleet<'m> {
     ctx: Ctx<'m>,
     claims: Claims,
     interfaces: Vec<Vec<InterfaceId>>,
-    /// Where idle robots may be parked out of the way: stations first, then every other area
-    /// a robot can wait in.
+    /// Where idle robots may be parked out of the way.
     parking: Vec<AreaId>,
     /// Areas closed by an operator: no new route passes them.
     closed: AreaSet,
+    /// Stations that open tasks are bound for: no robot is parked there.
+    reserved: AreaSet,
 }
 
 impl<'m> Fleet<'m> {
@@ -110,16 +112,10 @@ impl<'m> Fleet<'m> {
         }
         let ctx = Ctx::new(map, starts.iter().map(|&s| vec![s]).collect(), params);
         let claims = Claims::new(&ctx);
-        let stations = map.stations();
-        let parking = stations
-            .iter()
-            .copied()
-            .chain(
-                instance::wait_areas(map)
-                    .into_iter()
-                    .filter(|a| !stations.contains(a)),
-            )
-            .collect();
+        // Parking places are the stations (every area a robot can wait in, on a map that marks
+        // none): a robot parked in a one-way lane would have to turn round in the junction
+        // after it when its next route goes back, which is nothing a fleet should ask of it.
+        let parking = instance::candidate_areas(map);
         Ok(Self {
             map,
             ctx,
@@ -127,6 +123,7 @@ impl<'m> Fleet<'m> {
             interfaces: vec![Vec::new(); starts.len()],
             parking,
             closed: AreaSet::with_capacity(map.areas.len()),
+            reserved: AreaSet::with_capacity(map.areas.len()),
         })
     }
 
@@ -154,12 +151,7 @@ impl<'m> Fleet<'m> {
 
     /// Where robot `i`'s route ends.
     pub fn goal(&self, i: usize) -> AreaId {
-        *self
-            .ctx
-            .table
-            .route(i)
-            .last()
-            .expect("routes are never empty")
+        self.ctx.table.route(i)[self.ctx.table.last(i)]
     }
 
     /// At the end of its route: free to take a new one.
@@ -172,6 +164,11 @@ impl<'m> Fleet<'m> {
     pub fn cross(&mut self, i: usize) -> Result<UpdateReport, CrossError> {
         self.claims.cross(&self.ctx, i)?;
         Ok(update(&self.ctx, &mut self.claims))
+    }
+
+    /// Offers robot `i`, which has waited long, the area after its claims ([`policy::nudge`]).
+    pub fn nudge(&mut self, i: usize) -> bool {
+        policy::nudge(&self.ctx, &mut self.claims, i)
     }
 
     /// The route length from robot `i`'s area to `goal`, metres (`None`: unreachable).
@@ -191,6 +188,14 @@ impl<'m> Fleet<'m> {
             self.closed.insert(area);
         } else {
             self.closed.remove(area);
+        }
+    }
+
+    /// The stations open tasks will want: parking places are chosen elsewhere.
+    pub fn set_reserved(&mut self, areas: impl IntoIterator<Item = AreaId>) {
+        self.reserved.clear();
+        for a in areas {
+            self.reserved.insert(a);
         }
     }
 
@@ -241,12 +246,11 @@ impl<'m> Fleet<'m> {
         if !self.map.area(goal).wait_allowed {
             return Err(Refusal::NoWait { area: name(goal) });
         }
-        // Nobody else holds the goal, needs it later or is bound for it (idle robots that can
-        // be moved out excepted).
+        // Nobody else is bound for the goal (or stays at it: an idle robot that may not be
+        // moved). A robot that is leaving it, or passes it on the way, is the schedule
+        // check's to order.
         if let Some(by) = (0..n).find(|&j| {
-            j != i
-                && (!self.is_idle(j) || !movable(j))
-                && (self.needed_by(j, goal) || self.map.conflicts(self.goal(j), goal))
+            j != i && !(self.is_idle(j) && movable(j)) && self.map.conflicts(self.goal(j), goal)
         }) {
             return Err(Refusal::GoalTaken {
                 area: name(goal),
@@ -315,6 +319,7 @@ impl<'m> Fleet<'m> {
         let here = self.area(j);
         let free = |p: AreaId| {
             !self.closed.contains(p)
+                && !self.reserved.intersects(self.map.exclusive_set(p))
                 && (0..self.n_robots())
                     .filter(|&l| l != j)
                     .all(|l| match new_routes.get(&l) {
@@ -322,24 +327,11 @@ impl<'m> Fleet<'m> {
                         None => !self.needed_by(l, p) && !self.map.conflicts(self.area(l), p),
                     })
         };
-        let mut best: Option<(bool, claimnav_map::Route)> = None;
-        let stations = self.map.stations();
-        for &p in self.parking.iter().filter(|&&p| p != here && free(p)) {
-            let is_station = stations.contains(&p);
-            if best.as_ref().is_some_and(|(s, _)| *s && !is_station) {
-                break;
-            }
-            let Some(r) = self.route_avoiding_closed(here, p) else {
-                continue;
-            };
-            if best
-                .as_ref()
-                .is_none_or(|(s, b)| (is_station && !*s) || r.length_m < b.length_m)
-            {
-                best = Some((is_station, r));
-            }
-        }
-        best.map(|(_, r)| r)
+        self.parking
+            .iter()
+            .filter(|&&p| p != here && free(p))
+            .filter_map(|&p| self.route_avoiding_closed(here, p))
+            .min_by(|a, b| a.length_m.total_cmp(&b.length_m))
     }
 
     /// Replaces the part of robot `i`'s route beyond what it holds with the shortest way to

@@ -3,7 +3,8 @@
 //! robot that holds its next area crosses into it, or the dispatcher acts (arrivals, legs,
 //! move-outs, new tasks). Same two requirements as for one instance: no area held by more
 //! robots than it allows, and never a state where nobody can move while tasks are open and
-//! the dispatcher can change nothing.
+//! the dispatcher can change nothing. A robot that waits long may be offered its next area at
+//! any moment ([`crate::policy::nudge`]): the adversary chooses when.
 //!
 //! Every robot gets `tasks_per_robot` tasks (one station each, for it alone), all submitted at
 //! the start: a robot's next task is taken while the others are under way.
@@ -29,6 +30,8 @@ pub struct Stream {
 pub enum Move {
     Cross(usize),
     Dispatch,
+    /// Robot `i`, which the adversary says has waited long, is offered its next area.
+    Nudge(usize),
 }
 
 #[derive(Clone)]
@@ -71,6 +74,11 @@ impl<'m> State<'m> {
             .map(Move::Cross)
             .collect();
         out.push(Move::Dispatch);
+        out.extend(
+            (0..c.n_robots())
+                .filter(|&i| !self.fleet.is_idle(i))
+                .map(Move::Nudge),
+        );
         out
     }
 
@@ -79,6 +87,7 @@ impl<'m> State<'m> {
         self.now_s += 1.0;
         match m {
             Move::Cross(i) => self.fleet.cross(i).is_ok(),
+            Move::Nudge(i) => self.fleet.nudge(i),
             Move::Dispatch => {
                 let before = self.key();
                 self.dispatch.tick(&mut self.fleet, self.now_s, |_| true);
@@ -260,9 +269,9 @@ fn counterexample(
     kind: ViolationKind,
     detail: String,
     moves: &[Move],
-) -> Counterexample {
+) -> Option<Counterexample> {
     let name = |a: AreaId| map.area(a).name.clone();
-    let mut st = State::new(map, s, params).expect("the stream ran once");
+    let mut st = State::new(map, s, params)?;
     let holdings = |st: &State<'_>| {
         let (ctx, c) = (st.fleet.ctx(), st.fleet.claims());
         (0..c.n_robots())
@@ -277,6 +286,7 @@ fn counterexample(
             let (robot, entered) = match m {
                 Move::Cross(i) => (i, name(st.fleet.area(i))),
                 Move::Dispatch => (s.starts.len(), "(dispatcher)".to_owned()),
+                Move::Nudge(i) => (i, format!("(offered {})", name(st.fleet.goal(i)))),
             };
             TraceStep {
                 robot,
@@ -285,7 +295,7 @@ fn counterexample(
             }
         })
         .collect();
-    Counterexample {
+    Some(Counterexample {
         kind,
         detail,
         starts: s.starts.iter().map(|a| name(*a)).collect(),
@@ -297,7 +307,7 @@ fn counterexample(
         routes: Vec::new(),
         initial_holdings,
         trace,
-    }
+    })
 }
 
 fn record(
@@ -323,7 +333,7 @@ fn record(
             ViolationKind::Deadlock => r.deadlocks += 1,
         }
         if r.counterexample.is_none() {
-            r.counterexample = Some(counterexample(map, s, params, kind, detail, &moves));
+            r.counterexample = counterexample(map, s, params, kind, detail, &moves);
         }
     }
 }
@@ -360,6 +370,7 @@ pub fn draw(
 }
 
 /// `instances` random streams, one random interleaving each; stream `t` uses seed `seed + t`.
+#[allow(clippy::too_many_arguments)]
 pub fn verify_random(
     map: &SemanticMap,
     candidates: &[AreaId],

@@ -310,6 +310,30 @@ pub fn update(ctx: &Ctx<'_>, c: &mut Claims) -> UpdateReport {
     report
 }
 
+/// Offers robot `i` one more area (the one after its claims) with the full schedule-search
+/// budget, as the progress fallback does when nobody can move: granted only if it is free of
+/// others' claims (or may be followed into) and a schedule still exists with it. A robot that
+/// has waited long asks this way, so that in a fleet that never drains (lifelong operation)
+/// some robot's moving on does not keep the fallback from ever reaching it. `true` when
+/// granted (and the policy has run on).
+pub fn nudge(ctx: &Ctx<'_>, c: &mut Claims, i: usize) -> bool {
+    if ctx.params.variant != PolicyVariant::Claimnav || i >= c.n_robots() {
+        return false;
+    }
+    let t = c.held_to[i] + 1;
+    if t > ctx.table.last(i) || !c.claimable_at(ctx, i, t) {
+        return false;
+    }
+    let eval = Eval { ctx };
+    let mut report = UpdateReport::default();
+    if !eval.schedule_ok(c, i, t, ctx.params.budget_states, &mut report) {
+        return false;
+    }
+    c.grant(ctx, i, t, &mut report);
+    update(ctx, c);
+    true
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

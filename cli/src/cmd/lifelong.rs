@@ -1,0 +1,185 @@
+//! `claimnav sim --lifelong` / `--tasks FILE`: the fleet run continuously in this process.
+
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use claimnav_runner::lifelong::{LifelongConfig, LifelongResult, Planned, Tasks};
+
+use crate::args::{Fleet, LifelongArgs};
+use crate::scenario::Resolved;
+use crate::{emit, emit_json};
+
+/// The task source the flags ask for, read and checked against the map, and where the robots
+/// start if the task file says.
+pub fn tasks(
+    src: &Resolved,
+    fleet: &Fleet,
+    a: &LifelongArgs,
+) -> Result<(Tasks, Option<Vec<claimnav_map::AreaId>>)> {
+    let dwell_s = a.dwell_s.unwrap_or(0.0);
+    if !(dwell_s.is_finite() && dwell_s >= 0.0) {
+        bail!("--dwell-s must be a finite number of seconds ≥ 0, not {dwell_s}");
+    }
+    let Some(path) = &a.tasks else {
+        return Ok((Tasks::Random { dwell_s }, None));
+    };
+    if a.dwell_s.is_some() {
+        bail!("--dwell-s is for random tasks: a task file gives each task's dwell_s");
+    }
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read the task file", path.display()))?;
+    let file = claimnav_coordinator::lifelong::file::parse(
+        &text,
+        &path.display().to_string(),
+        &src.map,
+        fleet.robots,
+    )?;
+    let tasks = file
+        .tasks
+        .into_iter()
+        .map(|t| Planned {
+            at_s: t.at_s,
+            spec: t.spec,
+        })
+        .collect();
+    Ok((Tasks::Listed(tasks), file.starts))
+}
+
+/// The lifelong configuration of the flags.
+pub fn config(
+    src: &Resolved,
+    fleet: &Fleet,
+    method: claimnav_runner::Method,
+    a: &LifelongArgs,
+) -> Result<LifelongConfig> {
+    let duration_s = a.duration_s.unwrap_or(600.0);
+    if !(duration_s.is_finite() && duration_s > 0.0) {
+        bail!("--duration-s must be a positive number of seconds, not {duration_s}");
+    }
+    if !method.uses_claims() {
+        bail!(
+            "a lifelong run drives on claims: --method claim or exclusive (not {})",
+            method.name()
+        );
+    }
+    let (tasks, starts) = tasks(src, fleet, a)?;
+    let mut cfg = LifelongConfig::new(fleet.robots, fleet.seed, duration_s, tasks);
+    cfg.starts = starts;
+    cfg.run.method = method;
+    cfg.run.mpc = fleet.mpc;
+    cfg.run.claims = fleet.claims;
+    Ok(cfg)
+}
+
+/// This process's resident set size, KiB (Linux; `None` elsewhere).
+fn rss_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))?
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()
+}
+
+/// The resident set after the first minute of sim time and at the end: the run's memory
+/// stays flat when its growth is near 0.
+#[derive(Debug, Default, serde::Serialize)]
+struct Memory {
+    rss_after_60s_kib: Option<u64>,
+    rss_end_kib: Option<u64>,
+    growth_pct: Option<f64>,
+    /// Why a figure is null.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    why_null: Option<String>,
+}
+
+pub fn sim(
+    src: &Resolved,
+    fleet: &Fleet,
+    method: claimnav_runner::Method,
+    a: &LifelongArgs,
+    json: bool,
+) -> Result<ExitCode> {
+    let cfg = config(src, fleet, method, a)?;
+    let mut memory = Memory::default();
+    let mut sampled = false;
+    let result = claimnav_runner::lifelong::run_lifelong_observed(&src.map, &cfg, &mut |t_s| {
+        if t_s >= 60.0 && !sampled {
+            sampled = true;
+            memory.rss_after_60s_kib = rss_kib();
+        }
+    })
+    .with_context(|| src.label.clone())?;
+    memory.rss_end_kib = rss_kib();
+    memory.growth_pct = match (memory.rss_after_60s_kib, memory.rss_end_kib) {
+        (Some(a), Some(b)) => Some(100.0 * (b as f64 / a as f64 - 1.0)),
+        _ => {
+            memory.why_null = Some(if result.duration_s < 60.0 {
+                "the run was shorter than a minute of sim time".to_owned()
+            } else {
+                "no /proc/self/status on this system".to_owned()
+            });
+            None
+        }
+    };
+    print(src, &result, Some(serde_json::to_value(&memory)?), json)
+}
+
+/// Prints a lifelong result: one JSON object, or a summary line.
+pub fn print(
+    src: &Resolved,
+    r: &LifelongResult,
+    memory: Option<serde_json::Value>,
+    json: bool,
+) -> Result<ExitCode> {
+    if json {
+        let mut v = serde_json::to_value(r)?;
+        if let Some(obj) = v.as_object_mut() {
+            obj.insert("map".into(), src.label.clone().into());
+            obj.insert("lifelong".into(), true.into());
+            if let Some(m) = memory {
+                obj.insert("memory".into(), m);
+            }
+        }
+        emit_json(v)?;
+    } else {
+        let num = |x: Option<f64>, digits: usize| {
+            x.map_or_else(|| "n/a".to_owned(), |x| format!("{x:.digits$}"))
+        };
+        emit(&format!(
+            "{} ({}, {} robots, seed {}, lifelong {:.0} s): {} — {} tasks done ({:.0}/h, {} % of the {}/h alone), latency median {} s (p95 {}), idle {:.1} %, {} moved out of the way, {} collisions, {} stalls",
+            src.label,
+            r.method.name(),
+            r.robots,
+            r.seed,
+            r.duration_s,
+            if r.success { "success" } else { "FAILED" },
+            r.tasks_done,
+            r.throughput_per_h,
+            num(r.throughput_ratio.map(|x| 100.0 * x), 0),
+            num(r.solo_throughput_per_h, 0),
+            num(r.task_latency_s.map(|s| s.median), 1),
+            num(r.task_latency_s.map(|s| s.p95), 1),
+            r.idle_pct,
+            r.moved_out,
+            r.collisions,
+            r.stalled,
+        ))?;
+        if let Some(s) = &r.stall {
+            emit(&format!(
+                "  stalled at {:.1} s with {} tasks open: {}",
+                s.t_s,
+                s.open_tasks,
+                s.robots.join("; ")
+            ))?;
+        }
+    }
+    Ok(if r.success {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}

@@ -1,0 +1,574 @@
+//! The fleet run continuously in process: tasks keep coming, the dispatcher
+//! ([`claimnav_coordinator::lifelong::Dispatcher`]) gives them to free robots, each robot's MPC
+//! drives its current route, the simulator closes the loop, for a given span of sim time.
+//!
+//! Memory stays bounded however long it runs: timings and task latencies go into fixed-size
+//! [`Histogram`]s, no trajectory is kept, and the dispatcher keeps only its last finished
+//! tasks. The run stops as a failure when the fleet *stalls*: no robot crossed an interface
+//! and no task changed state for [`LifelongConfig::stall_s`] of sim time while tasks were
+//! open.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use claimnav_agent::config::has_crossed;
+use claimnav_agent::{Mpc, MpcStatus, leader_wall};
+use claimnav_coordinator::lifelong::{Dispatcher, Fleet, TaskSpec, TaskState};
+use claimnav_coordinator::{ClaimParams, instance};
+use claimnav_map::geometry::disc_in_union;
+use claimnav_map::{AreaId, SemanticMap, Vec2, robot};
+use claimnav_sim::{Command, Pose2, World};
+use serde::Serialize;
+
+use crate::closed_loop::{RunConfig, RunError, prepare};
+use crate::result::{Histogram, Method, Spread, Stats};
+
+/// How long a robot waits at the end of its claims before it asks with the full schedule
+/// search, s.
+pub const NUDGE_AFTER_S: f64 = 1.0;
+
+/// A task the run submits at a time of its own (a task file's line).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Planned {
+    pub at_s: f64,
+    pub spec: TaskSpec,
+}
+
+/// Where a lifelong run's tasks come from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Tasks {
+    /// A random station for any robot each time a robot is free (drawn with the run's seed),
+    /// with this dwell.
+    Random { dwell_s: f64 },
+    /// The tasks given, each submitted at its time; patrols among them run until the end.
+    Listed(Vec<Planned>),
+}
+
+/// A lifelong run: the closed loop's configuration (its `max_time_s` unused), the span of sim
+/// time, the task source.
+#[derive(Debug, Clone)]
+pub struct LifelongConfig {
+    pub run: RunConfig,
+    pub duration_s: f64,
+    pub tasks: Tasks,
+    /// No progress for this long while tasks are open is a stall, s of sim time.
+    pub stall_s: f64,
+    /// Where the robots start (`None`: distinct random stations drawn with the seed).
+    pub starts: Option<Vec<AreaId>>,
+}
+
+impl LifelongConfig {
+    pub fn new(robots: usize, seed: u64, duration_s: f64, tasks: Tasks) -> Self {
+        Self {
+            run: RunConfig::new(robots, seed),
+            duration_s,
+            tasks,
+            stall_s: 30.0,
+            starts: None,
+        }
+    }
+}
+
+/// Why the fleet stalled: when, and where every robot was.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Stall {
+    pub t_s: f64,
+    pub open_tasks: usize,
+    pub robots: Vec<String>,
+}
+
+/// What a lifelong run did (`--json` of `sim --lifelong`).
+#[derive(Debug, Clone, Serialize)]
+pub struct LifelongResult {
+    pub seed: u64,
+    pub method: Method,
+    pub robots: usize,
+    /// Where the robots started.
+    pub starts: Vec<String>,
+    /// Sim time run, s (the duration asked, or less after a stall).
+    pub duration_s: f64,
+    /// No stall, no collision, and some task done.
+    pub success: bool,
+    pub tasks_submitted: u64,
+    /// Tasks done (a patrol's every lap counts).
+    pub tasks_done: u64,
+    pub tasks_failed: u64,
+    pub throughput_per_h: f64,
+    /// The rate the same tasks would be done at if every robot drove its own alone, back to
+    /// back (each leg timed alone, from station to station, with the same controller):
+    /// `Σ_robots tasks / (Σ leg times + dwells) × 3600`. `None` when no task was done.
+    pub solo_throughput_per_h: Option<f64>,
+    /// `throughput_per_h / solo_throughput_per_h`.
+    pub throughput_ratio: Option<f64>,
+    /// Submitted to done, s.
+    pub task_latency_s: Option<Spread>,
+    /// Share of robot-time with no task (free, or moving out of the way), %.
+    pub idle_pct: f64,
+    /// Routes adopted (task legs, move-outs, steps aside).
+    pub routes_adopted: u64,
+    /// Idle robots sent out of the way (and robots that stepped aside for them).
+    pub moved_out: u64,
+    /// Areas granted to robots that had waited [`NUDGE_AFTER_S`] at the end of their claims.
+    pub nudges: u64,
+    /// Routes changed mid-way (around a closed area or a dead robot).
+    pub reroutes: u64,
+    /// Legs not adopted at once, by reason (retried every step).
+    pub refused: BTreeMap<String, u64>,
+    /// 0 or 1: the run ended in a stall ([`Stall`]).
+    pub stalled: u64,
+    pub stall: Option<Stall>,
+    pub collisions: usize,
+    pub wall_contacts: usize,
+    pub infeasible_solves: usize,
+    pub capped_solves: usize,
+    /// Sim steps at which a robot's disc was not inside the areas it held.
+    pub left_held_areas: usize,
+    pub t_mpc_ms: Option<Stats>,
+    /// Control steps taken.
+    pub control_steps: u64,
+}
+
+/// Distinct start stations for `robots`, drawn with `seed`.
+fn draw_starts(map: &SemanticMap, robots: usize, seed: u64) -> Result<Vec<AreaId>, RunError> {
+    let candidates = instance::candidate_areas(map);
+    if candidates.len() < robots {
+        return Err(RunError::Draw(instance::DrawError::TooFewStations {
+            stations: candidates.len(),
+            robots,
+        }));
+    }
+    let mut rng = fastrand::Rng::with_seed(seed);
+    for _ in 0..1000 {
+        let mut c = candidates.clone();
+        rng.shuffle(&mut c);
+        c.truncate(robots);
+        if (0..robots).all(|a| (a + 1..robots).all(|b| !map.conflicts(c[a], c[b]))) {
+            return Ok(c);
+        }
+    }
+    Err(RunError::Draw(instance::DrawError::NoFeasibleInstance {
+        robots,
+        attempts: 1000,
+        seed,
+    }))
+}
+
+/// The pose a robot starts a leg from when driven alone: the area's centroid, facing the
+/// first interface of its route.
+fn pose_at(map: &SemanticMap, route: &claimnav_map::Route) -> [f64; 3] {
+    let c = map.area(route.areas[0]).centroid;
+    let toward = route
+        .interfaces
+        .first()
+        .map_or(c, |i| map.interface(*i).midpoint());
+    let d = toward - c;
+    [c.x, c.y, if d.norm() > 1e-9 { d.y.atan2(d.x) } else { 0.0 }]
+}
+
+/// Each leg's time when driven alone, memoised by (from, to).
+struct SoloLegs<'a> {
+    map: &'a SemanticMap,
+    cfg: RunConfig,
+    times: BTreeMap<(AreaId, AreaId), Option<f64>>,
+}
+
+impl SoloLegs<'_> {
+    fn time_s(&mut self, from: AreaId, to: AreaId) -> Result<Option<f64>, RunError> {
+        if from == to {
+            return Ok(Some(0.0));
+        }
+        if let Some(t) = self.times.get(&(from, to)) {
+            return Ok(*t);
+        }
+        let Ok(route) = self.map.route(from, to) else {
+            self.times.insert((from, to), None);
+            return Ok(None);
+        };
+        let c = self.map.area(to).centroid;
+        let drawn = instance::Drawn {
+            instance: instance::Instance {
+                starts: vec![from],
+                goals: vec![to],
+                routes: vec![route.areas.clone()],
+            },
+            start_poses: vec![pose_at(self.map, &route)],
+            goal_points: vec![[c.x, c.y]],
+            routes: vec![(route.areas, route.interfaces)],
+        };
+        let alone = RunConfig {
+            robots: 1,
+            solo: false,
+            record: false,
+            method: Method::Claim,
+            ..self.cfg
+        };
+        let t = crate::closed_loop::run_instance(self.map, &drawn, &alone)?.arrival_s[0];
+        self.times.insert((from, to), t);
+        Ok(t)
+    }
+}
+
+/// Runs the fleet for `cfg.duration_s` of sim time (or to a stall). Methods `claim` and
+/// `exclusive` (robots drive on claims; tasks need the claim state).
+pub fn run_lifelong(map: &SemanticMap, cfg: &LifelongConfig) -> Result<LifelongResult, RunError> {
+    run_lifelong_observed(map, cfg, &mut |_| {})
+}
+
+/// [`run_lifelong`], calling `observe` with the sim time at every control step (how the
+/// command line samples its memory after the first minute).
+pub fn run_lifelong_observed(
+    map: &SemanticMap,
+    cfg: &LifelongConfig,
+    observe: &mut dyn FnMut(f64),
+) -> Result<LifelongResult, RunError> {
+    let rc = &cfg.run;
+    if !rc.method.uses_claims() {
+        return Err(RunError::Unsupported(format!(
+            "lifelong runs drive on claims: method {} has none",
+            rc.method.name()
+        )));
+    }
+    let starts = match &cfg.starts {
+        Some(s) => s.clone(),
+        None => draw_starts(map, rc.robots, rc.seed)?,
+    };
+    let n = starts.len();
+    let params = ClaimParams {
+        sharing: rc.claims.sharing && rc.method == Method::Claim,
+        ..rc.claims
+    };
+    let mut fleet = Fleet::new(map, &starts, params)
+        .map_err(|e| RunError::Unsupported(format!("starts: {e}")))?;
+    let mut dispatch = Dispatcher::new(n);
+    let start_poses: Vec<Pose2> = starts
+        .iter()
+        .map(|&s| {
+            let c = map.area(s).centroid;
+            Pose2::new(c.x, c.y, 0.0)
+        })
+        .collect();
+    let mut world = World::new(map, &start_poses, rc.sim);
+    let mut mpcs: Vec<Mpc> = (0..n).map(|_| Mpc::new(rc.mpc)).collect::<Result<_, _>>()?;
+    let radius = rc.sim.base.radius_m;
+    let ticks_per_control = (rc.mpc.dt_s / rc.sim.dt_s).round().max(1.0) as usize;
+    let max_ticks = (cfg.duration_s / rc.sim.dt_s).ceil() as usize;
+    let control_dt_s = ticks_per_control as f64 * rc.sim.dt_s;
+    let goal_point = |fleet: &Fleet<'_>, i: usize| map.area(fleet.goal(i)).centroid;
+
+    let mut rng = fastrand::Rng::with_seed(rc.seed ^ 0x7A5C_5EED);
+    let stations = instance::candidate_areas(map);
+    let mut planned: Vec<Planned> = match &cfg.tasks {
+        Tasks::Listed(v) => v.clone(),
+        Tasks::Random { .. } => Vec::new(),
+    };
+    planned.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+    let mut planned = planned.into_iter().peekable();
+
+    let mut t_mpc = Histogram::new();
+    let mut latency = Histogram::new();
+    let (mut infeasible, mut capped, mut left_held) = (0, 0, 0);
+    let (mut submitted, mut done, mut failed) = (0u64, 0u64, 0u64);
+    let (mut adopted, mut moved_out) = (0u64, 0u64);
+    let mut refused: BTreeMap<String, u64> = BTreeMap::new();
+    let mut idle_robot_s = 0.0;
+    let mut control_steps = 0u64;
+    let mut last_progress_s = 0.0;
+    let mut stall = None;
+    let mut measured_before: Vec<Vec2> = start_poses.iter().map(|p| p.position()).collect();
+    let mut measured_now = measured_before.clone();
+    // Per task: the legs driven for it since its last lap (from, to); per robot: tasks done
+    // and the time they would take alone.
+    let mut legs: BTreeMap<u64, Vec<(AreaId, AreaId)>> = BTreeMap::new();
+    let mut from_area: Vec<AreaId> = starts.clone();
+    let mut solo = SoloLegs {
+        map,
+        cfg: *rc,
+        times: BTreeMap::new(),
+    };
+    let mut waited_s = vec![0.0; n];
+    let mut nudges = 0u64;
+    let mut solo_busy_s = vec![0.0; n];
+    let mut solo_tasks = vec![0u64; n];
+
+    for tick in 0..max_ticks {
+        if tick % ticks_per_control == 0 {
+            let now = world.time_s();
+            observe(now);
+            control_steps += 1;
+            measured_before.clone_from(&measured_now);
+            while let Some(p) = planned.next_if(|p| p.at_s <= now) {
+                match dispatch.submit(&fleet, p.spec, now) {
+                    Ok(_) => submitted += 1,
+                    Err(_) => failed += 1,
+                }
+            }
+            if let Tasks::Random { dwell_s } = cfg.tasks {
+                // Each robot that is free and has nothing queued for it gets a random station
+                // that no robot stands at or is bound for, and no open task wants.
+                for i in 0..n {
+                    if !dispatch.is_free(i)
+                        || dispatch.open_tasks().any(|t| t.spec.robot == Some(i))
+                    {
+                        continue;
+                    }
+                    let open: Vec<AreaId> = stations
+                        .iter()
+                        .copied()
+                        .filter(|&s| {
+                            (0..n).all(|j| {
+                                !map.conflicts(s, fleet.area(j)) && !map.conflicts(s, fleet.goal(j))
+                            }) && !dispatch.open_tasks().any(|t| t.spec.stations.contains(&s))
+                        })
+                        .collect();
+                    if open.is_empty() {
+                        continue;
+                    }
+                    let spec = TaskSpec {
+                        dwell_s,
+                        robot: Some(i),
+                        ..TaskSpec::goto(open[rng.usize(..open.len())])
+                    };
+                    if dispatch.submit(&fleet, spec, now).is_ok() {
+                        submitted += 1;
+                    }
+                }
+            }
+            let goals: Vec<AreaId> = (0..n).map(|i| fleet.goal(i)).collect();
+            // Who stands at the end of its route now (a route the tick replaces is no longer
+            // idle, so this is only read of robots whose route stays).
+            let arrived: Vec<bool> = (0..n)
+                .map(|i| world.at_goal(i, goal_point(&fleet, i)))
+                .collect();
+            let report = dispatch.tick(&mut fleet, now, |i| arrived[i]);
+            adopted += report.routes_adopted as u64;
+            moved_out += report.moved_out as u64;
+            for (k, v) in &report.refused {
+                *refused.entry((*k).to_owned()).or_default() += *v as u64;
+            }
+            for i in 0..n {
+                if fleet.goal(i) != goals[i] {
+                    // A new route: a task leg (kept for the solo time) or a move-out.
+                    // Solo legs run from task station to task station: a move-out between
+                    // is the fleet's cost, not the task's.
+                    if let Some(id) = dispatch.task_of(i).filter(|_| !dispatch.is_moving_out(i)) {
+                        legs.entry(id)
+                            .or_default()
+                            .push((from_area[i], fleet.goal(i)));
+                        from_area[i] = fleet.goal(i);
+                    }
+                }
+                if dispatch.task_of(i).is_none() || dispatch.is_moving_out(i) {
+                    idle_robot_s += control_dt_s;
+                }
+            }
+            if !report.changes.is_empty() {
+                last_progress_s = now;
+            }
+            for ch in &report.changes {
+                match ch.state {
+                    TaskState::Done => {
+                        done += 1;
+                        let task = dispatch.task(ch.task);
+                        if let (Some(t), Some(r)) = (task, ch.robot) {
+                            latency.add(ch.latency_s.unwrap_or(f64::NAN));
+                            let dwell = t.spec.dwell_s;
+                            let mut busy = 0.0;
+                            let mut all = true;
+                            for (a, b) in legs.remove(&ch.task).unwrap_or_default() {
+                                match solo.time_s(a, b)? {
+                                    Some(s) => busy += s + dwell,
+                                    None => all = false,
+                                }
+                            }
+                            if all {
+                                solo_busy_s[r] += busy;
+                                solo_tasks[r] += 1;
+                            }
+                        }
+                    }
+                    TaskState::Failed => failed += 1,
+                    _ => {}
+                }
+            }
+            if dispatch.open() > 0 && now - last_progress_s > cfg.stall_s {
+                stall = Some(Stall {
+                    t_s: now,
+                    open_tasks: dispatch.open(),
+                    robots: (0..n)
+                        .map(|i| {
+                            format!(
+                                "robot {i} in \"{}\" holding to \"{}\", bound for \"{}\"",
+                                map.area(fleet.area(i)).name,
+                                map.area(fleet.ctx().table.route(i)[fleet.claims().held_to(i)])
+                                    .name,
+                                map.area(fleet.goal(i)).name
+                            )
+                        })
+                        .collect(),
+                });
+                break;
+            }
+            // A robot that has waited at the end of its claims for NUDGE_AFTER_S asks for its
+            // next area with the full schedule search (`policy::nudge`): in a fleet that never
+            // drains, the progress fallback (when nobody can move) would never reach it.
+            for (i, waited) in waited_s.iter_mut().enumerate() {
+                let (Ok(pose), Ok((v, _))) = (world.pose(i), world.velocity(i)) else {
+                    continue;
+                };
+                let (areas, ifaces) = fleet.route(i);
+                let holding = claimnav_agent::Holding {
+                    route: areas,
+                    interfaces: ifaces,
+                    k: fleet.claims().k(i),
+                    held_to: fleet.claims().held_to(i),
+                };
+                let waiting = claimnav_agent::config::waiting_for(
+                    map,
+                    holding,
+                    pose.position(),
+                    v,
+                    rc.mpc.v_max_mps,
+                )
+                .is_some();
+                *waited = if waiting {
+                    *waited + control_dt_s
+                } else {
+                    0.0
+                };
+                if *waited >= NUDGE_AFTER_S && fleet.nudge(i) {
+                    nudges += 1;
+                    *waited = 0.0;
+                }
+            }
+            for i in 0..n {
+                let goal = goal_point(&fleet, i);
+                let parked = fleet.is_idle(i) && world.at_goal(i, goal);
+                if parked {
+                    let _ = world.command(
+                        i,
+                        Command {
+                            v_mps: 0.0,
+                            omega_radps: 0.0,
+                            stamp_s: now,
+                        },
+                    );
+                    continue;
+                }
+                let (areas, ifaces) = fleet.route(i);
+                let route = (areas.to_vec(), ifaces.to_vec());
+                let (k, held_to) = (fleet.claims().k(i), fleet.claims().held_to(i));
+                let Some(mut p) = prepare(
+                    map,
+                    &mut world,
+                    i,
+                    &route,
+                    k,
+                    held_to,
+                    goal,
+                    robot::PATH_CLEARANCE_M,
+                ) else {
+                    continue;
+                };
+                let here = Vec2::new(p.step.state[0], p.step.state[1]);
+                measured_now[i] = here;
+                p.step.leaders = fleet
+                    .claims()
+                    .leaders(fleet.ctx(), i)
+                    .into_iter()
+                    .map(|l| leader_wall(here, measured_before[l]))
+                    .collect();
+                let started = Instant::now();
+                let out = mpcs[i].step(&p.input())?;
+                if out.subproblems > 0 {
+                    t_mpc.add(started.elapsed().as_secs_f64() * 1e3);
+                }
+                match out.status {
+                    MpcStatus::Solved => {}
+                    MpcStatus::Infeasible => infeasible += 1,
+                    MpcStatus::TimeCapped => capped += 1,
+                }
+                let _ = world.command(
+                    i,
+                    Command {
+                        v_mps: out.v_mps,
+                        omega_radps: out.omega_radps,
+                        stamp_s: now,
+                    },
+                );
+            }
+        }
+        world.step();
+        for i in 0..n {
+            let Ok(pose) = world.pose(i) else { continue };
+            let p = pose.position();
+            while fleet.claims().can_move(i) {
+                let route = fleet.ctx().table.route(i);
+                let k = fleet.claims().k(i);
+                if !has_crossed(map, route[k], route[k + 1], p, radius) {
+                    break;
+                }
+                if fleet.cross(i).is_err() {
+                    break;
+                }
+                last_progress_s = world.time_s();
+            }
+            let held = fleet.claims().held(fleet.ctx(), i);
+            if !disc_in_union(
+                held.iter().map(|a| map.area(*a).polygon.as_slice()),
+                p,
+                radius,
+            ) {
+                left_held += 1;
+            }
+        }
+    }
+    let duration_s = world.time_s();
+    let m = world.metrics();
+    let hours = duration_s / 3600.0;
+    let throughput_per_h = if hours > 0.0 {
+        done as f64 / hours
+    } else {
+        0.0
+    };
+    let solo_throughput_per_h = (0..n)
+        .filter(|&r| solo_tasks[r] > 0 && solo_busy_s[r] > 0.0)
+        .map(|r| solo_tasks[r] as f64 / solo_busy_s[r] * 3600.0)
+        .reduce(|a, b| a + b);
+    let throughput_ratio = solo_throughput_per_h
+        .filter(|s| *s > 0.0)
+        .map(|s| throughput_per_h / s);
+    Ok(LifelongResult {
+        seed: rc.seed,
+        method: rc.method,
+        robots: n,
+        starts: starts.iter().map(|a| map.area(*a).name.clone()).collect(),
+        duration_s,
+        success: stall.is_none() && m.robot_robot_contacts == 0 && done > 0,
+        tasks_submitted: submitted,
+        tasks_done: done,
+        tasks_failed: failed,
+        throughput_per_h,
+        solo_throughput_per_h,
+        throughput_ratio,
+        task_latency_s: Spread::of(&latency),
+        idle_pct: if duration_s > 0.0 {
+            100.0 * idle_robot_s / (duration_s * n as f64)
+        } else {
+            0.0
+        },
+        routes_adopted: adopted,
+        moved_out,
+        nudges,
+        reroutes: 0,
+        refused,
+        stalled: u64::from(stall.is_some()),
+        stall,
+        collisions: m.robot_robot_contacts,
+        wall_contacts: m.robot_wall_contacts + m.off_map_contacts,
+        infeasible_solves: infeasible,
+        capped_solves: capped,
+        left_held_areas: left_held,
+        t_mpc_ms: t_mpc.stats(),
+        control_steps,
+    })
+}
