@@ -549,7 +549,7 @@ pub enum MapCommand {
     },
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PolicyArg {
     /// claimnav's policy (Algorithm 1 with the documented fixes).
     Claimnav,
@@ -580,6 +580,14 @@ pub struct VerifyArgs {
     /// Stop after this much wall time and report what was covered (also on Ctrl-C).
     #[arg(long, value_name = "S")]
     pub max_seconds: Option<f64>,
+    /// Lifelong operation: every robot takes --tasks-per-robot tasks one after another from
+    /// the dispatcher, routes change as they do; the adversary interleaves crossings,
+    /// dispatches and long-waiting robots' requests.
+    #[arg(long)]
+    pub lifelong: bool,
+    /// Lifelong: tasks per robot in every stream.
+    #[arg(long, default_value_t = 2, value_name = "K")]
+    pub tasks_per_robot: usize,
     #[arg(long, value_enum, default_value_t = PolicyArg::Claimnav)]
     pub policy: PolicyArg,
     /// Claim horizon N_ch.

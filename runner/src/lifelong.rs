@@ -430,12 +430,8 @@ pub fn run_lifelong_observed(
                     rc.mpc.v_max_mps,
                 )
                 .is_some();
-                *waited = if waiting {
-                    *waited + control_dt_s
-                } else {
-                    0.0
-                };
-                if *waited >= NUDGE_AFTER_S && fleet.nudge(i) {
+                *waited = if waiting { *waited + control_dt_s } else { 0.0 };
+                if *waited >= NUDGE_AFTER_S && !fleet.claims().can_move(i) && fleet.nudge(i) {
                     nudges += 1;
                     *waited = 0.0;
                 }

@@ -6,6 +6,7 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
+use claimnav_coordinator::lifelong::verify as lifelong;
 use claimnav_coordinator::{ClaimParams, PolicyVariant, instance, verify};
 
 use crate::args::{PolicyArg, VerifyArgs};
@@ -37,6 +38,14 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
     {
         bail!("--max-seconds must be a non-negative number, not {s}");
     }
+    if a.lifelong && a.policy == PolicyArg::Paper {
+        bail!(
+            "--lifelong verifies claimnav's policy: the paper's rebuilds claims from scratch and has no route changes to keep"
+        );
+    }
+    if a.lifelong && a.tasks_per_robot == 0 {
+        bail!("--tasks-per-robot must be at least 1");
+    }
     let progress = Arc::new(verify::Progress::with_deadline(a.max_seconds));
     let (candidates, planned) = if a.exhaustive {
         let candidates = if a.stations_only {
@@ -51,7 +60,11 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
                 a.robots
             );
         }
-        let combos = verify::exhaustive_instance_count(candidates.len(), a.robots);
+        let combos = if a.lifelong {
+            lifelong::exhaustive_count(candidates.len(), a.robots, a.tasks_per_robot)
+        } else {
+            verify::exhaustive_instance_count(candidates.len(), a.robots)
+        };
         if combos > MAX_EXHAUSTIVE_INSTANCES {
             bail!(
                 "{label}: {combos} start/goal combinations for {} robots over {} areas is too many to enumerate (limit {MAX_EXHAUSTIVE_INSTANCES}); use --stations-only, fewer robots, or random mode",
@@ -87,7 +100,27 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
             }
         })
     };
-    let mut report = if a.exhaustive {
+    let mut report = if a.lifelong && a.exhaustive {
+        lifelong::verify_exhaustive(
+            map,
+            &candidates,
+            a.robots,
+            a.tasks_per_robot,
+            params,
+            &progress,
+        )
+    } else if a.lifelong {
+        lifelong::verify_random(
+            map,
+            &candidates,
+            a.robots,
+            a.tasks_per_robot,
+            a.instances,
+            a.seed,
+            params,
+            &progress,
+        )
+    } else if a.exhaustive {
         verify::verify_exhaustive(map, &candidates, a.robots, params, &progress)
     } else {
         verify::verify_random(
@@ -103,7 +136,9 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
     bar.finish_and_clear();
     let _ = ticker.join();
     report.policy = format!("{:?}", params.variant).to_lowercase();
-    if let (Some(out), Some(c)) = (&a.svg, &report.counterexample) {
+    if let (Some(out), Some(c)) = (&a.svg, &report.counterexample)
+        && !a.lifelong
+    {
         std::fs::write(out, claimnav_runner::draw::counterexample_svg(map, c))
             .with_context(|| format!("writing {}", out.display()))?;
     }
@@ -119,7 +154,7 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
             .map(|(why, n)| format!("{n} {why}"))
             .collect();
         emit(&format!(
-            "{label} ({} mode, {} policy, {} robots{}): {}{} instances verified, {} rejected{}, {} states explored ({} with an area shared) in {:.1} s — {} safety violations, {} deadlocks",
+            "{label} ({} mode, {} policy, {} robots{}{}): {}{} instances verified, {} rejected{}, {} states explored ({} with an area shared) in {:.1} s — {} safety violations, {} deadlocks",
             report.mode,
             if a.sharing.is_on() {
                 report.policy.clone()
@@ -127,6 +162,10 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
                 format!("{}, sharing off", report.policy)
             },
             report.robots,
+            report.tasks_per_robot.map_or(String::new(), |k| format!(
+                ", {k} tasks each, {} done",
+                report.tasks_done.unwrap_or(0)
+            )),
             if a.exhaustive {
                 String::new()
             } else {

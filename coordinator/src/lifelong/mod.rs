@@ -88,7 +88,8 @@ pub struct Fleet<'m> {
     parking: Vec<AreaId>,
     /// Areas closed by an operator: no new route passes them.
     closed: AreaSet,
-    /// Stations that open tasks are bound for: no robot is parked there.
+    /// Stations that open tasks are bound for: a robot is parked there only when no other
+    /// station will do.
     reserved: AreaSet,
 }
 
@@ -319,7 +320,6 @@ impl<'m> Fleet<'m> {
         let here = self.area(j);
         let free = |p: AreaId| {
             !self.closed.contains(p)
-                && !self.reserved.intersects(self.map.exclusive_set(p))
                 && (0..self.n_robots())
                     .filter(|&l| l != j)
                     .all(|l| match new_routes.get(&l) {
@@ -327,11 +327,14 @@ impl<'m> Fleet<'m> {
                         None => !self.needed_by(l, p) && !self.map.conflicts(self.area(l), p),
                     })
         };
+        // A station no open task wants first, then the nearest.
+        let reserved = |p: AreaId| self.reserved.intersects(self.map.exclusive_set(p));
         self.parking
             .iter()
             .filter(|&&p| p != here && free(p))
-            .filter_map(|&p| self.route_avoiding_closed(here, p))
-            .min_by(|a, b| a.length_m.total_cmp(&b.length_m))
+            .filter_map(|&p| Some((reserved(p), self.route_avoiding_closed(here, p)?)))
+            .min_by(|(ra, a), (rb, b)| ra.cmp(rb).then(a.length_m.total_cmp(&b.length_m)))
+            .map(|(_, r)| r)
     }
 
     /// Replaces the part of robot `i`'s route beyond what it holds with the shortest way to

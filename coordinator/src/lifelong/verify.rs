@@ -74,9 +74,11 @@ impl<'m> State<'m> {
             .map(Move::Cross)
             .collect();
         out.push(Move::Dispatch);
+        // A robot asks once it has waited at the end of its claims: when it holds nothing
+        // ahead of the area it is in.
         out.extend(
             (0..c.n_robots())
-                .filter(|&i| !self.fleet.is_idle(i))
+                .filter(|&i| !self.fleet.is_idle(i) && !c.can_move(i))
                 .map(Move::Nudge),
         );
         out
@@ -160,6 +162,8 @@ impl<'m> State<'m> {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outcome {
     pub states: usize,
+    /// States in which some area was held by two robots (one following the other).
+    pub shared_states: usize,
     pub tasks_done: usize,
     pub violation: Option<(ViolationKind, String, Vec<Move>)>,
 }
@@ -175,12 +179,15 @@ pub fn random_run(
     let total: usize = s.tasks.iter().map(Vec::len).sum();
     let mut trace = Vec::new();
     let mut states = 1;
+    let mut shared_states = 0;
     // A bound far above any honest run: each task is a few dozen crossings and dispatches.
     let limit = 1000 * (total + 1) * s.starts.len().max(1);
     loop {
+        shared_states += usize::from(st.fleet.claims().shared_areas() > 0);
         if let Some((k, d)) = st.check() {
             return Some(Outcome {
                 states,
+                shared_states,
                 tasks_done: total - st.dispatch.open(),
                 violation: Some((k, d, trace)),
             });
@@ -188,6 +195,7 @@ pub fn random_run(
         if st.done() {
             return Some(Outcome {
                 states,
+                shared_states,
                 tasks_done: total,
                 violation: None,
             });
@@ -195,6 +203,7 @@ pub fn random_run(
         if let Some(d) = st.stuck() {
             return Some(Outcome {
                 states,
+                shared_states,
                 tasks_done: total - st.dispatch.open(),
                 violation: Some((ViolationKind::Deadlock, d, trace)),
             });
@@ -202,6 +211,7 @@ pub fn random_run(
         if states > limit {
             return Some(Outcome {
                 states,
+                shared_states,
                 tasks_done: total - st.dispatch.open(),
                 violation: Some((
                     ViolationKind::Deadlock,
@@ -210,8 +220,25 @@ pub fn random_run(
                 )),
             });
         }
+        // A kind of move first (a crossing, a dispatch, a long-waiting robot's request), then
+        // which: robots outnumber the dispatcher, and every request is a schedule search.
         let moves = st.moves();
-        let m = moves[rng.usize(..moves.len())];
+        let kinds: [Vec<Move>; 3] = [
+            moves
+                .iter()
+                .copied()
+                .filter(|m| matches!(m, Move::Cross(_)))
+                .collect(),
+            vec![Move::Dispatch],
+            moves
+                .iter()
+                .copied()
+                .filter(|m| matches!(m, Move::Nudge(_)))
+                .collect(),
+        ];
+        let kinds: Vec<&Vec<Move>> = kinds.iter().filter(|k| !k.is_empty()).collect();
+        let kind = kinds[rng.usize(..kinds.len())];
+        let m = kind[rng.usize(..kind.len())];
         st.apply(m);
         trace.push(m);
         states += 1;
@@ -226,13 +253,16 @@ pub fn explore(map: &SemanticMap, s: &Stream, params: ClaimParams) -> Option<Out
     seen.insert(init.key());
     let mut stack = vec![(init, Vec::new())];
     let mut states = 1;
+    let mut shared_states = 0;
     while let Some((st, trace)) = stack.pop() {
+        shared_states += usize::from(st.fleet.claims().shared_areas() > 0);
         let fail = st
             .check()
             .or_else(|| st.stuck().map(|d| (ViolationKind::Deadlock, d)));
         if let Some((k, d)) = fail {
             return Some(Outcome {
                 states,
+                shared_states,
                 tasks_done: total - st.dispatch.open(),
                 violation: Some((k, d, trace)),
             });
@@ -255,6 +285,7 @@ pub fn explore(map: &SemanticMap, s: &Stream, params: ClaimParams) -> Option<Out
     }
     Some(Outcome {
         states,
+        shared_states,
         tasks_done: total,
         violation: None,
     })
@@ -326,6 +357,7 @@ fn record(
     };
     r.instances += 1;
     r.states_explored += out.states as u64;
+    r.shared_states += out.shared_states as u64;
     *r.tasks_done.get_or_insert(0) += out.tasks_done as u64;
     if let Some((kind, detail, moves)) = out.violation {
         match kind {
