@@ -236,3 +236,77 @@ fn a_robot_follows_another_down_a_lane_without_touching_it() {
     );
     eprintln!("follower home at {a:.1} s (exclusive {b:.1} s), closest {gap:.3} m");
 }
+
+/// A fleet that never finishes: random stations as robots become free, for five minutes of
+/// sim time. Tasks keep being done by every robot (none starves), nobody collides, nobody
+/// leaves its held areas, the fleet never stalls, and the throughput is measured against the
+/// same tasks driven alone.
+#[test]
+fn a_lifelong_fleet_keeps_every_robot_doing_tasks_without_collisions() {
+    use claimnav_runner::lifelong::{LifelongConfig, Tasks, run_lifelong};
+    let map = scenario("s2");
+    let cfg = LifelongConfig::new(6, 1, 300.0, Tasks::Random { dwell_s: 1.0 });
+    let r = run_lifelong(&map, &cfg).unwrap();
+    assert!(r.success, "{r:#?}");
+    assert_eq!(
+        (r.stalled, r.collisions, r.left_held_areas),
+        (0, 0, 0),
+        "{r:#?}"
+    );
+    assert!(
+        r.tasks_done_by_robot.iter().all(|&d| d >= 3),
+        "every robot keeps working: {:?}",
+        r.tasks_done_by_robot
+    );
+    assert_eq!(r.tasks_done, r.tasks_done_by_robot.iter().sum::<u64>());
+    let lat = r.task_latency_s.unwrap();
+    assert!(lat.min >= 1.0, "a task includes its dwell: {lat:?}");
+    assert_eq!(lat.count, r.tasks_done);
+    let ratio = r.throughput_ratio.unwrap();
+    assert!(
+        ratio > 0.0 && ratio <= 1.0,
+        "the fleet is not faster than its robots alone: {ratio}"
+    );
+    assert!((r.throughput_per_h - r.tasks_done as f64 * 12.0).abs() < 1e-6);
+}
+
+/// Open-RMF's users report fleets deadlocking when robots patrol loops that make them swap
+/// places. Two robots on S1's T-junction of single lanes, and four on S2, patrol opposite
+/// loops for ten minutes of sim time: every lap is done by both sides, nobody collides, the
+/// fleet never stalls; idle robots in the way are moved out.
+#[test]
+fn robots_patrolling_opposite_loops_keep_swapping_places() {
+    use claimnav_coordinator::lifelong::file;
+    use claimnav_runner::lifelong::{LifelongConfig, Planned, Tasks, run_lifelong};
+    for (name, robots, min_laps) in [("s1", 2, 5), ("s2", 4, 2)] {
+        let map = scenario(name);
+        let path = claimnav_tests::repo().join(format!("scenarios/tasks/{name}-patrol-swap.toml"));
+        let text = std::fs::read_to_string(&path).unwrap();
+        let f = file::parse(&text, "patrol", &map, robots).unwrap();
+        let tasks = f
+            .tasks
+            .into_iter()
+            .map(|t| Planned {
+                at_s: t.at_s,
+                spec: t.spec,
+            })
+            .collect();
+        let mut cfg = LifelongConfig::new(robots, 1, 600.0, Tasks::Listed(tasks));
+        cfg.starts = f.starts;
+        let r = run_lifelong(&map, &cfg).unwrap();
+        assert_eq!(
+            (r.stalled, r.collisions, r.left_held_areas),
+            (0, 0, 0),
+            "{name}: {r:#?}"
+        );
+        assert!(
+            r.tasks_done_by_robot.iter().all(|&l| l >= min_laps),
+            "{name}: laps by robot {:?}",
+            r.tasks_done_by_robot
+        );
+        assert!(
+            r.moved_out > 0,
+            "{name}: swapping needs a robot out of the way"
+        );
+    }
+}

@@ -473,3 +473,115 @@ fn scenarios_are_built_in_and_read_errors_say_it_once() {
         text(&out.stdout)
     );
 }
+
+/// `sim --lifelong --json`: the documented fields of a lifelong run, its memory sampled after
+/// the first minute and at the end, and a task file whose mistakes are named by line.
+#[test]
+fn sim_lifelong_reports_throughput_and_memory_and_names_bad_task_lines() {
+    let out = claimnav(&[
+        "sim",
+        "--scenario",
+        "s1",
+        "--lifelong",
+        "--duration-s",
+        "90",
+        "--seed",
+        "2",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v = json(&out);
+    assert_eq!(v["lifelong"], true);
+    assert_eq!(
+        (v["stalled"].as_u64(), v["collisions"].as_u64()),
+        (Some(0), Some(0))
+    );
+    let done = v["tasks_done"].as_u64().unwrap();
+    assert!(done > 0);
+    assert!((v["throughput_per_h"].as_f64().unwrap() - done as f64 * 40.0).abs() < 1e-6);
+    assert!(
+        v["solo_throughput_per_h"].as_f64().unwrap() >= v["throughput_per_h"].as_f64().unwrap()
+    );
+    for k in ["min", "avg", "median", "p95", "max"] {
+        assert!(
+            v["task_latency_s"][k].as_f64().unwrap() > 0.0,
+            "task_latency_s.{k}"
+        );
+    }
+    let idle = v["idle_pct"].as_f64().unwrap();
+    assert!((0.0..=100.0).contains(&idle));
+    for k in ["rss_after_60s_kib", "rss_end_kib"] {
+        assert!(
+            v["memory"][k].as_u64().unwrap() > 1000,
+            "memory.{k}: {}",
+            v["memory"]
+        );
+    }
+    assert!(v["memory"]["growth_pct"].is_number());
+    // Shorter than a minute: no figure, and it says why.
+    let short = json(&claimnav(&[
+        "sim",
+        "--scenario",
+        "s1",
+        "--lifelong",
+        "--duration-s",
+        "20",
+        "--json",
+    ]));
+    assert!(short["memory"]["growth_pct"].is_null());
+    assert!(
+        short["memory"]["why_null"]
+            .as_str()
+            .unwrap()
+            .contains("minute")
+    );
+
+    let bad = std::env::temp_dir().join(format!("claimnav-tasks-{}.toml", std::process::id()));
+    std::fs::write(
+        &bad,
+        "[[task]]\nstations = [\"W3\"]\n\n[[task]]\nstations = [\"E3\", \"NOWHERE\"]\nrobot = 9\n",
+    )
+    .unwrap();
+    let out = claimnav(&["sim", "--scenario", "s1", "--tasks", bad.to_str().unwrap()]);
+    let err = text(&out.stderr);
+    assert!(!out.status.success());
+    let at = format!("{}:5: no area \"NOWHERE\"", bad.display());
+    assert!(err.contains(&at), "{err}");
+    assert!(
+        err.contains(&format!("{}:4: robot 9", bad.display())),
+        "{err}"
+    );
+    let _ = std::fs::remove_file(&bad);
+    // Flags a one-shot run would ignore are refused.
+    let out = claimnav(&["sim", "--scenario", "s1", "--duration-s", "20"]);
+    assert!(!out.status.success());
+    assert!(text(&out.stderr).contains("--duration-s"));
+}
+
+/// `verify --lifelong`: streams of tasks, every robot's done, in the JSON.
+#[test]
+fn verify_lifelong_counts_the_tasks_of_every_stream() {
+    let out = claimnav(&[
+        "verify",
+        "--scenario",
+        "s2",
+        "--robots",
+        "4",
+        "--lifelong",
+        "--tasks-per-robot",
+        "3",
+        "--instances",
+        "20",
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let v = json(&out);
+    assert_eq!(v["mode"], "lifelong_random");
+    assert_eq!(v["tasks_per_robot"], 3);
+    assert_eq!(v["instances"], 20);
+    assert_eq!(v["tasks_done"], 20 * 4 * 3);
+    assert_eq!(
+        (v["safety_violations"].as_u64(), v["deadlocks"].as_u64()),
+        (Some(0), Some(0))
+    );
+}

@@ -92,6 +92,8 @@ pub struct LifelongResult {
     pub tasks_submitted: u64,
     /// Tasks done (a patrol's every lap counts).
     pub tasks_done: u64,
+    /// Of those, by robot: a robot starved by the others shows here.
+    pub tasks_done_by_robot: Vec<u64>,
     pub tasks_failed: u64,
     pub throughput_per_h: f64,
     /// The rate the same tasks would be done at if every robot drove its own alone, back to
@@ -286,6 +288,7 @@ pub fn run_lifelong_observed(
         times: BTreeMap::new(),
     };
     let mut waited_s = vec![0.0; n];
+    let mut done_by_robot = vec![0u64; n];
     let mut nudges = 0u64;
     let mut solo_busy_s = vec![0.0; n];
     let mut solo_tasks = vec![0u64; n];
@@ -368,6 +371,9 @@ pub fn run_lifelong_observed(
                 match ch.state {
                     TaskState::Done => {
                         done += 1;
+                        if let Some(r) = ch.robot {
+                            done_by_robot[r] += 1;
+                        }
                         let task = dispatch.task(ch.task);
                         if let (Some(t), Some(r)) = (task, ch.robot) {
                             latency.add(ch.latency_s.unwrap_or(f64::NAN));
@@ -542,6 +548,7 @@ pub fn run_lifelong_observed(
         success: stall.is_none() && m.robot_robot_contacts == 0 && done > 0,
         tasks_submitted: submitted,
         tasks_done: done,
+        tasks_done_by_robot: done_by_robot,
         tasks_failed: failed,
         throughput_per_h,
         solo_throughput_per_h,
