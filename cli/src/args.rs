@@ -519,6 +519,8 @@ pub struct BenchArgs {
     #[arg(long)]
     pub json: bool,
     /// Also write the Markdown tables to this file.
+    #[command(flatten)]
+    pub lifelong: LifelongArgs,
     #[arg(long, value_name = "FILE")]
     pub markdown: Option<PathBuf>,
 }

@@ -114,7 +114,7 @@ pub struct LifelongResult {
     pub nudges: u64,
     /// Routes changed mid-way (around a closed area or a dead robot).
     pub reroutes: u64,
-    /// Legs not adopted at once, by reason (retried every step).
+    /// Legs not adopted at once, by reason (tried again once the fleet changes).
     pub refused: BTreeMap<String, u64>,
     /// 0 or 1: the run ended in a stall ([`Stall`]).
     pub stalled: u64,
@@ -288,6 +288,9 @@ pub fn run_lifelong_observed(
         times: BTreeMap::new(),
     };
     let mut waited_s = vec![0.0; n];
+    // When each robot last became free (its task done, or out of the way).
+    let mut free_since_s = vec![0.0_f64; n];
+    let mut was_free = vec![true; n];
     let mut done_by_robot = vec![0u64; n];
     let mut nudges = 0u64;
     let mut solo_busy_s = vec![0.0; n];
@@ -307,8 +310,12 @@ pub fn run_lifelong_observed(
             }
             if let Tasks::Random { dwell_s } = cfg.tasks {
                 // Each robot that is free and has nothing queued for it gets a random station
-                // that no robot stands at or is bound for, and no open task wants.
-                for i in 0..n {
+                // that no robot stands at or is bound for, and no open task wants; the robot
+                // free the longest first (stations can run short: in robot order the high ids
+                // would find none, and idle).
+                let mut free: Vec<usize> = (0..n).filter(|&i| dispatch.is_free(i)).collect();
+                free.sort_by(|&a, &b| free_since_s[a].total_cmp(&free_since_s[b]).then(a.cmp(&b)));
+                for i in free {
                     if !dispatch.is_free(i)
                         || dispatch.open_tasks().any(|t| t.spec.robot == Some(i))
                     {
@@ -335,6 +342,13 @@ pub fn run_lifelong_observed(
                         submitted += 1;
                     }
                 }
+            }
+            for i in 0..n {
+                let free = dispatch.is_free(i);
+                if free && !was_free[i] {
+                    free_since_s[i] = now;
+                }
+                was_free[i] = free;
             }
             let goals: Vec<AreaId> = (0..n).map(|i| fleet.goal(i)).collect();
             // Who stands at the end of its route now (a route the tick replaces is no longer
@@ -437,9 +451,16 @@ pub fn run_lifelong_observed(
                 )
                 .is_some();
                 *waited = if waiting { *waited + control_dt_s } else { 0.0 };
-                if *waited >= NUDGE_AFTER_S && !fleet.claims().can_move(i) && fleet.nudge(i) {
+            }
+            // The longest wait first: in robot order the policy already favours low ids.
+            let mut asking: Vec<usize> = (0..n)
+                .filter(|&i| waited_s[i] >= NUDGE_AFTER_S && !fleet.claims().can_move(i))
+                .collect();
+            asking.sort_by(|&a, &b| waited_s[b].total_cmp(&waited_s[a]).then(a.cmp(&b)));
+            for i in asking {
+                if fleet.nudge(i) {
                     nudges += 1;
-                    *waited = 0.0;
+                    waited_s[i] = 0.0;
                 }
             }
             for i in 0..n {
@@ -574,4 +595,144 @@ pub fn run_lifelong_observed(
         t_mpc_ms: t_mpc.stats(),
         control_steps,
     })
+}
+
+/// One row of the lifelong benchmark: a scenario and method over its runs (seeds `seed..`).
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchRow {
+    pub scenario: String,
+    pub method: Method,
+    pub robots: usize,
+    pub runs: usize,
+    pub duration_s: f64,
+    /// Means over the runs (`None`: no run measured it).
+    pub tasks_done: f64,
+    pub throughput_per_h: f64,
+    pub solo_throughput_per_h: Option<f64>,
+    pub throughput_ratio: Option<f64>,
+    pub latency_median_s: Option<f64>,
+    pub latency_p95_s: Option<f64>,
+    pub idle_pct: f64,
+    /// Sums over the runs.
+    pub stalls: u64,
+    pub collisions: usize,
+    pub left_held_areas: usize,
+    pub moved_out: u64,
+    pub nudges: u64,
+}
+
+impl BenchRow {
+    fn of(scenario: &str, results: &[LifelongResult]) -> Option<Self> {
+        let first = results.first()?;
+        let k = results.len() as f64;
+        let mean = |f: &dyn Fn(&LifelongResult) -> f64| results.iter().map(f).sum::<f64>() / k;
+        let mean_of = |f: &dyn Fn(&LifelongResult) -> Option<f64>| {
+            let v: Vec<f64> = results.iter().filter_map(f).collect();
+            crate::result::mean(&v)
+        };
+        Some(Self {
+            scenario: scenario.to_owned(),
+            method: first.method,
+            robots: first.robots,
+            runs: results.len(),
+            duration_s: mean(&|r| r.duration_s),
+            tasks_done: mean(&|r| r.tasks_done as f64),
+            throughput_per_h: mean(&|r| r.throughput_per_h),
+            solo_throughput_per_h: mean_of(&|r| r.solo_throughput_per_h),
+            throughput_ratio: mean_of(&|r| r.throughput_ratio),
+            latency_median_s: mean_of(&|r| r.task_latency_s.map(|s| s.median)),
+            latency_p95_s: mean_of(&|r| r.task_latency_s.map(|s| s.p95)),
+            idle_pct: mean(&|r| r.idle_pct),
+            stalls: results.iter().map(|r| r.stalled).sum(),
+            collisions: results.iter().map(|r| r.collisions).sum(),
+            left_held_areas: results.iter().map(|r| r.left_held_areas).sum(),
+            moved_out: results.iter().map(|r| r.moved_out).sum(),
+            nudges: results.iter().map(|r| r.nudges).sum(),
+        })
+    }
+}
+
+/// Every scenario × method × run (seed `template.run.seed + r`), on `jobs` threads; one row
+/// per scenario and method.
+pub fn bench(
+    scenarios: &[crate::bench::Scenario],
+    methods: &[Method],
+    runs: usize,
+    template: &LifelongConfig,
+    jobs: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Vec<BenchRow>, RunError> {
+    use std::sync::Mutex;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let work: Vec<(usize, usize, usize)> = (0..scenarios.len())
+        .flat_map(|s| (0..runs).flat_map(move |r| (0..methods.len()).map(move |m| (s, m, r))))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    type Outcomes = BTreeMap<(usize, usize, usize), Result<LifelongResult, RunError>>;
+    let results: Mutex<Outcomes> = Mutex::new(BTreeMap::new());
+    std::thread::scope(|scope| {
+        for _ in 0..jobs.clamp(1, work.len().max(1)) {
+            scope.spawn(|| {
+                while let Some(&(s, m, r)) = work.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    let seed = template.run.seed + r as u64;
+                    let mut cfg = template.clone();
+                    cfg.run.method = methods[m];
+                    cfg.run.robots = scenarios[s].robots;
+                    cfg.run.seed = seed;
+                    cfg.run.sim.seed = seed;
+                    let out = run_lifelong(&scenarios[s].map, &cfg);
+                    if let Ok(mut map) = results.lock() {
+                        map.insert((s, m, r), out);
+                    }
+                    progress(done.fetch_add(1, Ordering::Relaxed) + 1, work.len());
+                }
+            });
+        }
+    });
+    let mut results = results.into_inner().unwrap_or_else(|e| e.into_inner());
+    let mut rows = Vec::new();
+    for (s, sc) in scenarios.iter().enumerate() {
+        for m in 0..methods.len() {
+            let mut of_row = Vec::with_capacity(runs);
+            for r in 0..runs {
+                if let Some(out) = results.remove(&(s, m, r)) {
+                    of_row.push(out?);
+                }
+            }
+            rows.extend(BenchRow::of(&sc.name, &of_row));
+        }
+    }
+    Ok(rows)
+}
+
+/// The lifelong benchmark as a Markdown table.
+pub fn bench_markdown(rows: &[BenchRow]) -> String {
+    let num = |x: Option<f64>, d: usize| x.map_or_else(|| "n/a".to_owned(), |x| format!("{x:.d$}"));
+    let mut out = String::from(
+        "| scenario | method | robots | runs | sim time s | tasks done | tasks/h | alone tasks/h | ratio | latency median s | latency p95 s | idle % | stalls | collisions | outside held | moved out | nudges |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        out.push_str(&format!(
+            "| {} | {} | {} | {} | {:.0} | {:.1} | {:.0} | {} | {} | {} | {} | {:.1} | {} | {} | {} | {} | {} |\n",
+            r.scenario,
+            r.method.name(),
+            r.robots,
+            r.runs,
+            r.duration_s,
+            r.tasks_done,
+            r.throughput_per_h,
+            num(r.solo_throughput_per_h, 0),
+            num(r.throughput_ratio, 2),
+            num(r.latency_median_s, 1),
+            num(r.latency_p95_s, 1),
+            r.idle_pct,
+            r.stalls,
+            r.collisions,
+            r.left_held_areas,
+            r.moved_out,
+            r.nudges,
+        ));
+    }
+    out
 }

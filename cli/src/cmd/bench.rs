@@ -63,6 +63,9 @@ pub fn run(a: BenchArgs) -> Result<ExitCode> {
     let jobs = a
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if a.lifelong.any() {
+        return super::lifelong::bench(&a, scenarios, &fleet, jobs);
+    }
     let mut template = claimnav_runner::RunConfig::new(1, fleet.seed);
     template.max_time_s = fleet.max_time_s;
     template.mpc = fleet.mpc;

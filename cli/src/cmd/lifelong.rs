@@ -12,7 +12,7 @@ use crate::{emit, emit_json};
 /// The task source the flags ask for, read and checked against the map, and where the robots
 /// start if the task file says.
 pub fn tasks(
-    src: &Resolved,
+    map: &claimnav_map::SemanticMap,
     fleet: &Fleet,
     a: &LifelongArgs,
 ) -> Result<(Tasks, Option<Vec<claimnav_map::AreaId>>)> {
@@ -31,7 +31,7 @@ pub fn tasks(
     let file = claimnav_coordinator::lifelong::file::parse(
         &text,
         &path.display().to_string(),
-        &src.map,
+        map,
         fleet.robots,
     )?;
     let tasks = file
@@ -47,7 +47,7 @@ pub fn tasks(
 
 /// The lifelong configuration of the flags.
 pub fn config(
-    src: &Resolved,
+    map: &claimnav_map::SemanticMap,
     fleet: &Fleet,
     method: claimnav_runner::Method,
     a: &LifelongArgs,
@@ -62,7 +62,7 @@ pub fn config(
             method.name()
         );
     }
-    let (tasks, starts) = tasks(src, fleet, a)?;
+    let (tasks, starts) = tasks(map, fleet, a)?;
     let mut cfg = LifelongConfig::new(fleet.robots, fleet.seed, duration_s, tasks);
     cfg.starts = starts;
     cfg.run.method = method;
@@ -103,7 +103,7 @@ pub fn sim(
     a: &LifelongArgs,
     json: bool,
 ) -> Result<ExitCode> {
-    let cfg = config(src, fleet, method, a)?;
+    let cfg = config(&src.map, fleet, method, a)?;
     let mut memory = Memory::default();
     let mut sampled = false;
     let result = claimnav_runner::lifelong::run_lifelong_observed(&src.map, &cfg, &mut |t_s| {
@@ -181,5 +181,82 @@ pub fn print(
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
+    })
+}
+
+/// `claimnav bench --lifelong`: claim and exclusive (the methods that drive on claims) on each
+/// scenario, `--runs` seeds each, for `--duration-s`.
+pub fn bench(
+    a: &crate::args::BenchArgs,
+    scenarios: Vec<claimnav_runner::bench::Scenario>,
+    fleet: &Fleet,
+    jobs: usize,
+) -> Result<ExitCode> {
+    use claimnav_runner::Method;
+    let methods = match a.method {
+        crate::args::MethodChoice::Claim => vec![Method::Claim],
+        crate::args::MethodChoice::Exclusive => vec![Method::Exclusive],
+        crate::args::MethodChoice::All => vec![Method::Claim, Method::Exclusive],
+        crate::args::MethodChoice::Never | crate::args::MethodChoice::Joint => bail!(
+            "a lifelong run drives on claims: --method claim, exclusive or all (claim and exclusive)"
+        ),
+    };
+    if a.lifelong.tasks.is_some() {
+        bail!("bench --lifelong draws random tasks on every scenario: --tasks is for sim");
+    }
+    let Some(first) = scenarios.first() else {
+        bail!("give at least one --scenario");
+    };
+    let mut template = config(&first.map, fleet, Method::Claim, &a.lifelong)?;
+    template.run.max_time_s = fleet.max_time_s;
+    let total = scenarios.len() * methods.len() * a.runs;
+    eprintln!(
+        "bench --lifelong: {} scenarios × {} methods × {} runs of {:.0} s, seeds {}..={}, {} jobs",
+        scenarios.len(),
+        methods.len(),
+        a.runs,
+        template.duration_s,
+        fleet.seed,
+        fleet.seed + a.runs as u64 - 1,
+        jobs
+    );
+    let bar = crate::cmd::bench::progress_bar(total as u64, "runs");
+    let rows = claimnav_runner::lifelong::bench(
+        &scenarios,
+        &methods,
+        a.runs,
+        &template,
+        jobs,
+        &|d, _| bar.set_position(d as u64),
+    )?;
+    bar.finish_and_clear();
+    let md = claimnav_runner::lifelong::bench_markdown(&rows);
+    if let Some(file) = &a.markdown {
+        let text = format!(
+            "<!-- claimnav bench --lifelong, revision {}, seeds {}..={}, {:.0} s each -->\n\n{md}",
+            crate::REVISION,
+            fleet.seed,
+            fleet.seed + a.runs as u64 - 1,
+            template.duration_s
+        );
+        std::fs::write(file, text).with_context(|| format!("writing {}", file.display()))?;
+    }
+    if a.json {
+        emit_json(serde_json::json!({
+            "lifelong": true,
+            "seed": fleet.seed,
+            "runs": a.runs,
+            "duration_s": template.duration_s,
+            "jobs": jobs,
+            "rows": rows,
+        }))?;
+    } else {
+        emit(&md)?;
+    }
+    let failed = rows.iter().any(|r| r.stalls > 0 || r.collisions > 0);
+    Ok(if failed {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
     })
 }

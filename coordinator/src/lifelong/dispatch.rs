@@ -110,7 +110,8 @@ pub struct TickReport {
     pub routes_adopted: usize,
     /// Idle robots sent out of the way.
     pub moved_out: usize,
-    /// Legs not adopted now, by reason (retried on the next tick).
+    /// Legs not adopted now, by reason (tried again once the fleet or the other robots'
+    /// duties change).
     pub refused: BTreeMap<&'static str, usize>,
 }
 
@@ -149,6 +150,9 @@ pub struct Dispatcher {
     open: BTreeMap<u64, Task>,
     finished: VecDeque<Task>,
     next_id: u64,
+    /// Per robot, the leg last refused: (fleet version, the other robots' duties, station).
+    /// The same leg in the same state is refused again, so it is not searched again.
+    refused: Vec<Option<(u64, u64, AreaId)>>,
 }
 
 impl Dispatcher {
@@ -158,6 +162,7 @@ impl Dispatcher {
             open: BTreeMap::new(),
             finished: VecDeque::new(),
             next_id: 1,
+            refused: vec![None; n_robots],
         }
     }
 
@@ -377,6 +382,28 @@ impl Dispatcher {
         })
     }
 
+    /// What the other robots' duties are, as one number (whether they may be moved out).
+    fn others(&self, i: usize) -> u64 {
+        self.duty.iter().enumerate().filter(|(j, _)| *j != i).fold(
+            0xcbf2_9ce4_8422_2325_u64,
+            |h, (j, d)| {
+                let v = match *d {
+                    Duty::Free => 0,
+                    Duty::MovingOut { task } => 1 + (task.unwrap_or(0) << 3),
+                    Duty::Task { id, phase } => {
+                        (id << 3)
+                            + match phase {
+                                Phase::Pending => 2,
+                                Phase::Driving => 3,
+                                Phase::Dwelling { .. } => 4,
+                            }
+                    }
+                };
+                (h ^ (j as u64).wrapping_mul(31) ^ v).wrapping_mul(0x0100_0000_01b3)
+            },
+        )
+    }
+
     /// Tries robot `i`'s next leg (its task's next station).
     fn try_leg(&mut self, fleet: &mut Fleet<'_>, i: usize, now_s: f64, report: &mut TickReport) {
         let Duty::Task { id, .. } = self.duty[i] else {
@@ -385,6 +412,10 @@ impl Dispatcher {
         let Some(station) = self.open.get(&id).map(|t| t.spec.stations[t.stop]) else {
             return;
         };
+        let state = (fleet.version(), self.others(i), station);
+        if self.refused[i] == Some(state) {
+            return;
+        }
         let duty = self.duty.clone();
         match fleet.assign(i, station, |j| j != i && Self::movable(&duty, j)) {
             Ok(adopted) => {
@@ -411,7 +442,10 @@ impl Dispatcher {
                     .changes
                     .extend(self.set_state(id, TaskState::Active, now_s));
             }
-            Err(r) => *report.refused.entry(r.kind()).or_default() += 1,
+            Err(r) => {
+                self.refused[i] = Some(state);
+                *report.refused.entry(r.kind()).or_default() += 1;
+            }
         }
     }
 

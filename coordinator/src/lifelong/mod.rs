@@ -91,6 +91,12 @@ pub struct Fleet<'m> {
     /// Stations that open tasks are bound for: a robot is parked there only when no other
     /// station will do.
     reserved: AreaSet,
+    /// Bumped on every change of routes, claims, closed or reserved areas: an assignment
+    /// refused at one version is refused again at the same one.
+    version: u64,
+    /// Per robot, the version at which its last request ([`Fleet::nudge`]) was refused: the
+    /// same request in the same state is refused again without a search.
+    nudge_refused: Vec<Option<u64>>,
 }
 
 impl<'m> Fleet<'m> {
@@ -125,6 +131,8 @@ impl<'m> Fleet<'m> {
             parking,
             closed: AreaSet::with_capacity(map.areas.len()),
             reserved: AreaSet::with_capacity(map.areas.len()),
+            version: 0,
+            nudge_refused: vec![None; starts.len()],
         })
     }
 
@@ -164,12 +172,28 @@ impl<'m> Fleet<'m> {
     /// again.
     pub fn cross(&mut self, i: usize) -> Result<UpdateReport, CrossError> {
         self.claims.cross(&self.ctx, i)?;
+        self.version += 1;
         Ok(update(&self.ctx, &mut self.claims))
     }
 
     /// Offers robot `i`, which has waited long, the area after its claims ([`policy::nudge`]).
     pub fn nudge(&mut self, i: usize) -> bool {
-        policy::nudge(&self.ctx, &mut self.claims, i)
+        if i >= self.n_robots() || self.nudge_refused[i] == Some(self.version) {
+            return false;
+        }
+        let granted = policy::nudge(&self.ctx, &mut self.claims, i);
+        if granted {
+            self.version += 1;
+        } else {
+            self.nudge_refused[i] = Some(self.version);
+        }
+        granted
+    }
+
+    /// Changes with every change of the fleet's state (routes, claims, closed or reserved
+    /// areas): what was refused at one version is refused again at the same one.
+    pub fn version(&self) -> u64 {
+        self.version
     }
 
     /// The route length from robot `i`'s area to `goal`, metres (`None`: unreachable).
@@ -185,6 +209,7 @@ impl<'m> Fleet<'m> {
     /// Closes (`true`) or reopens an area: no route adopted from now on passes it. Routes
     /// already under way keep it until they are rerouted ([`Fleet::reroute`]).
     pub fn set_closed(&mut self, area: AreaId, closed: bool) {
+        self.version += 1;
         if closed {
             self.closed.insert(area);
         } else {
@@ -194,9 +219,13 @@ impl<'m> Fleet<'m> {
 
     /// The stations open tasks will want: parking places are chosen elsewhere.
     pub fn set_reserved(&mut self, areas: impl IntoIterator<Item = AreaId>) {
-        self.reserved.clear();
+        let mut reserved = AreaSet::with_capacity(self.map.areas.len());
         for a in areas {
-            self.reserved.insert(a);
+            reserved.insert(a);
+        }
+        if reserved != self.reserved {
+            self.reserved = reserved;
+            self.version += 1;
         }
     }
 
@@ -418,6 +447,7 @@ impl<'m> Fleet<'m> {
         }
         self.ctx = ctx;
         self.claims = claims;
+        self.version += 1;
         Ok(())
     }
 }
