@@ -283,14 +283,7 @@ fn robots_patrolling_opposite_loops_keep_swapping_places() {
         let path = claimnav_tests::repo().join(format!("scenarios/tasks/{name}-patrol-swap.toml"));
         let text = std::fs::read_to_string(&path).unwrap();
         let f = file::parse(&text, "patrol", &map, robots).unwrap();
-        let tasks = f
-            .tasks
-            .into_iter()
-            .map(|t| Planned {
-                at_s: t.at_s,
-                spec: t.spec,
-            })
-            .collect();
+        let tasks = f.tasks.into_iter().map(Planned::from).collect();
         let mut cfg = LifelongConfig::new(robots, 1, 600.0, Tasks::Listed(tasks));
         cfg.starts = f.starts;
         let r = run_lifelong(&map, &cfg).unwrap();

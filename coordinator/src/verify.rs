@@ -335,18 +335,47 @@ impl VerifyReport {
         }
     }
 
-    fn record(&mut self, map: &SemanticMap, inst: &Instance, params: ClaimParams, out: RunOutcome) {
+    /// Counts one verified instance; `true` when it failed and is the first to: its
+    /// counterexample is then the caller's to fill in.
+    pub(crate) fn tally(
+        &mut self,
+        states: usize,
+        shared_states: usize,
+        violation: Option<ViolationKind>,
+    ) -> bool {
         self.instances += 1;
-        self.states_explored += out.states as u64;
-        self.shared_states += out.shared_states as u64;
-        if let Some((kind, detail, moves)) = out.violation {
-            match kind {
-                ViolationKind::Safety => self.safety_violations += 1,
-                ViolationKind::Deadlock => self.deadlocks += 1,
-            }
-            if self.counterexample.is_none() {
-                self.counterexample = Some(counterexample(map, inst, params, kind, detail, &moves));
-            }
+        self.states_explored += states as u64;
+        self.shared_states += shared_states as u64;
+        match violation {
+            None => return false,
+            Some(ViolationKind::Safety) => self.safety_violations += 1,
+            Some(ViolationKind::Deadlock) => self.deadlocks += 1,
+        }
+        self.counterexample.is_none()
+    }
+
+    /// The end of a verification: what it was, and whether it covered every planned instance.
+    pub(crate) fn close(
+        &mut self,
+        mode: &str,
+        robots: usize,
+        planned: u64,
+        progress: &Progress,
+        started: Instant,
+    ) {
+        self.mode = mode.into();
+        self.robots = robots;
+        self.planned = planned;
+        self.complete = progress.done.load(std::sync::atomic::Ordering::Relaxed) >= planned;
+        self.elapsed_s = started.elapsed().as_secs_f64();
+    }
+
+    fn record(&mut self, map: &SemanticMap, inst: &Instance, params: ClaimParams, out: RunOutcome) {
+        let kind = out.violation.as_ref().map(|v| v.0);
+        if self.tally(out.states, out.shared_states, kind)
+            && let Some((kind, detail, moves)) = out.violation
+        {
+            self.counterexample = Some(counterexample(map, inst, params, kind, detail, &moves));
         }
     }
 
@@ -456,11 +485,7 @@ pub fn verify_exhaustive(
         }
         r
     });
-    report.mode = "exhaustive".into();
-    report.robots = n_robots;
-    report.planned = total;
-    report.complete = progress.done.load(std::sync::atomic::Ordering::Relaxed) >= total;
-    report.elapsed_s = started.elapsed().as_secs_f64();
+    report.close("exhaustive", n_robots, total, progress, started);
     report
 }
 
@@ -502,11 +527,7 @@ pub fn verify_random(
         }
         r
     });
-    report.mode = "random".into();
-    report.robots = n_robots;
+    report.close("random", n_robots, instances, progress, started);
     report.seed = seed;
-    report.planned = instances;
-    report.complete = progress.done.load(std::sync::atomic::Ordering::Relaxed) >= instances;
-    report.elapsed_s = started.elapsed().as_secs_f64();
     report
 }

@@ -123,6 +123,31 @@ pub(crate) fn prepare(
     })
 }
 
+/// Sends robot `i` the command of `out`, stamped `now`, and counts an infeasible or
+/// time-capped solve.
+pub(crate) fn act(
+    world: &mut World,
+    i: usize,
+    out: &MpcOutput,
+    now: f64,
+    infeasible: &mut usize,
+    capped: &mut usize,
+) {
+    match out.status {
+        MpcStatus::Solved => {}
+        MpcStatus::Infeasible => *infeasible += 1,
+        MpcStatus::TimeCapped => *capped += 1,
+    }
+    let _ = world.command(
+        i,
+        Command {
+            v_mps: out.v_mps,
+            omega_radps: out.omega_radps,
+            stamp_s: now,
+        },
+    );
+}
+
 /// Draws a feasible instance for `cfg.robots` robots with `cfg.seed` and runs it to the end;
 /// then runs each robot alone on the same map, from the same start to the same goal, with the
 /// same controller: the free-flow bound its task time is compared with (`t_solo_s`,
@@ -483,19 +508,7 @@ fn run_drawn(
                     t_solver.extend(solver_ms);
                 }
                 for ((i, _), out) in prepared.iter().zip(&outs) {
-                    match out.status {
-                        MpcStatus::Solved => {}
-                        MpcStatus::Infeasible => infeasible += 1,
-                        MpcStatus::TimeCapped => capped += 1,
-                    }
-                    let _ = world.command(
-                        *i,
-                        Command {
-                            v_mps: out.v_mps,
-                            omega_radps: out.omega_radps,
-                            stamp_s: now,
-                        },
-                    );
+                    act(&mut world, *i, out, now, &mut infeasible, &mut capped);
                     if let Some(log) = log.as_mut() {
                         log.cmds[*i] = Some([out.v_mps, out.omega_radps]);
                         log.plans[*i] =

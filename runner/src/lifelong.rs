@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use claimnav_agent::config::has_crossed;
-use claimnav_agent::{Mpc, MpcStatus, leader_wall};
+use claimnav_agent::{Mpc, leader_wall};
 use claimnav_coordinator::lifelong::{Dispatcher, Fleet, TaskSpec, TaskState};
 use claimnav_coordinator::{ClaimParams, instance};
 use claimnav_map::geometry::disc_in_union;
@@ -20,7 +20,7 @@ use claimnav_map::{AreaId, SemanticMap, Vec2, robot};
 use claimnav_sim::{Command, Pose2, World};
 use serde::Serialize;
 
-use crate::closed_loop::{RunConfig, RunError, prepare};
+use crate::closed_loop::{RunConfig, RunError, act, prepare};
 use crate::result::{Histogram, Method, Spread, Stats};
 
 /// How long a robot waits at the end of its claims before it asks with the full schedule
@@ -32,6 +32,15 @@ pub const NUDGE_AFTER_S: f64 = 1.0;
 pub struct Planned {
     pub at_s: f64,
     pub spec: TaskSpec,
+}
+
+impl From<claimnav_coordinator::lifelong::file::FileTask> for Planned {
+    fn from(t: claimnav_coordinator::lifelong::file::FileTask) -> Self {
+        Self {
+            at_s: t.at_s,
+            spec: t.spec,
+        }
+    }
 }
 
 /// Where a lifelong run's tasks come from.
@@ -505,19 +514,7 @@ pub fn run_lifelong_observed(
                 if out.subproblems > 0 {
                     t_mpc.add(started.elapsed().as_secs_f64() * 1e3);
                 }
-                match out.status {
-                    MpcStatus::Solved => {}
-                    MpcStatus::Infeasible => infeasible += 1,
-                    MpcStatus::TimeCapped => capped += 1,
-                }
-                let _ = world.command(
-                    i,
-                    Command {
-                        v_mps: out.v_mps,
-                        omega_radps: out.omega_radps,
-                        stamp_s: now,
-                    },
-                );
+                act(&mut world, i, &out, now, &mut infeasible, &mut capped);
             }
         }
         world.step();

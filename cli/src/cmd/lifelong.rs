@@ -34,14 +34,7 @@ pub fn tasks(
         map,
         fleet.robots,
     )?;
-    let tasks = file
-        .tasks
-        .into_iter()
-        .map(|t| Planned {
-            at_s: t.at_s,
-            spec: t.spec,
-        })
-        .collect();
+    let tasks = file.tasks.into_iter().map(Planned::from).collect();
     Ok((Tasks::Listed(tasks), file.starts))
 }
 

@@ -355,18 +355,12 @@ fn record(
             .or_default() += 1;
         return;
     };
-    r.instances += 1;
-    r.states_explored += out.states as u64;
-    r.shared_states += out.shared_states as u64;
     *r.tasks_done.get_or_insert(0) += out.tasks_done as u64;
-    if let Some((kind, detail, moves)) = out.violation {
-        match kind {
-            ViolationKind::Safety => r.safety_violations += 1,
-            ViolationKind::Deadlock => r.deadlocks += 1,
-        }
-        if r.counterexample.is_none() {
-            r.counterexample = counterexample(map, s, params, kind, detail, &moves);
-        }
+    let kind = out.violation.as_ref().map(|v| v.0);
+    if r.tally(out.states, out.shared_states, kind)
+        && let Some((kind, detail, moves)) = out.violation
+    {
+        r.counterexample = counterexample(map, s, params, kind, detail, &moves);
     }
 }
 
@@ -430,13 +424,9 @@ pub fn verify_random(
         }
         r
     });
-    report.mode = "lifelong_random".into();
-    report.robots = robots;
+    report.close("lifelong_random", robots, instances, progress, started);
     report.tasks_per_robot = Some(tasks_per_robot);
     report.seed = seed;
-    report.planned = instances;
-    report.complete = progress.done.load(std::sync::atomic::Ordering::Relaxed) >= instances;
-    report.elapsed_s = started.elapsed().as_secs_f64();
     report
 }
 
@@ -479,12 +469,8 @@ pub fn verify_exhaustive(
         }
         r
     });
-    report.mode = "lifelong_exhaustive".into();
-    report.robots = robots;
+    report.close("lifelong_exhaustive", robots, total, progress, started);
     report.tasks_per_robot = Some(tasks_per_robot);
-    report.planned = total;
-    report.complete = progress.done.load(std::sync::atomic::Ordering::Relaxed) >= total;
-    report.elapsed_s = started.elapsed().as_secs_f64();
     report
 }
 
