@@ -70,17 +70,23 @@ fn holdings(ctx: &Ctx<'_>, c: &Claims) -> Vec<Vec<String>> {
         .collect()
 }
 
+/// Two robots holding an area they may not both hold, said in words.
+pub(crate) fn safety_of(ctx: &Ctx<'_>, c: &Claims) -> Option<(ViolationKind, String)> {
+    let v = c.safety_violation(ctx)?;
+    let [i, j] = v.robots;
+    Some((
+        ViolationKind::Safety,
+        format!(
+            "robots {i} and {j} both hold area \"{}\": {}",
+            ctx.map.area(v.area).name,
+            v.why
+        ),
+    ))
+}
+
 fn check_state(ctx: &Ctx<'_>, c: &Claims) -> Option<(ViolationKind, String)> {
-    if let Some(v) = c.safety_violation(ctx) {
-        let [i, j] = v.robots;
-        return Some((
-            ViolationKind::Safety,
-            format!(
-                "robots {i} and {j} both hold area \"{}\": {}",
-                ctx.map.area(v.area).name,
-                v.why
-            ),
-        ));
+    if let Some(v) = safety_of(ctx, c) {
+        return Some(v);
     }
     if !c.all_done(ctx) && (0..c.n_robots()).all(|i| !c.can_move(i)) {
         let waiting: Vec<String> = (0..c.n_robots())

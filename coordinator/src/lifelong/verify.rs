@@ -105,19 +105,7 @@ impl<'m> State<'m> {
     }
 
     fn check(&self) -> Option<(ViolationKind, String)> {
-        let (ctx, c) = (self.fleet.ctx(), self.fleet.claims());
-        if let Some(v) = c.safety_violation(ctx) {
-            let [i, j] = v.robots;
-            return Some((
-                ViolationKind::Safety,
-                format!(
-                    "robots {i} and {j} both hold area \"{}\": {}",
-                    ctx.map.area(v.area).name,
-                    v.why
-                ),
-            ));
-        }
-        None
+        crate::verify::safety_of(self.fleet.ctx(), self.fleet.claims())
     }
 
     /// Nobody can move, tasks are open, and the dispatcher can change nothing.
