@@ -179,3 +179,54 @@ fn routes_go_around_a_closed_area_and_keep_what_is_held() {
     let err = d.submit(&fleet, TaskSpec::goto(closed), 0.0);
     assert!(err.is_err());
 }
+
+/// A robot whose agent is gone: its tasks, bound or waiting for it, fail with the reason, the
+/// others' stay, and a finished task is still found by id.
+#[test]
+fn a_gone_robots_tasks_fail_and_the_others_stay() {
+    let map = load("scenarios/s1.toml");
+    let id = |n: &str| map.area_by_name(n).unwrap();
+    let mut fleet = Fleet::new(&map, &[id("W3"), id("E3")], ClaimParams::default()).unwrap();
+    let mut d = Dispatcher::new(2);
+    let mine = d
+        .submit(
+            &fleet,
+            TaskSpec {
+                robot: Some(1),
+                ..TaskSpec::goto(id("S3"))
+            },
+            0.0,
+        )
+        .unwrap();
+    let later = d
+        .submit(
+            &fleet,
+            TaskSpec {
+                robot: Some(1),
+                ..TaskSpec::goto(id("PW"))
+            },
+            0.0,
+        )
+        .unwrap();
+    let other = d
+        .submit(
+            &fleet,
+            TaskSpec {
+                robot: Some(0),
+                ..TaskSpec::goto(id("PE"))
+            },
+            0.0,
+        )
+        .unwrap();
+    d.tick(&mut fleet, 0.0, |_| true);
+    let changes = d.fail_robot(1, 3.0, "agent gone");
+    assert_eq!(changes.len(), 2, "{changes:?}");
+    for t in [mine, later] {
+        let t = d.task(t).unwrap();
+        assert_eq!(t.state, TaskState::Failed);
+        assert_eq!(t.failure.as_deref(), Some("agent gone"));
+    }
+    assert_ne!(d.task(other).unwrap().state, TaskState::Failed);
+    assert!(d.is_free(1));
+    assert_eq!(d.open(), 1);
+}
