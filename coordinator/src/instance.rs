@@ -236,12 +236,7 @@ impl Drawn {
             .collect::<Result<_, _>>()?;
         let start_poses = routes
             .iter()
-            .map(|(areas, ifaces)| {
-                let c = map.area(areas[0]).centroid;
-                let toward = ifaces.first().map_or(c, |i| map.interface(*i).midpoint());
-                let d = toward - c;
-                [c.x, c.y, if d.norm() > 1e-9 { d.y.atan2(d.x) } else { 0.0 }]
-            })
+            .map(|(areas, ifaces)| start_pose(map, areas[0], ifaces.first().copied()))
             .collect();
         let goal_points = instance
             .goals
@@ -258,6 +253,15 @@ impl Drawn {
             goal_points,
         })
     }
+}
+
+/// Where a robot starts a route in `area`: `[x_m, y_m, heading_rad]`, the area's centroid,
+/// facing the route's first interface (east when it has none).
+pub fn start_pose(map: &SemanticMap, area: AreaId, first: Option<InterfaceId>) -> [f64; 3] {
+    let c = map.area(area).centroid;
+    let toward = first.map_or(c, |i| map.interface(i).midpoint());
+    let d = toward - c;
+    [c.x, c.y, if d.norm() > 1e-9 { d.y.atan2(d.x) } else { 0.0 }]
 }
 
 /// Areas robots may start from and be sent to: the stations, or every area that allows waiting

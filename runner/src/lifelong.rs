@@ -164,18 +164,6 @@ fn draw_starts(map: &SemanticMap, robots: usize, seed: u64) -> Result<Vec<AreaId
     }))
 }
 
-/// The pose a robot starts a leg from when driven alone: the area's centroid, facing the
-/// first interface of its route.
-fn pose_at(map: &SemanticMap, route: &claimnav_map::Route) -> [f64; 3] {
-    let c = map.area(route.areas[0]).centroid;
-    let toward = route
-        .interfaces
-        .first()
-        .map_or(c, |i| map.interface(*i).midpoint());
-    let d = toward - c;
-    [c.x, c.y, if d.norm() > 1e-9 { d.y.atan2(d.x) } else { 0.0 }]
-}
-
 /// Each leg's time when driven alone, memoised by (from, to).
 struct SoloLegs<'a> {
     map: &'a SemanticMap,
@@ -202,7 +190,11 @@ impl SoloLegs<'_> {
                 goals: vec![to],
                 routes: vec![route.areas.clone()],
             },
-            start_poses: vec![pose_at(self.map, &route)],
+            start_poses: vec![instance::start_pose(
+                self.map,
+                from,
+                route.interfaces.first().copied(),
+            )],
             goal_points: vec![[c.x, c.y]],
             routes: vec![(route.areas, route.interfaces)],
         };
