@@ -144,6 +144,22 @@ impl<'m> State<'m> {
     fn done(&self) -> bool {
         self.dispatch.open() == 0
     }
+
+    /// What a run that ended here found: its tasks done are the stream's less those open.
+    fn outcome(
+        &self,
+        states: usize,
+        shared_states: usize,
+        total: usize,
+        violation: Option<(ViolationKind, String, Vec<Move>)>,
+    ) -> Outcome {
+        Outcome {
+            states,
+            shared_states,
+            tasks_done: total - self.dispatch.open(),
+            violation,
+        }
+    }
 }
 
 /// What one lifelong exploration found.
@@ -173,40 +189,18 @@ pub fn random_run(
     loop {
         shared_states += usize::from(st.fleet.claims().shared_areas() > 0);
         if let Some((k, d)) = st.check() {
-            return Some(Outcome {
-                states,
-                shared_states,
-                tasks_done: total - st.dispatch.open(),
-                violation: Some((k, d, trace)),
-            });
+            return Some(st.outcome(states, shared_states, total, Some((k, d, trace))));
         }
         if st.done() {
-            return Some(Outcome {
-                states,
-                shared_states,
-                tasks_done: total,
-                violation: None,
-            });
+            return Some(st.outcome(states, shared_states, total, None));
         }
-        if let Some(d) = st.stuck() {
-            return Some(Outcome {
-                states,
-                shared_states,
-                tasks_done: total - st.dispatch.open(),
-                violation: Some((ViolationKind::Deadlock, d, trace)),
-            });
-        }
-        if states > limit {
-            return Some(Outcome {
-                states,
-                shared_states,
-                tasks_done: total - st.dispatch.open(),
-                violation: Some((
-                    ViolationKind::Deadlock,
-                    format!("no end after {limit} moves: robots keep moving, tasks stay open"),
-                    trace,
-                )),
-            });
+        let stuck = st.stuck().or_else(|| {
+            (states > limit)
+                .then(|| format!("no end after {limit} moves: robots keep moving, tasks stay open"))
+        });
+        if let Some(d) = stuck {
+            let v = (ViolationKind::Deadlock, d, trace);
+            return Some(st.outcome(states, shared_states, total, Some(v)));
         }
         // A kind of move first (a crossing, a dispatch, a long-waiting robot's request), then
         // which: robots outnumber the dispatcher, and every request is a schedule search.
@@ -248,12 +242,7 @@ pub fn explore(map: &SemanticMap, s: &Stream, params: ClaimParams) -> Option<Out
             .check()
             .or_else(|| st.stuck().map(|d| (ViolationKind::Deadlock, d)));
         if let Some((k, d)) = fail {
-            return Some(Outcome {
-                states,
-                shared_states,
-                tasks_done: total - st.dispatch.open(),
-                violation: Some((k, d, trace)),
-            });
+            return Some(st.outcome(states, shared_states, total, Some((k, d, trace))));
         }
         if st.done() {
             continue;
