@@ -532,6 +532,9 @@ fn launch_of(
         sharing: true,
         claim_near: true,
         monitor_connect: None,
+        lifelong: vec![],
+        coordinator_listen: None,
+        fleet: None,
     }
 }
 

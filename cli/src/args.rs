@@ -40,6 +40,69 @@ pub enum Command {
     /// Watch a running fleet: record what crosses the wire (MCAP, HTML replay) and serve it
     /// live to Foxglove, from outside the fleet's processes.
     View(ViewCmdArgs),
+    /// Give a running lifelong fleet a task, or list its tasks, over the task API (JSON on
+    /// Zenoh: docs/task-api.md).
+    #[command(subcommand)]
+    Task(TaskCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum TaskCommand {
+    /// Submit a task; prints the reply (accepted with its id, or rejected with the reason),
+    /// and with --follow every change of its state until it is done or failed.
+    Submit(TaskSubmitArgs),
+    /// Every task the coordinator knows (open ones, and the newest finished), as JSON.
+    List(TaskClientArgs),
+}
+
+/// Where the fleet's coordinator is.
+#[derive(Debug, Clone, Args)]
+pub struct TaskClientArgs {
+    /// The coordinator's Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (`claimnav run --lifelong`
+    /// prints it).
+    #[arg(long, required = true)]
+    pub connect: Vec<String>,
+    /// The fleet's name: the key-space prefix of its processes.
+    #[arg(long, default_value = "default", env = "CLAIMNAV_FLEET")]
+    pub fleet: String,
+    /// How long to wait for the coordinator's answer, s.
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub wait_s: f64,
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct TaskSubmitArgs {
+    #[command(flatten)]
+    pub client: TaskClientArgs,
+    /// The station to go to (an area name of the map).
+    #[arg(
+        long,
+        conflicts_with = "stations",
+        required_unless_present = "stations"
+    )]
+    pub goal: Option<String>,
+    /// Stations to visit in order, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub stations: Vec<String>,
+    /// Only this robot may do it.
+    #[arg(long)]
+    pub robot: Option<u32>,
+    /// Time to stay at each station, s.
+    #[arg(long, default_value_t = 0.0, value_name = "S")]
+    pub dwell_s: f64,
+    /// Higher first.
+    #[arg(long, default_value_t = 0)]
+    pub priority: i32,
+    /// Not before this sim time, s.
+    #[arg(long, default_value_t = 0.0, value_name = "S")]
+    pub earliest_s: f64,
+    /// Repeat the stations as a loop until the run ends.
+    #[arg(long)]
+    pub patrol: bool,
+    /// Follow the task's state changes (one JSON line each) until it is done or failed, for
+    /// at most this many seconds.
+    #[arg(long, value_name = "S", num_args = 0..=1, default_missing_value = "600")]
+    pub follow: Option<f64>,
 }
 
 /// Ways to see a run: a recording for Foxglove or Rerun, a replay page.
@@ -409,6 +472,15 @@ pub struct RunArgs {
     /// (connect the Foxglove app to ws://HOST:PORT; with --realtime, watch it as it happens).
     #[arg(long, value_name = "HOST:PORT")]
     pub serve: Option<String>,
+    #[command(flatten)]
+    pub lifelong: LifelongArgs,
+    /// The coordinator's Zenoh endpoint (default: a free loopback port): where outside
+    /// systems reach the task API of a lifelong run.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub coordinator_listen: Option<String>,
+    /// The fleet's name, the key-space prefix of the run's processes (default: run<pid>).
+    #[arg(long)]
+    pub fleet_name: Option<String>,
 }
 
 #[derive(Debug, Args)]
@@ -421,6 +493,8 @@ pub struct CoordinatorArgs {
     pub method: ProcessMethod,
     #[command(flatten)]
     pub net: NetArgs,
+    #[command(flatten)]
+    pub lifelong: LifelongArgs,
 }
 
 #[derive(Debug, Args)]

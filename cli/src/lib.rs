@@ -31,6 +31,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Coordinator(a) => cmd::process::coordinator(a),
         Command::Agent(a) => cmd::process::agent(a),
         Command::View(a) => cmd::process::view(a),
+        Command::Task(c) => cmd::task::run(c),
     }
 }
 

@@ -59,6 +59,7 @@ mod tests {
                 robot: 1,
                 heard: Some((39, [2.5, -1.0])),
             }),
+            route_version: 2,
         };
         assert_eq!(decode::<Grant>(&encode(&g)).unwrap(), g);
         let bytes = encode(&g);

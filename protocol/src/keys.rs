@@ -9,10 +9,13 @@
 //! | `claimnav/<fleet>/robot/<id>/progress` | [`Progress`](crate::msg::Progress) | agent → coordinator |
 //! | `claimnav/<fleet>/robot/<id>/grant` | [`Grant`](crate::msg::Grant) | coordinator → agent |
 //! | `claimnav/<fleet>/robot/<id>/plan` | [`Plan`](crate::msg::Plan) | agent → coordinator (passed on to followers in their grants), anyone watching |
+//! | `claimnav/<fleet>/robot/<id>/route` | [`Route`](crate::msg::Route) | coordinator → agent, monitor (lifelong runs) |
 //! | `claimnav/<fleet>/robot/<id>/report` | [`AgentReport`](crate::msg::AgentReport) | agent → sim |
 //! | `claimnav/<fleet>/finished` | [`Finished`](crate::msg::Finished) | sim → all |
 //! | `claimnav/<fleet>/report/coordinator` | [`CoordinatorReport`](crate::msg::CoordinatorReport) | coordinator → sim |
 //! | `claimnav/<fleet>/alive/<role>[/<id>]` | liveliness token | each process |
+//! | `claimnav/<fleet>/task/submit`, `…/task/list` | JSON (queryables, [`task_api`](crate::task_api)) | outside systems → coordinator |
+//! | `claimnav/<fleet>/task/status/<id>` | JSON [`TaskStatus`](crate::task_api::TaskStatus) | coordinator → outside systems |
 //!
 //! `<fleet>` names one run or deployment (letters, digits, `-`, `_`), so fleets sharing a
 //! network do not hear each other.
@@ -32,6 +35,7 @@ pub enum RobotTopic {
     Progress,
     Grant,
     Plan,
+    Route,
     Report,
 }
 
@@ -43,6 +47,7 @@ impl RobotTopic {
             Self::Progress => "progress",
             Self::Grant => "grant",
             Self::Plan => "plan",
+            Self::Route => "route",
             Self::Report => "report",
         }
     }
@@ -54,6 +59,7 @@ impl RobotTopic {
             "progress" => Self::Progress,
             "grant" => Self::Grant,
             "plan" => Self::Plan,
+            "route" => Self::Route,
             "report" => Self::Report,
             _ => return None,
         })
@@ -120,6 +126,26 @@ impl Keys {
         let rest = key.strip_prefix(&self.prefix)?.strip_prefix("/robot/")?;
         let (id, topic) = rest.split_once('/')?;
         Some((id.parse().ok()?, RobotTopic::parse(topic)?))
+    }
+
+    /// The task API's submission queryable.
+    pub fn task_submit(&self) -> String {
+        format!("{}/task/submit", self.prefix)
+    }
+
+    /// The task API's list queryable.
+    pub fn task_list(&self) -> String {
+        format!("{}/task/list", self.prefix)
+    }
+
+    /// Where a task's status changes are published.
+    pub fn task_status(&self, task: u64) -> String {
+        format!("{}/task/status/{task}", self.prefix)
+    }
+
+    /// Every task's status changes.
+    pub fn task_status_all(&self) -> String {
+        format!("{}/task/status/*", self.prefix)
     }
 
     pub fn finished(&self) -> String {

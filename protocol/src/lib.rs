@@ -13,6 +13,7 @@
 pub mod codec;
 pub mod keys;
 pub mod msg;
+pub mod task_api;
 
 /// Bumped on any incompatible change of a message or a key; sent in [`msg::Hello`].
-pub const PROTOCOL_VERSION: u16 = 3;
+pub const PROTOCOL_VERSION: u16 = 4;

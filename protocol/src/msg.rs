@@ -70,6 +70,10 @@ pub struct Setup {
     /// Same-direction following is on: a grant may name a leader the robot follows through
     /// an area both hold ([`Grant::leader`]).
     pub sharing: bool,
+    /// A lifelong run: every robot starts idle in its start area (its task's route is that one
+    /// area), takes route after route ([`Route`]) as the coordinator's dispatcher gives it
+    /// tasks, and the run ends at `max_time_s`, not when every robot has arrived.
+    pub lifelong: bool,
 }
 
 /// The sim's measurement of one robot at a control step.
@@ -160,6 +164,64 @@ pub struct Progress {
     pub k: u32,
     pub held_to: u32,
     pub arrived: bool,
+    /// The version of the route `k` and `held_to` index ([`Route::version`]; 0: the setup's).
+    pub route_version: u32,
+}
+
+/// Most areas a [`Route`] may have.
+pub const ROUTE_MAX_AREAS: usize = 4096;
+
+/// A robot's new route in a lifelong run, from the coordinator: sent when it changes (a task
+/// leg, a move out of the way, a way round a dead robot or a closed area) and again with every
+/// grant until the robot's progress reports it has taken it. A grant names the version of the
+/// route its indices are of ([`Grant::route_version`]); an agent acts on a grant only with
+/// that route in hand. What the robot holds is the same areas before and after: `k` is the
+/// index, in the new route, of the area the robot is in.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Route {
+    pub epoch: u64,
+    pub robot: u32,
+    /// Increases with every route of this robot in an epoch (the setup's is 0).
+    pub version: u32,
+    /// Area and interface indices into the map's element order.
+    pub route: Vec<u32>,
+    pub interfaces: Vec<u32>,
+    pub k: u32,
+    /// `[x_m, y_m]`: where the robot parks at the route's end.
+    pub goal: [f64; 2],
+}
+
+impl Route {
+    /// Refused: an empty or oversized route, interfaces that do not join it, `k` off it, a
+    /// non-finite goal, or indices beyond a map of `areas` areas and `interfaces` interfaces.
+    pub fn validate(&self, areas: usize, interfaces: usize) -> Result<(), String> {
+        let why = if self.route.is_empty() || self.route.len() > ROUTE_MAX_AREAS {
+            Some(format!("{} areas", self.route.len()))
+        } else if self.interfaces.len() + 1 != self.route.len() {
+            Some(format!(
+                "{} interfaces for {} areas",
+                self.interfaces.len(),
+                self.route.len()
+            ))
+        } else if self.k as usize >= self.route.len() {
+            Some(format!("k {} off its {} areas", self.k, self.route.len()))
+        } else if !self.goal.iter().all(|x| x.is_finite()) {
+            Some("a non-finite goal".to_owned())
+        } else if self.route.iter().any(|&a| a as usize >= areas)
+            || self.interfaces.iter().any(|&f| f as usize >= interfaces)
+        {
+            Some("an area or interface not on the map".to_owned())
+        } else {
+            None
+        };
+        match why {
+            Some(why) => Err(format!(
+                "route {} of robot {} with {why}",
+                self.version, self.robot
+            )),
+            None => Ok(()),
+        }
+    }
 }
 
 /// The coordinator's grant to one robot: it may drive in `route[k..=held_to]`.
@@ -179,6 +241,8 @@ pub struct Grant {
     /// (same-direction following), and where it was last measured: the robot must keep behind
     /// it, and must not enter that area before it knows where the leader is.
     pub leader: Option<Leader>,
+    /// The version of the route `k` and `held_to` index ([`Route`]; 0: the setup's).
+    pub route_version: u32,
 }
 
 /// The robot a grant's holder follows, and where that robot was measured in the newest of its
@@ -324,6 +388,42 @@ pub struct CoordinatorReport {
     pub rejected_messages: u64,
     /// Where every robot ended, by the claims (empty if the coordinator never had them).
     pub robots: Vec<RobotEnd>,
+    /// A lifelong run's tasks (`None`: a one-shot run).
+    pub lifelong: Option<LifelongReport>,
+}
+
+/// Most task latencies a [`LifelongReport`] carries (the newest).
+pub const LATENCIES_KEPT: usize = 65_536;
+
+/// What the coordinator's dispatcher did in a lifelong run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LifelongReport {
+    pub tasks_submitted: u64,
+    /// Tasks done (a patrol's every lap counts).
+    pub tasks_done: u64,
+    pub tasks_done_by_robot: Vec<u64>,
+    pub tasks_failed: u64,
+    /// Submitted to done, s: the newest [`LATENCIES_KEPT`].
+    pub task_latency_s: Vec<f64>,
+    /// Robot-control-steps with no task (free, or moving out of the way), and all of them.
+    pub idle_steps: u64,
+    pub robot_steps: u64,
+    pub routes_adopted: u64,
+    pub moved_out: u64,
+    pub nudges: u64,
+    /// Routes changed mid-way (around a dead robot's areas).
+    pub reroutes: u64,
+    /// Legs not adopted at once, by reason.
+    pub refused: Vec<(String, u64)>,
+    /// Tasks submitted through the task API, and refused there.
+    pub api_submitted: u64,
+    pub api_rejected: u64,
+    /// Robots whose route ahead meets a dead robot's areas with no way round: they wait
+    /// (reported, not stranded silently).
+    pub cut_off: Vec<u32>,
+    /// When the fleet stalled: no crossing and no task change for 30 s of sim time while
+    /// tasks were open (`None`: it never did).
+    pub stalled_at_s: Option<f64>,
 }
 
 /// Where one robot ended, as the coordinator's claims say.

@@ -13,7 +13,7 @@ use std::time::Instant;
 
 use claimnav_agent::config::has_crossed;
 use claimnav_agent::{Mpc, leader_wall};
-use claimnav_coordinator::lifelong::{Dispatcher, Fleet, TaskSpec, TaskState};
+use claimnav_coordinator::lifelong::{Dispatcher, Fleet, TaskState, source};
 use claimnav_coordinator::{ClaimParams, instance};
 use claimnav_map::geometry::disc_in_union;
 use claimnav_map::{AreaId, SemanticMap, Vec2, robot};
@@ -27,31 +27,7 @@ use crate::result::{Histogram, Method, Spread, Stats};
 /// search, s.
 pub const NUDGE_AFTER_S: f64 = 1.0;
 
-/// A task the run submits at a time of its own (a task file's line).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Planned {
-    pub at_s: f64,
-    pub spec: TaskSpec,
-}
-
-impl From<claimnav_coordinator::lifelong::file::FileTask> for Planned {
-    fn from(t: claimnav_coordinator::lifelong::file::FileTask) -> Self {
-        Self {
-            at_s: t.at_s,
-            spec: t.spec,
-        }
-    }
-}
-
-/// Where a lifelong run's tasks come from.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Tasks {
-    /// A random station for any robot each time a robot is free (drawn with the run's seed),
-    /// with this dwell.
-    Random { dwell_s: f64 },
-    /// The tasks given, each submitted at its time; patrols among them run until the end.
-    Listed(Vec<Planned>),
-}
+pub use claimnav_coordinator::lifelong::source::{Planned, Tasks};
 
 /// A lifelong run: the closed loop's configuration (its `max_time_s` unused), the span of sim
 /// time, the task source.
@@ -139,31 +115,6 @@ pub struct LifelongResult {
     pub control_steps: u64,
 }
 
-/// Distinct start stations for `robots`, drawn with `seed`.
-fn draw_starts(map: &SemanticMap, robots: usize, seed: u64) -> Result<Vec<AreaId>, RunError> {
-    let candidates = instance::candidate_areas(map);
-    if candidates.len() < robots {
-        return Err(RunError::Draw(instance::DrawError::TooFewStations {
-            stations: candidates.len(),
-            robots,
-        }));
-    }
-    let mut rng = fastrand::Rng::with_seed(seed);
-    for _ in 0..1000 {
-        let mut c = candidates.clone();
-        rng.shuffle(&mut c);
-        c.truncate(robots);
-        if (0..robots).all(|a| (a + 1..robots).all(|b| !map.conflicts(c[a], c[b]))) {
-            return Ok(c);
-        }
-    }
-    Err(RunError::Draw(instance::DrawError::NoFeasibleInstance {
-        robots,
-        attempts: 1000,
-        seed,
-    }))
-}
-
 /// Each leg's time when driven alone, memoised by (from, to).
 struct SoloLegs<'a> {
     map: &'a SemanticMap,
@@ -233,7 +184,7 @@ pub fn run_lifelong_observed(
     }
     let starts = match &cfg.starts {
         Some(s) => s.clone(),
-        None => draw_starts(map, rc.robots, rc.seed)?,
+        None => source::draw_starts(map, rc.robots, rc.seed).map_err(RunError::Draw)?,
     };
     let n = starts.len();
     let params = ClaimParams {
@@ -258,15 +209,7 @@ pub fn run_lifelong_observed(
     let control_dt_s = ticks_per_control as f64 * rc.sim.dt_s;
     let goal_point = |fleet: &Fleet<'_>, i: usize| map.area(fleet.goal(i)).centroid;
 
-    let mut rng = fastrand::Rng::with_seed(rc.seed ^ 0x7A5C_5EED);
-    let stations = instance::candidate_areas(map);
-    let mut planned: Vec<Planned> = match &cfg.tasks {
-        Tasks::Listed(v) => v.clone(),
-        Tasks::Random { .. } => Vec::new(),
-    };
-    planned.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
-    let mut planned = planned.into_iter().peekable();
-
+    let mut source = source::Source::new(map, n, &cfg.tasks, rc.seed);
     let mut t_mpc = Histogram::new();
     let mut latency = Histogram::new();
     let (mut infeasible, mut capped, mut left_held) = (0, 0, 0);
@@ -289,9 +232,6 @@ pub fn run_lifelong_observed(
         times: BTreeMap::new(),
     };
     let mut waited_s = vec![0.0; n];
-    // When each robot last became free (its task done, or out of the way).
-    let mut free_since_s = vec![0.0_f64; n];
-    let mut was_free = vec![true; n];
     let mut done_by_robot = vec![0u64; n];
     let mut nudges = 0u64;
     let mut solo_busy_s = vec![0.0; n];
@@ -303,54 +243,9 @@ pub fn run_lifelong_observed(
             observe(now);
             control_steps += 1;
             measured_before.clone_from(&measured_now);
-            while let Some(p) = planned.next_if(|p| p.at_s <= now) {
-                match dispatch.submit(&fleet, p.spec, now) {
-                    Ok(_) => submitted += 1,
-                    Err(_) => failed += 1,
-                }
-            }
-            if let Tasks::Random { dwell_s } = cfg.tasks {
-                // Each robot that is free and has nothing queued for it gets a random station
-                // that no robot stands at or is bound for, and no open task wants; the robot
-                // free the longest first (stations can run short: in robot order the high ids
-                // would find none, and idle).
-                let mut free: Vec<usize> = (0..n).filter(|&i| dispatch.is_free(i)).collect();
-                free.sort_by(|&a, &b| free_since_s[a].total_cmp(&free_since_s[b]).then(a.cmp(&b)));
-                for i in free {
-                    if !dispatch.is_free(i)
-                        || dispatch.open_tasks().any(|t| t.spec.robot == Some(i))
-                    {
-                        continue;
-                    }
-                    let open: Vec<AreaId> = stations
-                        .iter()
-                        .copied()
-                        .filter(|&s| {
-                            (0..n).all(|j| {
-                                !map.conflicts(s, fleet.area(j)) && !map.conflicts(s, fleet.goal(j))
-                            }) && !dispatch.open_tasks().any(|t| t.spec.stations.contains(&s))
-                        })
-                        .collect();
-                    if open.is_empty() {
-                        continue;
-                    }
-                    let spec = TaskSpec {
-                        dwell_s,
-                        robot: Some(i),
-                        ..TaskSpec::goto(open[rng.usize(..open.len())])
-                    };
-                    if dispatch.submit(&fleet, spec, now).is_ok() {
-                        submitted += 1;
-                    }
-                }
-            }
-            for i in 0..n {
-                let free = dispatch.is_free(i);
-                if free && !was_free[i] {
-                    free_since_s[i] = now;
-                }
-                was_free[i] = free;
-            }
+            let fed = source.feed(&fleet, &mut dispatch, now);
+            submitted += fed.submitted;
+            failed += fed.refused;
             let goals: Vec<AreaId> = (0..n).map(|i| fleet.goal(i)).collect();
             // Who stands at the end of its route now (a route the tick replaces is no longer
             // idle, so this is only read of robots whose route stays).

@@ -25,6 +25,7 @@ fn samples() -> Vec<Vec<u8>> {
             robot: 3,
             heard: Some((10, [1.0, 2.0])),
         }),
+        route_version: 1,
     };
     vec![
         encode(&grant),
@@ -44,6 +45,16 @@ fn samples() -> Vec<Vec<u8>> {
             k: 2,
             held_to: 3,
             arrived: false,
+            route_version: 1,
+        }),
+        encode(&Route {
+            epoch: 7,
+            robot: 1,
+            version: 2,
+            route: vec![0, 1, 2],
+            interfaces: vec![0, 1],
+            k: 0,
+            goal: [5.0, 0.5],
         }),
         encode(&Command {
             step: 4,
@@ -86,6 +97,8 @@ fn decode_all(bytes: &[u8]) -> usize {
         decode::<Hello>(bytes).is_ok(),
         decode::<Finished>(bytes).is_ok(),
         decode::<Plan>(bytes).is_ok_and(|p| p.validate().is_ok()),
+        decode::<Route>(bytes).is_ok_and(|r| r.validate(64, 64).is_ok()),
+        claimnav_protocol::task_api::TaskRequest::parse(bytes).is_ok(),
         decode::<Setup>(bytes).is_ok(),
         decode::<AgentReport>(bytes).is_ok(),
         decode::<CoordinatorReport>(bytes).is_ok(),

@@ -12,7 +12,8 @@ use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2, robot};
 use claimnav_protocol::PROTOCOL_VERSION;
 use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{
-    AgentReport, Command, Finished, Grant, Hello, Plan, Pose, Progress, Role, Setup, SolveOutcome,
+    AgentReport, Command, Finished, Grant, Hello, Plan, Pose, Progress, Role, Route, Setup,
+    SolveOutcome,
 };
 
 use crate::transport::{Bus, Transport, cpu_time_s, decode_sample};
@@ -78,6 +79,10 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
     let grant_sub = bus
         .subscribe_newest(&keys.robot(id, RobotTopic::Grant), 32)
         .await?;
+    // A lifelong run's new routes (the newest is the one that counts).
+    let route_sub = bus
+        .subscribe_newest(&keys.robot(id, RobotTopic::Route), 8)
+        .await?;
     let finished_sub = bus.subscribe(&keys.finished()).await?;
     let _alive = bus.alive(Role::Agent, Some(id)).await?;
     let setup = bus.fetch_setup(cfg.patience).await?;
@@ -107,6 +112,11 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                     });
                 }
                 bus.put(&keys.hello(Role::Agent, Some(id)), &hello).await?;
+                continue;
+            }
+            s = route_sub.recv_async() => {
+                let Ok(s) = s else { break };
+                hear_route(&mut core, &s, &who, &mut rejected);
                 continue;
             }
             _ = heartbeat.tick(), if core.has_reported() => {
@@ -171,6 +181,10 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                         Err(e) => rejected.note(&who, format_args!("{e:#}")),
                     }
                 }
+                s = route_sub.recv_async() => {
+                    let Ok(s) = s else { break 'run };
+                    hear_route(&mut core, &s, &who, &mut rejected);
+                }
                 _ = tokio::time::sleep(Duration::from_millis(20)) => {
                     if patience.expired() {
                         return Err(Error::Timeout {
@@ -217,6 +231,23 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
     Ok(report)
 }
 
+/// A route from the coordinator: adopted if it is new and fits the map, else counted.
+fn hear_route(
+    core: &mut AgentCore,
+    s: &zenoh::sample::Sample,
+    who: &str,
+    rejected: &mut crate::transport::Rejections,
+) {
+    match decode_sample::<Route>(s) {
+        Ok(r) => {
+            if let Err(why) = core.receive_route(&r) {
+                rejected.note(who, why);
+            }
+        }
+        Err(e) => rejected.note(who, format_args!("{e:#}")),
+    }
+}
+
 /// What to do with a pose ([`AgentCore::observe`]).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Observed {
@@ -246,6 +277,9 @@ pub struct AgentCore {
     route: Vec<AreaId>,
     interfaces: Vec<InterfaceId>,
     goal: Vec2,
+    /// The version of `route` ([`Route::version`]): a grant of another version is not acted
+    /// on.
+    route_version: u32,
     /// Grants of an older epoch are a previous coordinator's.
     epoch: u64,
     mpc: Mpc,
@@ -304,6 +338,7 @@ impl AgentCore {
             map,
             route,
             interfaces,
+            route_version: 0,
             epoch: setup.epoch,
             mpc: Mpc::new(mpc)?,
             k: 0,
@@ -334,11 +369,51 @@ impl AgentCore {
         self.route.len() - 1
     }
 
+    /// The newest grant, if it is of the route in hand.
+    fn current_grant(&self) -> Option<Grant> {
+        self.grant.filter(|g| g.route_version == self.route_version)
+    }
+
     /// The last area the newest grant lets the robot drive in (its own area without one).
     fn held_to(&self) -> usize {
-        self.grant
+        self.current_grant()
             .map_or(0, |g| g.held_to as usize)
             .clamp(self.k, self.last())
+    }
+
+    /// A new route (a lifelong run's next leg, or a way round): adopted when it is newer than
+    /// the one in hand; the robot is then in its area `k`, holds what the grants of that
+    /// version say, and has not arrived. One for another robot, of an older epoch, or that
+    /// does not fit the map is refused (the reason returned, to be counted).
+    pub fn receive_route(&mut self, r: &Route) -> Result<(), String> {
+        if r.robot != self.id || r.epoch < self.epoch {
+            return Err(format!(
+                "route for robot {} of epoch {} (ours: {}, epoch {})",
+                r.robot, r.epoch, self.id, self.epoch
+            ));
+        }
+        r.validate(self.map.areas.len(), self.map.interfaces.len())?;
+        if r.version <= self.route_version {
+            return Ok(());
+        }
+        let here = self.route[self.k.min(self.last())];
+        let k = r.k as usize;
+        if AreaId(r.route[k]) != here {
+            tracing::warn!(
+                version = r.version,
+                ours = %self.map.area(here).name,
+                theirs = %self.map.area(AreaId(r.route[k])).name,
+                "a new route puts the robot in another area than ours: the coordinator's word is taken"
+            );
+        }
+        self.route = r.route.iter().map(|&a| AreaId(a)).collect();
+        self.interfaces = r.interfaces.iter().map(|&f| InterfaceId(f)).collect();
+        self.goal = Vec2::new(r.goal[0], r.goal[1]);
+        self.k = k;
+        self.route_version = r.version;
+        self.arrived = false;
+        tracing::debug!(version = r.version, areas = r.route.len(), "new route");
+        Ok(())
     }
 
     /// Whether the robot has reported at least once (so there is something to repeat).
@@ -387,6 +462,7 @@ impl AgentCore {
             k: self.k as u32,
             held_to: held_to as u32,
             arrived: self.arrived,
+            route_version: self.route_version,
         };
         self.last_progress = Some(progress);
         Observed::Report(progress)
@@ -427,18 +503,24 @@ impl AgentCore {
         self.plan.take()
     }
 
-    /// Whether the grant answering `step` (or a later one) is in.
+    /// Whether the grant answering `step` (or a later one) is in, for the route in hand.
     pub fn granted(&self, step: u64) -> bool {
-        self.grant.is_some_and(|g| g.step >= step)
+        self.current_grant().is_some_and(|g| g.step >= step)
     }
 
     /// The last progress again, with a new sequence number and what the newest grant holds:
     /// repeated while a grant is awaited and between poses.
     pub fn repeat_progress(&mut self) -> Option<Progress> {
-        let held_to = self.grant.map_or(0, |g| g.held_to);
+        let held_to = self.held_to() as u32;
+        let (k, version) = (self.k as u32, self.route_version);
         let p = self.last_progress.as_mut()?;
         self.seq += 1;
         p.seq = self.seq;
+        if p.route_version != version {
+            // A new route since the report: where the robot is in it.
+            p.k = k;
+            p.route_version = version;
+        }
         p.held_to = held_to.max(p.k);
         Some(*p)
     }
@@ -451,7 +533,7 @@ impl AgentCore {
         let held_to = self.held_to();
         // Following: keep behind the leader where it was last heard of; without word of it,
         // stay out of the area we share with it (the last one we hold), or stop if inside.
-        let leader = self.grant.and_then(|g| g.leader).map(|l| l.robot);
+        let leader = self.current_grant().and_then(|g| g.leader).map(|l| l.robot);
         let leader_at = leader.and_then(|l| {
             let (_, p) = (*self.leaders_at.get(l as usize)?)?;
             Some(Vec2::new(p[0], p[1]))
@@ -600,6 +682,7 @@ mod tests {
             dt_control_s: 0.2,
             max_time_s: 60.0,
             sharing: true,
+            lifelong: false,
         };
         AgentCore::new(0, &setup, MpcParams::default()).unwrap()
     }
@@ -626,6 +709,7 @@ mod tests {
             held_to,
             progress_seen: 0,
             leader: None,
+            route_version: 0,
         }
     }
 

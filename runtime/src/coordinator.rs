@@ -19,6 +19,7 @@ use claimnav_protocol::msg::{
     CoordinatorReport, Finished, Grant, Leader, Method, Plan, Pose, Progress, RobotEnd, Role,
     Setup, Task,
 };
+use claimnav_protocol::task_api::{TaskReply, TaskRequest};
 
 use crate::transport::{Bus, Liveness, Transport, cpu_time_s, decode_sample};
 
@@ -36,6 +37,8 @@ pub struct CoordinatorConfig {
     pub max_time_s: f64,
     pub dt_control_s: f64,
     pub claims: ClaimParams,
+    /// A lifelong run: its tasks and starts (`max_time_s` is then its duration).
+    pub lifelong: Option<crate::lifelong::LifelongPlan>,
 }
 
 /// Keeps the newest measured position of each robot's plans; a plan that does not decode,
@@ -69,19 +72,10 @@ fn hear_plan(
 /// draws it ([`instance::draw_feasible`]).
 pub fn build_setup(cfg: &CoordinatorConfig, epoch: u64) -> Result<(SemanticMap, Setup)> {
     let map = SemanticMap::from_toml_str(&cfg.map_toml, &cfg.map_source)?;
-    let drawn = instance::draw_feasible(&map, cfg.robots, cfg.seed, cfg.claims.budget_states)?;
-    let tasks = drawn
-        .routes
-        .iter()
-        .enumerate()
-        .map(|(i, (areas, ifaces))| Task {
-            robot: i as u32,
-            route: areas.iter().map(|a| a.0).collect(),
-            interfaces: ifaces.iter().map(|f| f.0).collect(),
-            start: drawn.start_poses[i],
-            goal: drawn.goal_points[i],
-        })
-        .collect();
+    let tasks = match &cfg.lifelong {
+        Some(plan) => lifelong_starts(&map, cfg, plan)?,
+        None => drawn_tasks(&map, cfg)?,
+    };
     let setup = Setup {
         version: PROTOCOL_VERSION,
         epoch,
@@ -93,8 +87,58 @@ pub fn build_setup(cfg: &CoordinatorConfig, epoch: u64) -> Result<(SemanticMap, 
         dt_control_s: cfg.dt_control_s,
         max_time_s: cfg.max_time_s,
         sharing: cfg.claims.sharing && cfg.method == Method::Claim,
+        lifelong: cfg.lifelong.is_some(),
     };
     Ok((map, setup))
+}
+
+/// A lifelong run's robots, each idle in its start area (the route of its first task is that
+/// one area), facing east as in the in-process run.
+fn lifelong_starts(
+    map: &SemanticMap,
+    cfg: &CoordinatorConfig,
+    plan: &crate::lifelong::LifelongPlan,
+) -> Result<Vec<Task>> {
+    if cfg.method != Method::Claim {
+        return Err(Error::Protocol(
+            "a lifelong run drives on claims: method claim".into(),
+        ));
+    }
+    let starts = match &plan.starts {
+        Some(s) => s.clone(),
+        None => claimnav_coordinator::lifelong::source::draw_starts(map, cfg.robots, cfg.seed)?,
+    };
+    Ok(starts
+        .iter()
+        .enumerate()
+        .map(|(i, &a)| {
+            let c = map.area(a).centroid;
+            Task {
+                robot: i as u32,
+                route: vec![a.0],
+                interfaces: vec![],
+                start: [c.x, c.y, 0.0],
+                goal: [c.x, c.y],
+            }
+        })
+        .collect())
+}
+
+/// A one-shot run's tasks: the instance drawn exactly as the in-process runner draws it.
+fn drawn_tasks(map: &SemanticMap, cfg: &CoordinatorConfig) -> Result<Vec<Task>> {
+    let drawn = instance::draw_feasible(map, cfg.robots, cfg.seed, cfg.claims.budget_states)?;
+    Ok(drawn
+        .routes
+        .iter()
+        .enumerate()
+        .map(|(i, (areas, ifaces))| Task {
+            robot: i as u32,
+            route: areas.iter().map(|a| a.0).collect(),
+            interfaces: ifaces.iter().map(|f| f.0).collect(),
+            start: drawn.start_poses[i],
+            goal: drawn.goal_points[i],
+        })
+        .collect())
 }
 
 /// Runs the coordinator until the sim announces the end of the run (or Ctrl-C).
@@ -128,6 +172,39 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         .await
         .map_err(|e| Error::zenoh(format!("declaring {}", keys.setup()), e))?;
     let progress_sub = bus.subscribe(&keys.robot_all(RobotTopic::Progress)).await?;
+    // The task API (JSON: `claimnav_protocol::task_api`); a one-shot run rejects submissions.
+    let submit_q = bus
+        .session
+        .declare_queryable(keys.task_submit())
+        .await
+        .map_err(|e| Error::zenoh(format!("declaring {}", keys.task_submit()), e))?;
+    let list_q = bus
+        .session
+        .declare_queryable(keys.task_list())
+        .await
+        .map_err(|e| Error::zenoh(format!("declaring {}", keys.task_list()), e))?;
+    let mut life = match &cfg.lifelong {
+        Some(plan) => {
+            let starts: Vec<claimnav_map::AreaId> = setup
+                .tasks
+                .iter()
+                .map(|t| claimnav_map::AreaId(t.route[0]))
+                .collect();
+            Some(
+                crate::lifelong::Life::new(
+                    &map,
+                    &starts,
+                    cfg.claims,
+                    &plan.tasks,
+                    cfg.seed,
+                    epoch,
+                    setup.dt_control_s,
+                )
+                .map_err(Error::Protocol)?,
+            )
+        }
+        None => None,
+    };
     // With sharing on: every agent's plan, for where a robot's followers must keep behind it
     // (agents hear only the coordinator and the sim, so the coordinator passes it on).
     let plan_sub = match setup.sharing {
@@ -176,7 +253,8 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     let mut rejected = crate::transport::Rejections::default();
 
     let method = setup.method;
-    let grant_now = |ctx: &Ctx<'_>,
+    let grant_now = |route_version: u32,
+                     ctx: &Ctx<'_>,
                      heard: &[Option<(u64, [f64; 2])>],
                      claims: &Claims,
                      k_never: &[usize],
@@ -205,6 +283,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             held_to: held_to as u32,
             progress_seen: p.seq,
             leader,
+            route_version,
         }
     };
     loop {
@@ -220,6 +299,23 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 let Some(change) = change else { continue };
                 let (Liveness::Gone(id) | Liveness::Back(id)) = change;
                 let i = id as usize;
+                if let (Some(l), Liveness::Gone(_), true) = (life.as_mut(), change, claims.is_some()) {
+                    // A lifelong run goes on without it: its tasks fail, the others are
+                    // rerouted round it (an agent back later drives nothing new).
+                    let now_s = next_step as f64 * setup.dt_control_s;
+                    tracing::info!(robot = id, sim_s = now_s, "agent gone: its tasks fail, the others are rerouted round its areas");
+                    for j in l.robot_gone(i, now_s) {
+                        last[j] = l.last(j);
+                        bus.put(&keys.robot(j as u32, RobotTopic::Route), &l.route_msg(j)).await?;
+                    }
+                    for st in l.take_statuses() {
+                        put_json(&bus, &keys.task_status(st.task_id), &st).await;
+                    }
+                    continue;
+                }
+                if life.is_some() {
+                    continue;
+                }
                 let Some(c) = claims.as_ref().filter(|_| i < n) else { continue };
                 // Gone: its robot stays where it stopped and keeps what it holds; its route stays
                 // whole, so what the others are granted meanwhile still leaves it a way home
@@ -277,6 +373,32 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             _ = hello_tick.tick(), if next_step == 0 => {
                 bus.put(&keys.hello(Role::Coordinator, None), &hello).await?;
             }
+            q = submit_q.recv_async() => {
+                let Ok(q) = q else { break };
+                let now_s = next_step as f64 * setup.dt_control_s;
+                let body = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
+                let reply = match (life.as_mut(), TaskRequest::parse(&body)) {
+                    (None, _) => TaskReply::Rejected { reason: "not_lifelong".into(), message: "this run is not lifelong: it takes no tasks (claimnav run --lifelong)".into() },
+                    (Some(_), Err(why)) => TaskReply::Rejected { reason: "bad_request".into(), message: why },
+                    (Some(l), Ok(req)) => l.submit(&req, now_s),
+                };
+                tracing::info!(?reply, "task submitted");
+                if let Err(e) = q.reply(keys.task_submit(), json(&reply)).await {
+                    tracing::warn!(error = %e, "could not reply to a task submission");
+                }
+                if let Some(l) = life.as_mut() {
+                    for st in l.take_statuses() {
+                        put_json(&bus, &keys.task_status(st.task_id), &st).await;
+                    }
+                }
+            }
+            q = list_q.recv_async() => {
+                let Ok(q) = q else { break };
+                let list = life.as_ref().map(|l| l.list()).unwrap_or_default();
+                if let Err(e) = q.reply(keys.task_list(), json(&list)).await {
+                    tracing::warn!(error = %e, "could not reply to a task list query");
+                }
+            }
             q = queryable.recv_async() => {
                 let Ok(q) = q else { break };
                 if let Err(e) = q.reply(keys.setup(), setup_bytes.clone()).await {
@@ -290,11 +412,20 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     Err(e) => { rejected.note("coordinator", format_args!("{e:#}")); continue; }
                 };
                 let from_key = keys.parse_robot(s.key_expr().as_str()).map(|(id, _)| id);
-                if let Err(why) = admit_progress(&p, from_key, &last) {
+                // A report on a route the robot has since been given a new one for: its
+                // indices are of the old route, so nothing of it is applied.
+                let stale = life.as_ref().is_some_and(|l| (p.robot as usize) < n && !l.current(&p));
+                if let Err(why) = admit_progress(&p, from_key, &last, stale) {
                     rejected.note("coordinator", why);
                     continue;
                 }
                 let i = p.robot as usize;
+                if let Some(l) = life.as_mut() {
+                    l.heard(&p);
+                    if l.untaken(i) && claims.is_some() {
+                        bus.put(&keys.robot(p.robot, RobotTopic::Route), &l.route_msg(i)).await?;
+                    }
+                }
                 if latest[i].is_none_or(|old| p.seq > old.seq) {
                     latest[i] = Some(p);
                 }
@@ -307,7 +438,11 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                         // without it: tell it what it holds now.
                         None if !liveness.dead.contains(&p.robot) => {
                             grant_seq[i] += 1;
-                            let g = grant_now(&ctx, &heard, claims, &k_never, &last, grant_seq[i], p.step, &p);
+                            let (v, cx, cl) = match life.as_ref() {
+                                Some(l) => (l.version(i), l.fleet.ctx(), l.fleet.claims()),
+                                None => (0, &ctx, &*claims),
+                            };
+                            let g = grant_now(v, cx, &heard, cl, &k_never, &last, grant_seq[i], p.step, &p);
                             last_grant[i] = Some(g);
                             g
                         }
@@ -418,13 +553,46 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 continue;
             }
             let started = Instant::now();
+            let now_s = next_step as f64 * setup.dt_control_s;
             for (&robot, p) in &reports {
                 let i = robot as usize;
                 let target = (p.k as usize).min(last[i]);
                 let periods = decided_step[i].map_or(1, |d| next_step.saturating_sub(d).max(1));
                 decided_step[i] = Some(next_step);
+                if let Some(l) = life.as_mut() {
+                    if !l.current(p) {
+                        continue;
+                    }
+                    let (k, held_to) = (l.fleet.claims().k(i), l.fleet.claims().held_to(i));
+                    let fleet = &mut l.fleet;
+                    match apply_crossings(k, held_to, i, target, periods, || {
+                        fleet.cross(i).ok().map(|u| u.groups)
+                    }) {
+                        Ok(Some(c)) => {
+                            groups = c.groups;
+                            updates += c.updates;
+                            l.crossed(now_s);
+                        }
+                        Ok(None) => {}
+                        Err(why) => {
+                            refused += 1;
+                            rejected.note("coordinator", why);
+                        }
+                    }
+                    continue;
+                }
                 match setup.method {
-                    Method::Claim => match apply_crossings(&ctx, claims, i, target, periods) {
+                    Method::Claim => match apply_crossings(
+                        claims.k(i),
+                        claims.held_to(i),
+                        i,
+                        target,
+                        periods,
+                        || {
+                            claims.cross(&ctx, i).ok()?;
+                            Some(update(&ctx, claims).groups)
+                        },
+                    ) {
                         Ok(Some(c)) => {
                             groups = c.groups;
                             updates += c.updates;
@@ -438,6 +606,16 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     Method::Never => k_never[i] = k_never[i].max(target),
                 }
             }
+            if let Some(l) = life.as_mut() {
+                for j in l.after_step(now_s, 1.0) {
+                    last[j] = l.last(j);
+                    bus.put(&keys.robot(j as u32, RobotTopic::Route), &l.route_msg(j))
+                        .await?;
+                }
+                for st in l.take_statuses() {
+                    put_json(&bus, &keys.task_status(st.task_id), &st).await;
+                }
+            }
             step_ms.push(started.elapsed().as_secs_f64() * 1e3);
             group_sizes.push(match setup.method {
                 Method::Claim => groups.iter().map(Vec::len).max().unwrap_or(1) as f64,
@@ -446,10 +624,15 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             for (&robot, p) in &reports {
                 let i = robot as usize;
                 grant_seq[i] += 1;
+                let (v, cx, cl) = match life.as_ref() {
+                    Some(l) => (l.version(i), l.fleet.ctx(), l.fleet.claims()),
+                    None => (0, &ctx, &*claims),
+                };
                 let g = grant_now(
-                    &ctx,
+                    v,
+                    cx,
                     &heard,
-                    claims,
+                    cl,
                     &k_never,
                     &last,
                     grant_seq[i],
@@ -471,6 +654,13 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         }
     }
     let gone: Vec<usize> = liveness.dead.iter().map(|&i| i as usize).collect();
+    let (ctx, claims) = match life.as_ref() {
+        Some(l) => (
+            l.fleet.ctx().clone(),
+            claims.map(|_| l.fleet.claims().clone()),
+        ),
+        None => (ctx, claims),
+    };
     let robots = claims
         .as_ref()
         .map(|c| {
@@ -499,6 +689,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         bytes_sent,
         faults_dropped: bus.injected().0,
         rejected_messages: rejected.count + refused,
+        lifelong: life.as_ref().map(crate::lifelong::Life::report),
     };
     for _ in 0..3 {
         bus.put(&keys.coordinator_report(), &report).await?;
@@ -579,14 +770,19 @@ fn reroute<'m>(
 /// Whether a progress report may be looked at: it names the robot whose key it came on, a
 /// robot of the run, and a holding that fits its route (what a restore would be built from).
 /// The reason otherwise, to be counted.
-fn admit_progress(p: &Progress, from_key: Option<u32>, last: &[usize]) -> Result<(), String> {
+fn admit_progress(
+    p: &Progress,
+    from_key: Option<u32>,
+    last: &[usize],
+    stale: bool,
+) -> Result<(), String> {
     if from_key != Some(p.robot) || p.robot as usize >= last.len() {
         return Err(format!(
             "progress of robot {} on the key of robot {from_key:?}",
             p.robot
         ));
     }
-    if p.k > p.held_to || p.held_to as usize > last[p.robot as usize] {
+    if p.k > p.held_to || (!stale && p.held_to as usize > last[p.robot as usize]) {
         return Err(format!(
             "robot {} reports area {} held to {}: not on its route",
             p.robot, p.k, p.held_to
@@ -608,29 +804,37 @@ struct Crossed {
 /// a report is refused whole (the reason returned), so nothing it holds is released on its
 /// word. `Ok(None)` when there was nothing to cross.
 fn apply_crossings(
-    ctx: &Ctx<'_>,
-    claims: &mut Claims,
+    k: usize,
+    held_to: usize,
     i: usize,
     target: usize,
     periods: u64,
+    mut cross: impl FnMut() -> Option<Vec<Vec<usize>>>,
 ) -> Result<Option<Crossed>, String> {
-    if target > claims.held_to(i) || target as u64 > claims.k(i) as u64 + 2 * periods {
+    if target > held_to || target as u64 > k as u64 + 2 * periods {
         return Err(format!(
-            "robot {i} reports area index {target} (at {}, held to {}): refused",
-            claims.k(i),
-            claims.held_to(i)
+            "robot {i} reports area index {target} (at {k}, held to {held_to}): refused"
         ));
     }
     let mut done = None;
-    while claims.k(i) < target {
-        if claims.cross(ctx, i).is_err() {
-            break;
-        }
-        let groups = update(ctx, claims).groups;
+    for _ in k..target {
+        let Some(groups) = cross() else { break };
         let updates = done.as_ref().map_or(0, |d: &Crossed| d.updates) + 1;
         done = Some(Crossed { groups, updates });
     }
     Ok(done)
+}
+
+/// A task API payload as JSON text.
+fn json(v: &impl serde::Serialize) -> String {
+    serde_json::to_string(v).unwrap_or_else(|e| format!("{{\"error\":\"{e}\"}}"))
+}
+
+/// Publishes a task API payload (a lost status is not worth failing the run for).
+async fn put_json(bus: &Bus, key: &str, v: &impl serde::Serialize) {
+    if let Err(e) = bus.session.put(key, json(v)).await {
+        tracing::warn!(key, error = %e, "could not publish a task status");
+    }
 }
 
 #[cfg(test)]
@@ -650,6 +854,7 @@ mod tests {
             k,
             held_to,
             arrived: false,
+            route_version: 0,
         }
     }
 
@@ -658,11 +863,11 @@ mod tests {
     #[test]
     fn forged_or_impossible_progress_is_not_admitted() {
         let last = [3, 3];
-        assert!(admit_progress(&progress(0, 1, 2), Some(0), &last).is_ok());
-        assert!(admit_progress(&progress(0, 1, 2), Some(1), &last).is_err());
-        assert!(admit_progress(&progress(5, 0, 0), Some(5), &last).is_err());
-        assert!(admit_progress(&progress(1, 2, 1), Some(1), &last).is_err());
-        assert!(admit_progress(&progress(1, 0, 4), Some(1), &last).is_err());
+        assert!(admit_progress(&progress(0, 1, 2), Some(0), &last, false).is_ok());
+        assert!(admit_progress(&progress(0, 1, 2), Some(1), &last, false).is_err());
+        assert!(admit_progress(&progress(5, 0, 0), Some(5), &last, false).is_err());
+        assert!(admit_progress(&progress(1, 2, 1), Some(1), &last, false).is_err());
+        assert!(admit_progress(&progress(1, 0, 4), Some(1), &last, false).is_err());
     }
 
     /// Crossings are applied only within the grant and at a plausible pace; a report beyond
@@ -676,15 +881,20 @@ mod tests {
         update(&ctx, &mut claims);
         let held = claims.held_to(0);
         assert_eq!(held, 3, "a lone robot is granted its whole route");
+        let apply = |claims: &mut Claims, target| {
+            let (k, held_to) = (claims.k(0), claims.held_to(0));
+            apply_crossings(k, held_to, 0, target, 1, || {
+                claims.cross(&ctx, 0).ok()?;
+                Some(update(&ctx, claims).groups)
+            })
+        };
         // Three areas in one period: refused, still in A.
-        assert!(apply_crossings(&ctx, &mut claims, 0, 3, 1).is_err());
+        assert!(apply(&mut claims, 3).is_err());
         assert_eq!(claims.k(0), 0);
         // Two areas in one period: applied.
-        let crossed = apply_crossings(&ctx, &mut claims, 0, 2, 1)
-            .unwrap()
-            .unwrap();
+        let crossed = apply(&mut claims, 2).unwrap().unwrap();
         assert_eq!((claims.k(0), crossed.updates), (2, 2));
         // Nothing to cross: nothing done.
-        assert_eq!(apply_crossings(&ctx, &mut claims, 0, 2, 1).unwrap(), None);
+        assert_eq!(apply(&mut claims, 2).unwrap(), None);
     }
 }

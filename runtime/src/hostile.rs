@@ -63,6 +63,7 @@ pub async fn run(
                     held_to: 10_000,
                     progress_seen: 0,
                     leader: None,
+                    route_version: 0,
                 };
                 bus.put(&keys.robot(r, RobotTopic::Grant), &g).await
             }
@@ -76,6 +77,7 @@ pub async fn run(
                     held_to: 10_000,
                     progress_seen: 0,
                     leader: None,
+                    route_version: 0,
                 };
                 bus.put(&keys.robot(r, RobotTopic::Grant), &g).await
             }
@@ -87,6 +89,7 @@ pub async fn run(
                     k: 1,
                     held_to: 1,
                     arrived: false,
+                    route_version: 0,
                 };
                 bus.put(&keys.robot(robots + 3, RobotTopic::Progress), &p)
                     .await
@@ -100,6 +103,7 @@ pub async fn run(
                     k: 10_000,
                     held_to: 10_000,
                     arrived: true,
+                    route_version: 0,
                 };
                 bus.put(&keys.robot(r, RobotTopic::Progress), &p).await
             }

@@ -157,6 +157,13 @@ pub struct Launch {
     /// Where the safety monitor connects (default, `None`: the coordinator and the sim).
     /// A run whose monitor cannot start is not started.
     pub monitor_connect: Option<Vec<String>>,
+    /// A lifelong run: the coordinator's task flags (`--lifelong --dwell-s 1`, `--tasks FILE`),
+    /// empty for a one-shot run. `max_time_s` is then the run's duration.
+    pub lifelong: Vec<String>,
+    /// The coordinator's endpoint (default: a free loopback port).
+    pub coordinator_listen: Option<String>,
+    /// The fleet's name (default: `run<pid>`).
+    pub fleet: Option<String>,
 }
 
 /// A process fault during a run, at (the first control step at or after) a sim time.
@@ -279,11 +286,14 @@ pub fn launch_recorded(
     // peer of `--hostile` connects to every process.
     let ports = free_ports(2 + l.robots)?;
     let at = |port: u16| format!("tcp/127.0.0.1:{port}");
-    let endpoint = at(ports[0]);
+    let endpoint = l.coordinator_listen.clone().unwrap_or_else(|| at(ports[0]));
     let sim_endpoint = at(ports[1]);
     let agent_endpoints: Vec<String> = ports[2..].iter().map(|&p| at(p)).collect();
     let both = vec![endpoint.clone(), sim_endpoint.clone()];
-    let fleet = format!("run{}", std::process::id());
+    let fleet = l
+        .fleet
+        .clone()
+        .unwrap_or_else(|| format!("run{}", std::process::id()));
     let log_dir = LogDir::create(std::env::temp_dir().join(format!("claimnav-{fleet}")))?;
     let logs = log_dir.path.clone();
     let method = match l.method {
@@ -335,6 +345,13 @@ pub fn launch_recorded(
         s("--claim-ahead"),
         s(if l.claim_near { "near" } else { "far" }),
     ]);
+    coordinator_args.extend(l.lifelong.iter().cloned());
+    if !l.lifelong.is_empty() {
+        tracing::info!(endpoint = %endpoint, fleet = %fleet, "task API");
+        eprintln!(
+            "task API: claimnav task submit --connect {endpoint} --fleet {fleet} --goal STATION"
+        );
+    }
     let coordinator = spawn(s("coordinator"), coordinator_args.clone(), Stdio::null())?;
     children.push(s("coordinator"), coordinator);
     // The independent safety monitor: a session of its own in this process.

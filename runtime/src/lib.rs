@@ -16,9 +16,11 @@ pub mod error;
 pub mod faults;
 pub mod hostile;
 pub mod launch;
+pub mod lifelong;
 pub mod monitor;
 pub mod recorder;
 pub mod sim;
+pub mod task_client;
 #[cfg(test)]
 mod test_maps;
 pub mod transport;

@@ -18,7 +18,7 @@ use std::time::Duration;
 use crate::error::Result;
 use claimnav_map::{AreaId, AreaSet, SemanticMap};
 use claimnav_protocol::keys::RobotTopic;
-use claimnav_protocol::msg::{Finished, Grant, Pose};
+use claimnav_protocol::msg::{Finished, Grant, Pose, Route};
 use serde::{Deserialize, Serialize};
 
 use crate::transport::{Bus, Transport, decode_sample};
@@ -41,7 +41,15 @@ pub struct MonitorReport {
     pub examples: Vec<String>,
     /// Grants and poses it ignored: undecodable, or forged (an unknown robot, another robot's key, an old epoch).
     pub malformed: u64,
+    /// Routes of a lifelong run heard (each robot's new legs).
+    pub routes_seen: u64,
+    /// Grants whose route the monitor never heard (it cannot say what they hold): must be 0
+    /// for the run to count as checked.
+    pub unverified_grants: u64,
 }
+
+/// Route versions kept per robot: a step's grants are of the newest few.
+const ROUTES_KEPT: usize = 16;
 
 /// Watches the fleet until the sim announces the end, or `stop` resolves.
 /// `ready`, when given, is told once the monitor listens and knows the run (start the agents
@@ -57,15 +65,17 @@ pub async fn run(
     let bus = Bus::open(&transport, &fleet).await?;
     let keys = bus.keys.clone();
     let grant_sub = bus.subscribe(&keys.robot_all(RobotTopic::Grant)).await?;
+    let route_sub = bus.subscribe(&keys.robot_all(RobotTopic::Route)).await?;
     let pose_sub = bus.subscribe(&keys.robot_all(RobotTopic::Pose)).await?;
     let finished_sub = bus.subscribe(&keys.finished()).await?;
     let setup = bus.fetch_setup(Duration::from_secs(60)).await?;
     let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
     let n = setup.tasks.len();
-    let routes: Vec<Vec<AreaId>> = setup
+    // Each robot's routes by version (0: the setup's; a lifelong run's legs after).
+    let mut routes: Vec<BTreeMap<u32, Vec<AreaId>>> = setup
         .tasks
         .iter()
-        .map(|t| t.route.iter().map(|&a| AreaId(a)).collect())
+        .map(|t| BTreeMap::from([(0, t.route.iter().map(|&a| AreaId(a)).collect())]))
         .collect();
     let mut liveness = crate::transport::AgentLiveness::new(&bus).await?;
     if let Some(ready) = ready {
@@ -79,6 +89,25 @@ pub async fn run(
     loop {
         tokio::select! {
             _ = liveness.next(&keys) => {}
+            s = route_sub.recv_async() => {
+                let Ok(s) = s else { break };
+                let from_key = keys.parse_robot(s.key_expr().as_str()).map(|(id, _)| id);
+                match decode_sample::<Route>(&s) {
+                    Ok(rt) if (rt.robot as usize) < n
+                        && from_key == Some(rt.robot)
+                        && rt.epoch >= setup.epoch
+                        && rt.validate(map.areas.len(), map.interfaces.len()).is_ok() =>
+                    {
+                        r.routes_seen += 1;
+                        let kept = &mut routes[rt.robot as usize];
+                        kept.insert(rt.version, rt.route.iter().map(|&a| AreaId(a)).collect());
+                        while kept.len() > ROUTES_KEPT {
+                            kept.pop_first();
+                        }
+                    }
+                    _ => r.malformed += 1,
+                }
+            }
             s = grant_sub.recv_async() => {
                 let Ok(s) = s else { break };
                 // What an agent would act on only: a known robot, on its own key, of the run's
@@ -105,8 +134,14 @@ pub async fn run(
                 let live = |i: usize| !liveness.dead.contains(&(i as u32));
                 if (0..n).all(|i| row[i].is_some() || !live(i)) {
                     r.grant_steps_checked += 1;
-                    let held: Vec<Grant> = (0..n).filter(|&i| live(i)).filter_map(|i| row[i]).collect();
-                    check_grants(&map, &routes, &held, setup.sharing, &mut r);
+                    let mut held: Vec<(Grant, &[AreaId])> = Vec::with_capacity(n);
+                    for g in (0..n).filter(|&i| live(i)).filter_map(|i| row[i]) {
+                        match routes[g.robot as usize].get(&g.route_version) {
+                            Some(route) => held.push((g, route.as_slice())),
+                            None => r.unverified_grants += 1,
+                        }
+                    }
+                    check_grants(&map, &held, setup.sharing, &mut r);
                     let step = g.step;
                     checked_through = Some(step);
                     grants.retain(|&s, _| s > step);
@@ -154,18 +189,17 @@ pub async fn run(
     Ok(r)
 }
 
+/// Compares a step's grants, each with the route its indices are of.
 fn check_grants(
     map: &SemanticMap,
-    routes: &[Vec<AreaId>],
-    held: &[Grant],
+    held: &[(Grant, &[AreaId])],
     sharing: bool,
     r: &mut MonitorReport,
 ) {
     // Each grant's (route, k, held_to), clamped to the route.
     let runs: Vec<(&[AreaId], usize, usize)> = held
         .iter()
-        .map(|g| {
-            let route = routes[g.robot as usize].as_slice();
+        .map(|&(g, route)| {
             let last = route.len().saturating_sub(1);
             let h = (g.held_to as usize).min(last);
             (route, (g.k as usize).min(h), h)
@@ -213,9 +247,9 @@ fn check_grants(
                 if r.examples.len() < 5 {
                     r.examples.push(format!(
                         "step {}: robots {} and {} both granted \"{}\"",
-                        held[a].step,
-                        held[a].robot,
-                        held[b].robot,
+                        held[a].0.step,
+                        held[a].0.robot,
+                        held[b].0.robot,
                         map.area(area).name
                     ));
                 }
@@ -242,6 +276,7 @@ mod tests {
             held_to,
             progress_seen: 0,
             leader: None,
+            route_version: 0,
         }
     }
 
@@ -253,9 +288,9 @@ mod tests {
         let east: Vec<AreaId> = (0..4).map(AreaId).collect();
         let west: Vec<AreaId> = east.iter().rev().copied().collect();
         // Robot 0 in B holding C; robot 1 in A holding B behind it.
-        let follow = [grant(0, 1, 2), grant(1, 0, 1)];
+        let follow = [(grant(0, 1, 2), &east[..]), (grant(1, 0, 1), &east[..])];
         let mut r = MonitorReport::default();
-        check_grants(&map, &[east.clone(), east.clone()], &follow, true, &mut r);
+        check_grants(&map, &follow, true, &mut r);
         assert_eq!(
             (r.double_grants, r.shared_hold_steps),
             (0, 1),
@@ -263,18 +298,12 @@ mod tests {
             r.examples
         );
         let mut off = MonitorReport::default();
-        check_grants(
-            &map,
-            &[east.clone(), east.clone()],
-            &follow,
-            false,
-            &mut off,
-        );
+        check_grants(&map, &follow, false, &mut off);
         assert_eq!((off.double_grants, off.shared_hold_steps), (1, 0));
         // Robot 1 comes west, in C holding B, while robot 0 is in B holding C.
         let mut head_on = MonitorReport::default();
-        let meet = [grant(0, 1, 2), grant(1, 1, 2)];
-        check_grants(&map, &[east, west], &meet, true, &mut head_on);
+        let meet = [(grant(0, 1, 2), &east[..]), (grant(1, 1, 2), &west[..])];
+        check_grants(&map, &meet, true, &mut head_on);
         assert_eq!(head_on.double_grants, 1);
     }
 }

@@ -306,7 +306,9 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
         // Everyone whose agent is alive has arrived. A gone agent may come back (a paused
         // process resumed, a partition healed), so its robot is waited for a while, at
         // wall-clock pace so that its absence lasts as long in sim time as it does for real.
-        let live_done = (0..n).all(|i| arrival[i].is_some() || liveness.dead.contains(&(i as u32)));
+        // A lifelong run goes on to its time limit: its robots take task after task.
+        let live_done = !setup.lifelong
+            && (0..n).all(|i| arrival[i].is_some() || liveness.dead.contains(&(i as u32)));
         let gone_waiting =
             (0..n).any(|i| arrival[i].is_none() && liveness.dead.contains(&(i as u32)));
         let grace_over = liveness
@@ -319,7 +321,12 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
             world.step();
             mark_arrivals(&world, &goals, &mut arrival);
         }
-        for (i, traj) in trajectories.iter_mut().enumerate() {
+        // Not kept in a lifelong run: its memory must not grow with its length.
+        for (i, traj) in trajectories
+            .iter_mut()
+            .enumerate()
+            .filter(|_| !setup.lifelong)
+        {
             if let Ok(p) = world.pose(i) {
                 traj.push([p.x_m, p.y_m]);
             }

@@ -253,3 +253,166 @@ pub fn bench(
         ExitCode::SUCCESS
     })
 }
+
+/// The coordinator's flags of a `claimnav run --lifelong` (what its own `coordinator
+/// --lifelong` takes).
+pub fn coordinator_flags(a: &LifelongArgs, duration_s: f64) -> Result<Vec<String>> {
+    let mut out = vec!["--duration-s".to_owned(), duration_s.to_string()];
+    match &a.tasks {
+        Some(path) => {
+            let abs = std::fs::canonicalize(path)
+                .with_context(|| format!("{}: cannot find the task file", path.display()))?;
+            out.extend(["--tasks".to_owned(), abs.display().to_string()]);
+        }
+        None => {
+            out.push("--lifelong".to_owned());
+            if let Some(d) = a.dwell_s {
+                out.extend(["--dwell-s".to_owned(), d.to_string()]);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// What a lifelong run over processes did (`claimnav run --lifelong --json`).
+#[derive(Debug, serde::Serialize)]
+struct WireLifelong {
+    map: String,
+    lifelong: bool,
+    seed: u64,
+    robots: usize,
+    /// Sim time run, s.
+    duration_s: f64,
+    /// Some task done, no stall, no collision, no double grant, every grant checked.
+    success: bool,
+    tasks_submitted: u64,
+    tasks_done: u64,
+    tasks_done_by_robot: Vec<u64>,
+    tasks_failed: u64,
+    throughput_per_h: f64,
+    /// Timed only in process, where each leg can be driven alone: `claimnav sim --lifelong`.
+    solo_throughput_per_h: Option<f64>,
+    why_null: &'static str,
+    task_latency_s: Option<claimnav_runner::result::Spread>,
+    idle_pct: Option<f64>,
+    routes_adopted: u64,
+    moved_out: u64,
+    nudges: u64,
+    reroutes: u64,
+    refused: std::collections::BTreeMap<String, u64>,
+    stalled: u64,
+    stalled_at_s: Option<f64>,
+    /// Robots whose way ahead met a dead robot's areas with no way round (they wait).
+    cut_off: Vec<u32>,
+    api_submitted: u64,
+    api_rejected: u64,
+    collisions: usize,
+    wall_contacts: usize,
+    double_grants: u64,
+    unverified_grants: u64,
+    grant_steps_checked: u64,
+    dead_agents: Vec<u32>,
+    transport: serde_json::Value,
+}
+
+/// Prints a lifelong run over processes from the sim's outcome and the monitor's report.
+pub fn run_report(
+    src: &Resolved,
+    launched: &claimnav_runtime::launch::Launched,
+    json: bool,
+) -> Result<ExitCode> {
+    let o = &launched.outcome;
+    let m = &launched.monitor;
+    let Some(life) = o.coordinator.as_ref().and_then(|c| c.lifelong.clone()) else {
+        eprintln!(
+            "error: the coordinator's report of the lifelong run never came: nothing to report"
+        );
+        return Ok(ExitCode::from(1));
+    };
+    let mut lat = claimnav_runner::result::Histogram::new();
+    for &l in &life.task_latency_s {
+        lat.add(l);
+    }
+    let hours = o.t_end_s / 3600.0;
+    let r = WireLifelong {
+        map: src.label.clone(),
+        lifelong: true,
+        seed: o.seed,
+        robots: o.robots,
+        duration_s: o.t_end_s,
+        success: life.tasks_done > 0
+            && life.stalled_at_s.is_none()
+            && o.robot_contacts == 0
+            && m.double_grants == 0
+            && m.unverified_grants == 0
+            && m.grant_steps_checked > 0,
+        tasks_submitted: life.tasks_submitted,
+        tasks_done: life.tasks_done,
+        tasks_done_by_robot: life.tasks_done_by_robot.clone(),
+        tasks_failed: life.tasks_failed,
+        throughput_per_h: if hours > 0.0 {
+            life.tasks_done as f64 / hours
+        } else {
+            0.0
+        },
+        solo_throughput_per_h: None,
+        why_null: "solo_throughput_per_h: each leg is timed alone only in process (claimnav sim --lifelong)",
+        task_latency_s: claimnav_runner::result::Spread::of(&lat),
+        idle_pct: (life.robot_steps > 0)
+            .then(|| 100.0 * life.idle_steps as f64 / life.robot_steps as f64),
+        routes_adopted: life.routes_adopted,
+        moved_out: life.moved_out,
+        nudges: life.nudges,
+        reroutes: life.reroutes,
+        refused: life.refused.iter().cloned().collect(),
+        stalled: u64::from(life.stalled_at_s.is_some()),
+        stalled_at_s: life.stalled_at_s,
+        cut_off: life.cut_off.clone(),
+        api_submitted: life.api_submitted,
+        api_rejected: life.api_rejected,
+        collisions: o.robot_contacts,
+        wall_contacts: o.wall_contacts,
+        double_grants: m.double_grants,
+        unverified_grants: m.unverified_grants,
+        grant_steps_checked: m.grant_steps_checked,
+        dead_agents: o.dead_agents.clone(),
+        transport: {
+            let mut t = crate::report::transport_json(o);
+            t["monitor"] = serde_json::to_value(m)?;
+            t
+        },
+    };
+    if json {
+        emit_json(serde_json::to_value(&r)?)?;
+    } else {
+        emit(&format!(
+            "{} (claim over processes, {} robots, seed {}, lifelong {:.0} s): {} — {} tasks done ({:.0}/h), latency median {} s, idle {} %, {} moved out, {} rerouted, {} collisions, {} double grants, {} stalls{}",
+            r.map,
+            r.robots,
+            r.seed,
+            r.duration_s,
+            if r.success { "success" } else { "FAILED" },
+            r.tasks_done,
+            r.throughput_per_h,
+            r.task_latency_s
+                .map_or_else(|| "n/a".to_owned(), |s| format!("{:.1}", s.median)),
+            r.idle_pct
+                .map_or_else(|| "n/a".to_owned(), |x| format!("{x:.1}")),
+            r.moved_out,
+            r.reroutes,
+            r.collisions,
+            r.double_grants,
+            r.stalled,
+            if r.dead_agents.is_empty() {
+                String::new()
+            } else {
+                format!(", agents gone: {:?}", r.dead_agents)
+            },
+        ))?;
+    }
+    Ok(if r.success {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}

@@ -6,4 +6,5 @@ pub mod lifelong;
 pub mod map;
 pub mod process;
 pub mod sim;
+pub mod task;
 pub mod verify;

@@ -13,15 +13,37 @@ use crate::{report, scenario};
 
 pub fn run(a: RunArgs) -> Result<ExitCode> {
     let src = scenario::resolve(&a.source)?;
-    let fleet = a.fleet.validate(&src.label, src.default_robots)?;
-    // Fail here, not in a child, on an instance that cannot be drawn.
-    claimnav_coordinator::instance::draw_feasible(
-        &src.map,
-        fleet.robots,
-        fleet.seed,
-        ClaimParams::default().budget_states,
-    )
-    .with_context(|| src.label.clone())?;
+    let mut fleet = a.fleet.validate(&src.label, src.default_robots)?;
+    if let Some(flag) = a.lifelong.stray().first() {
+        bail!("{flag} is for lifelong runs: add --lifelong or --tasks FILE");
+    }
+    // Fail here, not in a child, on an instance or a task file that cannot be used.
+    let lifelong = if a.lifelong.any() {
+        if a.method != crate::args::ProcessMethod::Claim {
+            bail!("a lifelong run drives on claims: --method claim");
+        }
+        let cfg = crate::cmd::lifelong::config(
+            &src.map,
+            &fleet,
+            claimnav_runner::Method::Claim,
+            &a.lifelong,
+        )?;
+        if cfg.starts.is_none() {
+            claimnav_coordinator::lifelong::source::draw_starts(&src.map, fleet.robots, fleet.seed)
+                .with_context(|| src.label.clone())?;
+        }
+        fleet.max_time_s = cfg.duration_s;
+        crate::cmd::lifelong::coordinator_flags(&a.lifelong, cfg.duration_s)?
+    } else {
+        claimnav_coordinator::instance::draw_feasible(
+            &src.map,
+            fleet.robots,
+            fleet.seed,
+            ClaimParams::default().budget_states,
+        )
+        .with_context(|| src.label.clone())?;
+        Vec::new()
+    };
     let mut events: Vec<launch::ProcessFault> = a
         .kill_coordinator_at
         .iter()
@@ -59,6 +81,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         sharing: fleet.claims.sharing,
         claim_near: fleet.claims.short_claims,
         monitor_connect: None,
+        lifelong,
+        coordinator_listen: a.coordinator_listen.clone(),
+        fleet: a.fleet_name.clone(),
     };
     let children = std::sync::Arc::new(launch::Children::default());
     let on_signal = children.clone();
@@ -79,6 +104,9 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             return Ok(ExitCode::from(1));
         }
     };
+    if a.lifelong.any() {
+        return crate::cmd::lifelong::run_report(&src, &launched, a.json);
+    }
     let result = report::from_processes(&src.map, &launched.outcome);
     let mut transport = report::transport_json(&launched.outcome);
     transport["monitor"] = serde_json::to_value(&launched.monitor)?;
@@ -172,7 +200,22 @@ pub fn view(a: crate::args::ViewCmdArgs) -> Result<ExitCode> {
 
 pub fn coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
     let src = scenario::resolve(&a.source)?;
-    let fleet = a.fleet.validate(&src.label, src.default_robots)?;
+    let mut fleet = a.fleet.validate(&src.label, src.default_robots)?;
+    let lifelong = if a.lifelong.any() {
+        let cfg = crate::cmd::lifelong::config(
+            &src.map,
+            &fleet,
+            claimnav_runner::Method::Claim,
+            &a.lifelong,
+        )?;
+        fleet.max_time_s = cfg.duration_s;
+        Some(claimnav_runtime::lifelong::LifelongPlan {
+            tasks: cfg.tasks,
+            starts: cfg.starts,
+        })
+    } else {
+        None
+    };
     let cfg = claimnav_runtime::coordinator::CoordinatorConfig {
         transport: a.net.transport(),
         fleet: a.net.fleet.clone(),
@@ -184,6 +227,7 @@ pub fn coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
         max_time_s: fleet.max_time_s,
         dt_control_s: fleet.mpc.dt_s,
         claims: fleet.claims,
+        lifelong,
     };
     let rt = claimnav_runtime::transport::runtime(2)?;
     rt.block_on(claimnav_runtime::coordinator::run(cfg))?;

@@ -82,6 +82,8 @@ pub enum TaskRejection {
     Closed { station: String },
     #[error("the fleet has no robot {robot}")]
     UnknownRobot { robot: usize },
+    #[error("robot {robot}'s agent is gone")]
+    RobotGone { robot: usize },
     #[error("no route from \"{from}\" to \"{to}\"")]
     Unreachable { from: String, to: String },
     #[error("dwell {dwell_s} s: a dwell is a finite time ≥ 0")]
@@ -126,6 +128,8 @@ enum Duty {
         id: u64,
         phase: Phase,
     },
+    /// Its agent is gone ([`Dispatcher::fail_robot`]): it takes no task again.
+    Gone,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -187,6 +191,9 @@ impl Dispatcher {
         }
         if let Some(robot) = spec.robot.filter(|&r| r >= fleet.n_robots()) {
             return Err(TaskRejection::UnknownRobot { robot });
+        }
+        if let Some(robot) = spec.robot.filter(|&r| self.duty[r] == Duty::Gone) {
+            return Err(TaskRejection::RobotGone { robot });
         }
         for &s in &spec.stations {
             if !map.area(s).wait_allowed {
@@ -277,7 +284,7 @@ impl Dispatcher {
         match self.duty[i] {
             Duty::Task { id, .. } => Some(id),
             Duty::MovingOut { task } => task,
-            Duty::Free => None,
+            Duty::Free | Duty::Gone => None,
         }
     }
 
@@ -301,6 +308,7 @@ impl Dispatcher {
         for d in &self.duty {
             out.extend(match *d {
                 Duty::Free => [0, 0],
+                Duty::Gone => [5, 0],
                 Duty::MovingOut { task } => [1, task.map_or(0, |t| t as u32)],
                 Duty::Task { id, phase } => [
                     match phase {
@@ -323,8 +331,9 @@ impl Dispatcher {
         out
     }
 
-    /// Fails every open task bound to robot `i` or only for it (its agent is gone), and frees
-    /// it: no task is left waiting for a robot that will not come.
+    /// Fails every open task bound to robot `i` or only for it (its agent is gone), and takes
+    /// it out of service: no task is left waiting for a robot that will not come, and none is
+    /// given to it again.
     pub fn fail_robot(&mut self, i: usize, now_s: f64, why: &str) -> Vec<Change> {
         let ids: Vec<u64> = self
             .open
@@ -332,7 +341,7 @@ impl Dispatcher {
             .filter(|t| t.robot == Some(i) || t.spec.robot == Some(i))
             .map(|t| t.id)
             .collect();
-        self.duty[i] = Duty::Free;
+        self.duty[i] = Duty::Gone;
         ids.into_iter()
             .filter_map(|id| self.finish(id, TaskState::Failed, now_s, Some(why.to_owned())))
             .collect()
@@ -389,6 +398,7 @@ impl Dispatcher {
             |h, (j, d)| {
                 let v = match *d {
                     Duty::Free => 0,
+                    Duty::Gone => 5,
                     Duty::MovingOut { task } => 1 + (task.unwrap_or(0) << 3),
                     Duty::Task { id, phase } => {
                         (id << 3)

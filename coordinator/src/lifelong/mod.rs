@@ -25,6 +25,7 @@ use crate::policy::{self, ClaimParams, Claims, CrossError, Ctx, UpdateReport, up
 
 mod dispatch;
 pub mod file;
+pub mod source;
 pub mod verify;
 
 pub use dispatch::{Change, Dispatcher, Task, TaskRejection, TaskSpec, TaskState, TickReport};
@@ -395,6 +396,40 @@ impl<'m> Fleet<'m> {
         interfaces.extend_from_slice(&tail.interfaces);
         self.adopt_routes(BTreeMap::from([(i, (areas, interfaces, self.claims.k(i)))]))?;
         Ok(true)
+    }
+
+    /// Robot `i` will not move again (its agent is gone): what it holds stays held (it is
+    /// there), no new route passes those areas, every other robot whose route ahead passes
+    /// them is rerouted round them where the map allows, and `i`'s own route ends with what
+    /// it holds (when a schedule allows it, which the reroutes are for). Returns the robots
+    /// whose route ahead still meets its areas: they wait at its edge, reported.
+    pub fn retire(&mut self, i: usize) -> Result<Vec<usize>, Refusal> {
+        if i >= self.n_robots() {
+            return Err(Refusal::UnknownRobot { robot: i });
+        }
+        let (k, held_to) = (self.claims.k(i), self.claims.held_to(i));
+        let mut gone = AreaSet::with_capacity(self.map.areas.len());
+        for &a in &self.ctx.table.route(i)[k..=held_to] {
+            gone.union_with(self.map.exclusive_set(a));
+        }
+        self.closed.union_with(&gone);
+        self.version += 1;
+        for j in (0..self.n_robots()).filter(|&j| j != i) {
+            // A refusal leaves its route as it was: it is reported below if it meets them.
+            let _ = self.reroute(j, &gone);
+        }
+        let route = self.ctx.table.route(i)[..=held_to].to_vec();
+        let interfaces = self.interfaces[i][..held_to].to_vec();
+        let _ = self.adopt_routes(BTreeMap::from([(i, (route, interfaces, k))]));
+        Ok((0..self.n_robots())
+            .filter(|&j| j != i)
+            .filter(|&j| {
+                let route = self.ctx.table.route(j);
+                route[self.claims.k(j)..]
+                    .iter()
+                    .any(|a| gone.intersects(self.map.exclusive_set(*a)))
+            })
+            .collect())
     }
 
     /// Adopts routes that start in each robot's current area.
