@@ -715,3 +715,127 @@ fn a_run_is_refused_without_its_safety_monitor() {
     let logs = std::env::temp_dir().join(format!("claimnav-run{}", std::process::id()));
     assert!(!logs.exists(), "{} left behind", logs.display());
 }
+
+/// `claimnav run --lifelong` over processes: the coordinator's dispatcher keeps every robot
+/// busy, routes travel to the agents versioned, and the independent monitor checks every
+/// step's grants against the routes they index.
+#[test]
+fn a_lifelong_fleet_over_processes_keeps_doing_tasks_safely() {
+    let v = run_json(&[
+        "run",
+        "--scenario",
+        "s2",
+        "--lifelong",
+        "--duration-s",
+        "90",
+        "--seed",
+        "2",
+        "--dwell-s",
+        "1",
+    ]);
+    let at = "s2 lifelong 90 s over processes";
+    assert_safe(&v, at);
+    assert_eq!(v["success"], true, "{at}: {v}");
+    assert_eq!(v["stalled"], 0, "{at}");
+    assert_eq!(
+        v["unverified_grants"], 0,
+        "{at}: grants the monitor could not read"
+    );
+    assert!(
+        v["grant_steps_checked"].as_u64().unwrap() >= 400,
+        "{at}: {v}"
+    );
+    // Each robot takes route after route: more routes than robots, and tasks done by most.
+    assert!(v["routes_adopted"].as_u64().unwrap() > 6, "{at}: {v}");
+    let by_robot: Vec<u64> = v["tasks_done_by_robot"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_u64().unwrap())
+        .collect();
+    assert!(
+        by_robot.iter().filter(|&&d| d > 0).count() >= 4,
+        "{at}: tasks by robot {by_robot:?}"
+    );
+    assert_eq!(
+        v["tasks_done"].as_u64().unwrap(),
+        by_robot.iter().sum::<u64>()
+    );
+}
+
+/// The task API from the command line against a running lifelong fleet fed by nothing else:
+/// a station that is not on the map is rejected with its reason, a task to a real one is
+/// accepted, followed from queued to done, and listed; the run's figures count both.
+#[test]
+fn a_task_submitted_through_the_api_is_done_and_its_status_followed() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let fleet = format!("api{}", std::process::id());
+    let run = spawn(
+        &[
+            "run",
+            "--scenario",
+            "s2",
+            "--robots",
+            "3",
+            "--tasks",
+            "scenarios/tasks/s2-api.toml",
+            "--duration-s",
+            "75",
+            "--realtime",
+            "--coordinator-listen",
+            &endpoint,
+            "--fleet-name",
+            &fleet,
+            "--json",
+        ],
+        std::process::Stdio::piped(),
+    );
+    let client = |extra: &[&str]| {
+        let mut args = vec!["task"];
+        args.extend_from_slice(extra);
+        args.extend(["--connect", &endpoint, "--fleet", &fleet, "--wait-s", "30"]);
+        claimnav(&args)
+    };
+    let bad = client(&["submit", "--goal", "NOWHERE"]);
+    assert!(!bad.status.success());
+    let reply: serde_json::Value = serde_json::from_slice(&bad.stdout).unwrap();
+    assert_eq!(reply["result"], "rejected", "{reply}");
+    assert_eq!(reply["reason"], "unknown_station", "{reply}");
+    let good = client(&["submit", "--goal", "A33", "--follow", "60"]);
+    let lines = text(&good.stdout);
+    assert!(good.status.success(), "{lines} {}", text(&good.stderr));
+    let states: Vec<String> = lines
+        .lines()
+        .map(|l| {
+            let s: serde_json::Value = serde_json::from_str(l).unwrap();
+            s["state"].as_str().unwrap().to_owned()
+        })
+        .collect();
+    assert_eq!(
+        states.first().map(String::as_str),
+        Some("queued"),
+        "{lines}"
+    );
+    assert!(states.iter().any(|s| s == "active"), "{lines}");
+    assert_eq!(states.last().map(String::as_str), Some("done"), "{lines}");
+    let list = client(&["list"]);
+    let tasks: serde_json::Value = serde_json::from_slice(&list.stdout).unwrap();
+    let done: Vec<&serde_json::Value> = tasks
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|t| t["state"] == "done")
+        .collect();
+    assert_eq!(done.len(), 1, "{tasks}");
+    assert_eq!(done[0]["stations"][0], "A33");
+    assert!(done[0]["robot"].is_u64(), "{tasks}");
+    let out = run.wait_with_output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_safe(&v, "api run");
+    assert_eq!(
+        (v["api_submitted"].as_u64(), v["api_rejected"].as_u64()),
+        (Some(1), Some(1)),
+        "{v}"
+    );
+    assert_eq!(v["tasks_done"], 1, "{v}");
+}

@@ -308,7 +308,11 @@ struct WireLifelong {
     api_rejected: u64,
     collisions: usize,
     wall_contacts: usize,
+    /// Control steps at which a robot's disc was not inside the areas it held (its agent's
+    /// count).
+    left_held_areas: u64,
     double_grants: u64,
+    physical_overlaps: u64,
     unverified_grants: u64,
     grant_steps_checked: u64,
     dead_agents: Vec<u32>,
@@ -344,6 +348,7 @@ pub fn run_report(
             && life.stalled_at_s.is_none()
             && o.robot_contacts == 0
             && m.double_grants == 0
+            && m.physical_overlaps == 0
             && m.unverified_grants == 0
             && m.grant_steps_checked > 0,
         tasks_submitted: life.tasks_submitted,
@@ -372,7 +377,14 @@ pub fn run_report(
         api_rejected: life.api_rejected,
         collisions: o.robot_contacts,
         wall_contacts: o.wall_contacts,
+        left_held_areas: o
+            .agents
+            .iter()
+            .flatten()
+            .map(|a| u64::from(a.left_held_steps))
+            .sum(),
         double_grants: m.double_grants,
+        physical_overlaps: m.physical_overlaps,
         unverified_grants: m.unverified_grants,
         grant_steps_checked: m.grant_steps_checked,
         dead_agents: o.dead_agents.clone(),

@@ -198,10 +198,11 @@ pub fn parse(
             line,
         });
     }
-    if raw.task.is_empty() {
+    // With starts and no task: a fleet fed only through the task API.
+    if raw.task.is_empty() && starts.is_none() {
         problems.push(Problem {
             line: None,
-            message: "no [[task]] in the file".to_owned(),
+            message: "no [[task]] in the file (and no starts: give the starts of a fleet fed only through the task API)".to_owned(),
         });
     }
     if problems.is_empty() {
