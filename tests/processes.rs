@@ -839,3 +839,40 @@ fn a_task_submitted_through_the_api_is_done_and_its_status_followed() {
     );
     assert_eq!(v["tasks_done"], 1, "{v}");
 }
+
+/// A lifelong fleet whose agent is killed goes on: the gone robot's task fails, the robots
+/// whose way it blocks stop short or are reported, and the others keep doing tasks, with no
+/// grant the monitor could not check.
+#[test]
+fn a_lifelong_fleet_goes_on_after_an_agent_is_killed() {
+    let v = run_json(&[
+        "run",
+        "--scenario",
+        "s2",
+        "--lifelong",
+        "--duration-s",
+        "120",
+        "--seed",
+        "2",
+        "--kill-agent",
+        "1@40",
+    ]);
+    let at = "s2 lifelong, agent 1 killed at 40 s";
+    assert_safe(&v, at);
+    assert_eq!(v["dead_agents"], serde_json::json!([1]), "{at}: {v}");
+    assert_eq!(v["stalled"], 0, "{at}: {v}");
+    assert_eq!(v["unverified_grants"], 0, "{at}");
+    assert!(
+        v["tasks_failed"].as_u64().unwrap() >= 1,
+        "{at}: the gone robot's task: {v}"
+    );
+    assert!(
+        v["tasks_done_since_gone"].as_u64().unwrap() >= 2,
+        "{at}: the others go on: {v}"
+    );
+    // Checked on through the end, not only until the kill.
+    assert!(
+        v["grant_steps_checked"].as_u64().unwrap() >= 550,
+        "{at}: {v}"
+    );
+}

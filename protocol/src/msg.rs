@@ -421,6 +421,11 @@ pub struct LifelongReport {
     /// Robots whose route ahead meets a dead robot's areas with no way round: they wait
     /// (reported, not stranded silently).
     pub cut_off: Vec<u32>,
+    /// Tasks done since the first agent went away (`None`: none did): the fleet goes on.
+    pub tasks_done_since_gone: Option<u64>,
+    /// At the end, after an agent went away: free robots that can reach no station (the
+    /// robots that will not move again close their way out). Reported, not left silent.
+    pub stranded: Vec<u32>,
     /// When the fleet stalled: no crossing and no task change for 30 s of sim time while
     /// tasks were open (`None`: it never did).
     pub stalled_at_s: Option<f64>,

@@ -379,7 +379,10 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 let body = q.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
                 let reply = match (life.as_mut(), TaskRequest::parse(&body)) {
                     (None, _) => TaskReply::Rejected { reason: "not_lifelong".into(), message: "this run is not lifelong: it takes no tasks (claimnav run --lifelong)".into() },
-                    (Some(_), Err(why)) => TaskReply::Rejected { reason: "bad_request".into(), message: why },
+                    (Some(l), Err(why)) => {
+                        l.bad_request();
+                        TaskReply::Rejected { reason: "bad_request".into(), message: why }
+                    }
                     (Some(l), Ok(req)) => l.submit(&req, now_s),
                 };
                 tracing::info!(?reply, "task submitted");

@@ -115,6 +115,8 @@ impl<'m> Life<'m> {
                 api_submitted: 0,
                 api_rejected: 0,
                 cut_off: Vec::new(),
+                tasks_done_since_gone: None,
+                stranded: Vec::new(),
                 stalled_at_s: None,
             },
         })
@@ -178,6 +180,20 @@ impl<'m> Life<'m> {
         let fed = self.source.feed(&self.fleet, &mut self.dispatch, now_s);
         self.figures.tasks_submitted += fed.submitted;
         self.figures.tasks_failed += fed.refused;
+        if !fed.rejected.is_empty() {
+            tracing::debug!(rejected = ?fed.rejected, sim_s = now_s, "random tasks not accepted");
+        }
+        if !fed.starved.is_empty() {
+            tracing::debug!(robots = ?fed.starved, sim_s = now_s, "free robots with no station open to them");
+        }
+        // Since a robot went out of service: the free robots that can reach no station.
+        if self.figures.tasks_done_since_gone.is_some() {
+            self.figures.stranded = fed.starved.iter().map(|&i| i as u32).collect();
+        }
+        if tracing::enabled!(tracing::Level::DEBUG) && (now_s / self.dt_s).round() as u64 % 100 == 0
+        {
+            tracing::debug!(sim_s = now_s, robots = ?self.describe(), "fleet");
+        }
         let arrived = self.arrived.clone();
         let report = self.dispatch.tick(&mut self.fleet, now_s, |i| arrived[i]);
         self.figures.routes_adopted += report.routes_adopted as u64;
@@ -224,13 +240,49 @@ impl<'m> Life<'m> {
             && self.figures.stalled_at_s.is_none()
         {
             self.figures.stalled_at_s = Some(now_s);
+            let robots = self.describe();
             tracing::error!(
                 sim_s = now_s,
                 open = self.dispatch.open(),
+                robots = ?robots,
                 "stalled: no crossing and no task change for {STALL_S} s while tasks are open"
             );
         }
         self.changed_routes()
+    }
+
+    /// Where every robot is, what it holds and is bound for (for a stall's report and the
+    /// debug log).
+    fn describe(&self) -> Vec<String> {
+        let tasks = self.dispatch.open_tasks().map(|t| {
+            format!(
+                "task {} {:?} for {:?} to {:?}",
+                t.id,
+                t.state,
+                t.spec.robot,
+                t.spec
+                    .stations
+                    .iter()
+                    .map(|&a| self.map.area(a).name.as_str())
+                    .collect::<Vec<_>>()
+            )
+        });
+        tasks
+            .chain((0..self.fleet.n_robots()).map(|i| {
+                let name = |a: AreaId| self.map.area(a).name.as_str();
+                let route = self.fleet.route(i).0;
+                format!(
+                    "robot {i} on {:?} in {} holding to {}, task {:?}, free {}, arrived {}{}",
+                    route.iter().map(|&a| name(a)).collect::<Vec<_>>(),
+                    name(self.fleet.area(i)),
+                    name(route[self.fleet.claims().held_to(i)]),
+                    self.dispatch.task_of(i),
+                    self.dispatch.is_free(i),
+                    self.arrived[i],
+                    if self.gone[i] { ", out of service" } else { "" }
+                )
+            }))
+            .collect()
     }
 
     /// Robots whose route is not the one last sent: a new version each.
@@ -254,6 +306,9 @@ impl<'m> Life<'m> {
             match ch.state {
                 TaskState::Done => {
                     self.figures.tasks_done += 1;
+                    if let Some(d) = self.figures.tasks_done_since_gone.as_mut() {
+                        *d += 1;
+                    }
                     if let Some(r) = ch.robot {
                         self.figures.tasks_done_by_robot[r] += 1;
                     }
@@ -297,33 +352,38 @@ impl<'m> Life<'m> {
             return Vec::new();
         }
         self.gone[i] = true;
+        self.figures.tasks_done_since_gone.get_or_insert(0);
         let changes = self.dispatch.fail_robot(i, now_s, "its agent is gone");
         self.note_changes(&changes);
-        let before: Vec<Vec<AreaId>> = (0..self.fleet.n_robots())
-            .map(|j| self.fleet.route(j).0.to_vec())
-            .collect();
         match self.fleet.retire(i) {
-            Ok(cut_off) => {
-                if !cut_off.is_empty() {
-                    tracing::warn!(
-                        robot = i,
-                        ?cut_off,
-                        "robots whose way ahead meets the gone robot's areas, with no way round: they wait at its edge"
-                    );
+            Ok(r) => {
+                tracing::info!(robot = i, rerouted = ?r.rerouted, stopped_short = ?r.stopped_short, out_of_service = ?r.out_of_service, "the others, round the gone robot's areas");
+                self.figures.reroutes += r.rerouted.len() as u64;
+                for &j in &r.stopped_short {
+                    let why =
+                        format!("robot {j}'s way is blocked by robot {i}, whose agent is gone");
+                    let changes = self.dispatch.abandon(j, now_s, &why);
+                    self.note_changes(&changes);
                 }
-                for j in cut_off {
-                    if !self.figures.cut_off.contains(&(j as u32)) {
-                        self.figures.cut_off.push(j as u32);
+                for j in r.out_of_service {
+                    if self.gone[j] {
+                        continue;
                     }
+                    self.gone[j] = true;
+                    self.figures.cut_off.push(j as u32);
+                    let why = format!("robot {j} is cut off by robot {i}, whose agent is gone");
+                    let changes = self.dispatch.fail_robot(j, now_s, &why);
+                    self.note_changes(&changes);
                 }
             }
             Err(e) => tracing::warn!(robot = i, error = %e, "could not retire the robot"),
         }
-        let rerouted = (0..self.fleet.n_robots())
-            .filter(|&j| j != i && self.fleet.route(j).0 != before[j].as_slice())
-            .count();
-        self.figures.reroutes += rerouted as u64;
         self.changed_routes()
+    }
+
+    /// A submission that was not a task request (counted with the API's rejections).
+    pub fn bad_request(&mut self) {
+        self.figures.api_rejected += 1;
     }
 
     /// A task submitted through the API.

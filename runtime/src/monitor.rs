@@ -8,9 +8,12 @@
 //!   steps are counted as **shared holds** — and
 //! - each **physical overlap**: at a control step, two robots' discs overlapping.
 //!
-//! Grants of one step are compared only once every robot's grant for that step has been seen
-//! (a step's grants are one snapshot of the coordinator's state), so a grant still in flight
-//! never looks like a double grant.
+//! Grants of one step are compared once every robot's grant for that step has been seen, or a
+//! grant of a later step has (a step's grants are one snapshot of the coordinator's state, all
+//! sent before any of the next step's), so a grant still in flight never looks like a double
+//! grant, and a robot whose agent is gone (it gets no grant) does not stop the checking. In a
+//! lifelong run each grant is read with the route of its version ([`Route`]); a grant whose
+//! route never came is counted as unverified, never passed.
 
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -91,22 +94,7 @@ pub async fn run(
             _ = liveness.next(&keys) => {}
             s = route_sub.recv_async() => {
                 let Ok(s) = s else { break };
-                let from_key = keys.parse_robot(s.key_expr().as_str()).map(|(id, _)| id);
-                match decode_sample::<Route>(&s) {
-                    Ok(rt) if (rt.robot as usize) < n
-                        && from_key == Some(rt.robot)
-                        && rt.epoch >= setup.epoch
-                        && rt.validate(map.areas.len(), map.interfaces.len()).is_ok() =>
-                    {
-                        r.routes_seen += 1;
-                        let kept = &mut routes[rt.robot as usize];
-                        kept.insert(rt.version, rt.route.iter().map(|&a| AreaId(a)).collect());
-                        while kept.len() > ROUTES_KEPT {
-                            kept.pop_first();
-                        }
-                    }
-                    _ => r.malformed += 1,
-                }
+                hear_route(&keys, &s, &map, setup.epoch, &mut routes, &mut r);
             }
             s = grant_sub.recv_async() => {
                 let Ok(s) = s else { break };
@@ -124,27 +112,36 @@ pub async fn run(
                 if checked_through.is_some_and(|c| g.step <= c) {
                     continue;
                 }
+                // The coordinator sends every grant of a step (resent ones too: a step is
+                // decided only once every live robot has its answer to the one before) before
+                // any grant of a later step, on one session: rows before this grant's step are
+                // final. The monitor cannot always see which agents are alive (their tokens
+                // may not reach it), so it does not wait for a gone robot's grant.
+                // Routes sent before this grant came on another subscription: read them first.
+                while let Ok(Some(s)) = route_sub.try_recv() {
+                    hear_route(&keys, &s, &map, setup.epoch, &mut routes, &mut r);
+                }
+                let done: Vec<u64> = grants.range(..g.step).map(|(s, _)| *s).collect();
+                for step in done {
+                    if let Some(row) = grants.remove(&step) {
+                        check_row(&map, &routes, &row, &liveness, setup.sharing, &mut r);
+                        checked_through = Some(step);
+                    }
+                }
                 let row = grants.entry(g.step).or_insert_with(|| vec![None; n]);
                 let slot = &mut row[g.robot as usize];
                 if slot.is_none_or(|old| g.newer_than(&old)) {
                     *slot = Some(g);
                 }
-                // Live holders only: a gone agent's last grant is used by nobody (its robot's
-                // body is still checked through the poses).
-                let live = |i: usize| !liveness.dead.contains(&(i as u32));
-                if (0..n).all(|i| row[i].is_some() || !live(i)) {
-                    r.grant_steps_checked += 1;
-                    let mut held: Vec<(Grant, &[AreaId])> = Vec::with_capacity(n);
-                    for g in (0..n).filter(|&i| live(i)).filter_map(|i| row[i]) {
-                        match routes[g.robot as usize].get(&g.route_version) {
-                            Some(route) => held.push((g, route.as_slice())),
-                            None => r.unverified_grants += 1,
-                        }
-                    }
-                    check_grants(&map, &held, setup.sharing, &mut r);
+                // Complete: checked now, unless a route of it has not come yet (sent again
+                // until its robot has it, always before the next step's grants).
+                let known = |g: &Grant| routes[g.robot as usize].contains_key(&g.route_version);
+                if row.iter().all(|g| g.as_ref().is_some_and(known)) {
                     let step = g.step;
+                    if let Some(row) = grants.remove(&step) {
+                        check_row(&map, &routes, &row, &liveness, setup.sharing, &mut r);
+                    }
                     checked_through = Some(step);
-                    grants.retain(|&s, _| s > step);
                 }
             }
             s = pose_sub.recv_async() => {
@@ -187,6 +184,60 @@ pub async fn run(
     }
     bus.close().await;
     Ok(r)
+}
+
+/// A lifelong run's route heard: kept by robot and version if it is the run's and fits the
+/// map, else counted as malformed.
+fn hear_route(
+    keys: &claimnav_protocol::keys::Keys,
+    s: &zenoh::sample::Sample,
+    map: &SemanticMap,
+    epoch: u64,
+    routes: &mut [BTreeMap<u32, Vec<AreaId>>],
+    r: &mut MonitorReport,
+) {
+    let from_key = keys.parse_robot(s.key_expr().as_str()).map(|(id, _)| id);
+    match decode_sample::<Route>(s) {
+        Ok(rt)
+            if (rt.robot as usize) < routes.len()
+                && from_key == Some(rt.robot)
+                && rt.epoch >= epoch
+                && rt.validate(map.areas.len(), map.interfaces.len()).is_ok() =>
+        {
+            r.routes_seen += 1;
+            let kept = &mut routes[rt.robot as usize];
+            kept.insert(rt.version, rt.route.iter().map(|&a| AreaId(a)).collect());
+            while kept.len() > ROUTES_KEPT {
+                kept.pop_first();
+            }
+        }
+        _ => r.malformed += 1,
+    }
+}
+
+/// Checks one step's row of grants: live holders only (a gone agent's last grant is used by
+/// nobody; its robot's body is still checked through the poses), each with the route its
+/// indices are of.
+fn check_row(
+    map: &SemanticMap,
+    routes: &[BTreeMap<u32, Vec<AreaId>>],
+    row: &[Option<Grant>],
+    liveness: &crate::transport::AgentLiveness,
+    sharing: bool,
+    r: &mut MonitorReport,
+) {
+    r.grant_steps_checked += 1;
+    let mut held: Vec<(Grant, &[AreaId])> = Vec::with_capacity(row.len());
+    for g in row.iter().flatten() {
+        if liveness.dead.contains(&g.robot) {
+            continue;
+        }
+        match routes[g.robot as usize].get(&g.route_version) {
+            Some(route) => held.push((*g, route.as_slice())),
+            None => r.unverified_grants += 1,
+        }
+    }
+    check_grants(map, &held, sharing, r);
 }
 
 /// Compares a step's grants, each with the route its indices are of.

@@ -304,6 +304,10 @@ struct WireLifelong {
     stalled_at_s: Option<f64>,
     /// Robots whose way ahead met a dead robot's areas with no way round (they wait).
     cut_off: Vec<u32>,
+    /// Tasks done after the first agent went away.
+    tasks_done_since_gone: Option<u64>,
+    /// Free robots, after an agent went away, that can reach no station.
+    stranded: Vec<u32>,
     api_submitted: u64,
     api_rejected: u64,
     collisions: usize,
@@ -373,6 +377,8 @@ pub fn run_report(
         stalled: u64::from(life.stalled_at_s.is_some()),
         stalled_at_s: life.stalled_at_s,
         cut_off: life.cut_off.clone(),
+        tasks_done_since_gone: life.tasks_done_since_gone,
+        stranded: life.stranded.clone(),
         api_submitted: life.api_submitted,
         api_rejected: life.api_rejected,
         collisions: o.robot_contacts,

@@ -347,6 +347,20 @@ impl Dispatcher {
             .collect()
     }
 
+    /// Robot `i` cannot go on with its task (its way is blocked for good, and its route now
+    /// ends short of the station): the task it is bound to fails with `why`, and the robot is
+    /// free for another.
+    pub fn abandon(&mut self, i: usize, now_s: f64, why: &str) -> Vec<Change> {
+        let id = match self.duty[i] {
+            Duty::Gone => return Vec::new(),
+            _ => self.task_of(i),
+        };
+        self.duty[i] = Duty::Free;
+        id.and_then(|id| self.finish(id, TaskState::Failed, now_s, Some(why.to_owned())))
+            .into_iter()
+            .collect()
+    }
+
     fn finish(
         &mut self,
         id: u64,
@@ -580,6 +594,17 @@ impl Dispatcher {
                 .filter_map(|i| Some((fleet.distance_m(i, first)?, i)))
                 .collect();
             if candidates.is_empty() {
+                // Its only robot stands free where its station cannot be reached from (areas
+                // closed since it was submitted): waiting would keep it queued for ever.
+                if let Some(r) = only.filter(|&r| self.is_free(r) && fleet.is_idle(r)) {
+                    let why = format!(
+                        "\"{}\" cannot be reached from where robot {r} is (closed areas)",
+                        fleet.map.area(first).name
+                    );
+                    report
+                        .changes
+                        .extend(self.finish(id, TaskState::Failed, now_s, Some(why)));
+                }
                 continue;
             }
             candidates.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));

@@ -78,6 +78,18 @@ pub struct Adopted {
     pub stepped_aside: Option<AreaId>,
 }
 
+/// What [`Fleet::retire`] did to the other robots.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Retired {
+    /// Rerouted round the gone robot's areas.
+    pub rerouted: Vec<usize>,
+    /// No way round: their route now ends with what they hold (their task cannot be done).
+    pub stopped_short: Vec<usize>,
+    /// Robots that cannot move again either (following it into its areas, or with no way
+    /// round and unable to stop short): retired with it, their areas closed too.
+    pub out_of_service: Vec<usize>,
+}
+
 /// The claim state of a fleet whose routes change (module doc).
 #[derive(Debug, Clone)]
 pub struct Fleet<'m> {
@@ -230,6 +242,11 @@ impl<'m> Fleet<'m> {
         }
     }
 
+    /// Whether any area is closed.
+    pub fn has_closed(&self) -> bool {
+        !self.closed.is_empty()
+    }
+
     pub fn is_closed(&self, area: AreaId) -> bool {
         self.closed.contains(area)
     }
@@ -374,18 +391,37 @@ impl<'m> Fleet<'m> {
         if i >= self.n_robots() {
             return Err(Refusal::UnknownRobot { robot: i });
         }
-        let route = self.ctx.table.route(i);
-        let held_to = self.claims.held_to(i);
         let mut blocked = self.closed.clone();
         blocked.union_with(avoid);
-        if !route[held_to + 1..].iter().any(|a| blocked.contains(*a)) {
-            return Ok(false);
+        match self.way_round(i, &blocked)? {
+            None => Ok(false),
+            Some(r) => {
+                self.adopt_routes(BTreeMap::from([(i, r)]))?;
+                Ok(true)
+            }
+        }
+    }
+
+    /// Robot `i`'s route with the part beyond what it holds replaced by the shortest way to
+    /// the same goal round `blocked` (`None`: it does not meet them).
+    fn way_round(
+        &self,
+        i: usize,
+        blocked: &AreaSet,
+    ) -> Result<Option<(Vec<AreaId>, Vec<InterfaceId>, usize)>, Refusal> {
+        let route = self.ctx.table.route(i);
+        let held_to = self.claims.held_to(i);
+        if !route[held_to + 1..]
+            .iter()
+            .any(|a| blocked.intersects(self.map.exclusive_set(*a)))
+        {
+            return Ok(None);
         }
         let (end, goal) = (route[held_to], self.goal(i));
         let name = |a: AreaId| self.map.area(a).name.clone();
         let tail =
             self.map
-                .route_avoiding(end, goal, &blocked)
+                .route_avoiding(end, goal, blocked)
                 .map_err(|_| Refusal::Unreachable {
                     from: name(end),
                     to: name(goal),
@@ -394,42 +430,152 @@ impl<'m> Fleet<'m> {
         areas.extend_from_slice(&tail.areas[1..]);
         let mut interfaces = self.interfaces[i][..held_to].to_vec();
         interfaces.extend_from_slice(&tail.interfaces);
-        self.adopt_routes(BTreeMap::from([(i, (areas, interfaces, self.claims.k(i)))]))?;
-        Ok(true)
+        Ok(Some((areas, interfaces, self.claims.k(i))))
     }
 
-    /// Robot `i` will not move again (its agent is gone): what it holds stays held (it is
-    /// there), no new route passes those areas, every other robot whose route ahead passes
-    /// them is rerouted round them where the map allows, and `i`'s own route ends with what
-    /// it holds (when a schedule allows it, which the reroutes are for). Returns the robots
-    /// whose route ahead still meets its areas: they wait at its edge, reported.
-    pub fn retire(&mut self, i: usize) -> Result<Vec<usize>, Refusal> {
+    /// Robot `i` will not move again (its agent is gone). What it holds stays held (it is
+    /// there) and its route ends there; no new route passes those areas. A robot following it
+    /// into one of them (it holds one too) cannot move on either and is taken out of service
+    /// the same way. Every other robot whose route ahead passes them is rerouted round them
+    /// where the map allows; one that cannot go round has its route end with what it holds
+    /// (it stops short, free for another task); one that cannot even do that is taken out of
+    /// service too, and the others are then routed round it as well.
+    ///
+    /// Cutting a robot that will not move again is adopted without the schedule check: no
+    /// schedule can have it move, and its holdings do not change, so safety is untouched. The
+    /// fleet regains the invariant that every adopted route keeps once every such robot is cut
+    /// and no remaining route meets them; from then on every route is checked as always.
+    pub fn retire(&mut self, i: usize) -> Result<Retired, Refusal> {
         if i >= self.n_robots() {
             return Err(Refusal::UnknownRobot { robot: i });
         }
-        let (k, held_to) = (self.claims.k(i), self.claims.held_to(i));
-        let mut gone = AreaSet::with_capacity(self.map.areas.len());
-        for &a in &self.ctx.table.route(i)[k..=held_to] {
-            gone.union_with(self.map.exclusive_set(a));
-        }
-        self.closed.union_with(&gone);
-        self.version += 1;
-        for j in (0..self.n_robots()).filter(|&j| j != i) {
-            // A refusal leaves its route as it was: it is reported below if it meets them.
-            let _ = self.reroute(j, &gone);
-        }
-        let route = self.ctx.table.route(i)[..=held_to].to_vec();
-        let interfaces = self.interfaces[i][..held_to].to_vec();
-        let _ = self.adopt_routes(BTreeMap::from([(i, (route, interfaces, k))]));
-        Ok((0..self.n_robots())
-            .filter(|&j| j != i)
-            .filter(|&j| {
-                let route = self.ctx.table.route(j);
-                route[self.claims.k(j)..]
+        let mut out = Retired::default();
+        let mut stuck = vec![i];
+        let mut retired = vec![false; self.n_robots()];
+        loop {
+            while let Some(x) = stuck.pop() {
+                if retired[x] {
+                    continue;
+                }
+                retired[x] = true;
+                if x != i {
+                    out.out_of_service.push(x);
+                }
+                let (k, held_to) = (self.claims.k(x), self.claims.held_to(x));
+                // The areas themselves: an area conflicts with them when its exclusive set
+                // meets them (a super-area, not the other lane beside them).
+                let mut areas = AreaSet::with_capacity(self.map.areas.len());
+                for &a in &self.ctx.table.route(x)[k..=held_to] {
+                    areas.insert(a);
+                }
+                self.closed.union_with(&areas);
+                self.version += 1;
+                self.cut_short(x);
+                // Its followers hold one of its areas: they cannot move on either.
+                stuck.extend(
+                    (0..self.n_robots()).filter(|&j| !retired[j] && self.holds_any(j, &areas)),
+                );
+            }
+            // Every robot whose way ahead meets the closed areas at once (one robot's new
+            // route is feasible only with the others' changed too): round them where the
+            // map allows, else stopping short with what it holds.
+            let closed = self.closed.clone();
+            let meets = |f: &Self, j: usize| {
+                f.ctx.table.route(j)[f.claims.k(j)..]
                     .iter()
-                    .any(|a| gone.intersects(self.map.exclusive_set(*a)))
+                    .any(|a| closed.intersects(f.map.exclusive_set(*a)))
+            };
+            let blocked: Vec<usize> = (0..self.n_robots())
+                .filter(|&j| !retired[j] && meets(self, j))
+                .collect();
+            if blocked.is_empty() {
+                break;
+            }
+            let short = |f: &Self, j: usize| {
+                let (kj, hj) = (f.claims.k(j), f.claims.held_to(j));
+                (
+                    f.ctx.table.route(j)[..=hj].to_vec(),
+                    f.interfaces[j][..hj].to_vec(),
+                    kj,
+                )
+            };
+            let mut plan = BTreeMap::new();
+            let mut round = Vec::new();
+            for &j in &blocked {
+                match self.way_round(j, &closed) {
+                    Ok(Some(r))
+                        if !r.0[r.2..]
+                            .iter()
+                            .any(|a| closed.intersects(self.map.exclusive_set(*a))) =>
+                    {
+                        round.push(j);
+                        plan.insert(j, r);
+                    }
+                    _ => {
+                        plan.insert(j, short(self, j));
+                    }
+                }
+            }
+            let all_short: BTreeMap<_, _> = blocked.iter().map(|&j| (j, short(self, j))).collect();
+            if self.adopt_routes(plan).is_ok() {
+                out.rerouted.extend(&round);
+                out.stopped_short
+                    .extend(blocked.iter().filter(|j| !round.contains(j)));
+            } else if self.adopt_routes(all_short).is_ok() {
+                out.stopped_short.extend(&blocked);
+            } else {
+                // Not even stopping short leaves a schedule: they cannot be counted on to
+                // move again either.
+                stuck.extend(&blocked);
+                continue;
+            }
+            // A robot that stopped short may still hold a closed area's neighbour it needs
+            // no more; one still meeting them (holding one) is taken out below.
+            stuck.extend(blocked.iter().filter(|&&j| meets(self, j)));
+            if stuck.is_empty() {
+                break;
+            }
+        }
+        out.rerouted.retain(|j| !out.out_of_service.contains(j));
+        out.stopped_short
+            .retain(|j| !out.out_of_service.contains(j));
+        Ok(out)
+    }
+
+    /// Whether robot `j` holds any of `areas` (or an area conflicting with one).
+    fn holds_any(&self, j: usize, areas: &AreaSet) -> bool {
+        let (k, h) = (self.claims.k(j), self.claims.held_to(j));
+        self.ctx.table.route(j)[k..=h]
+            .iter()
+            .any(|a| areas.intersects(self.map.exclusive_set(*a)))
+    }
+
+    /// Robot `x`'s route ends with what it holds, its holdings unchanged: no schedule check
+    /// (for a robot that will not move again; see [`Fleet::retire`]).
+    fn cut_short(&mut self, x: usize) {
+        let n = self.n_robots();
+        let held_to = self.claims.held_to(x);
+        let k: Vec<usize> = (0..n).map(|j| self.claims.k(j)).collect();
+        let held: Vec<usize> = (0..n).map(|j| self.claims.held_to(j)).collect();
+        let routes: Vec<Vec<AreaId>> = (0..n)
+            .map(|j| {
+                let r = self.ctx.table.route(j);
+                if j == x {
+                    r[..=held_to].to_vec()
+                } else {
+                    r.to_vec()
+                }
             })
-            .collect())
+            .collect();
+        let ctx = Ctx::new(self.map, routes, self.ctx.params);
+        // The same holdings on routes that contain them: this cannot fail; if it did, the
+        // fleet stays as it was.
+        if let Ok(claims) = Claims::restore(&ctx, &k, &held) {
+            self.interfaces[x].truncate(held_to);
+            self.ctx = ctx;
+            self.claims = claims;
+            self.version += 1;
+        }
     }
 
     /// Adopts routes that start in each robot's current area.

@@ -60,11 +60,16 @@ pub fn draw_starts(map: &SemanticMap, robots: usize, seed: u64) -> Result<Vec<Ar
 }
 
 /// What one [`Source::feed`] submitted.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Fed {
     pub submitted: u64,
     /// Planned tasks the dispatcher refused (a task file checked against the map is not).
     pub refused: u64,
+    /// Free robots for which no station was open (random tasks): none they can reach, or
+    /// all taken.
+    pub starved: Vec<usize>,
+    /// Random tasks the dispatcher did not accept, by robot (none should be).
+    pub rejected: Vec<(usize, super::TaskRejection)>,
 }
 
 /// The task stream of a run: planned tasks at their times, or a random station for each free
@@ -99,7 +104,7 @@ impl Source {
 
     /// Submits what is due at `now_s`: the planned tasks whose time has come, then (random
     /// tasks) a station for each robot that is free and has nothing queued for it — one no
-    /// robot stands at or is bound for and no open task wants — the robot free the longest
+    /// robot stands at or is bound for, no open task wants, and it can reach — the robot free the longest
     /// first (stations can run short: in robot order the high ids would find none, and idle).
     pub fn feed(&mut self, fleet: &Fleet<'_>, dispatch: &mut Dispatcher, now_s: f64) -> Fed {
         let map = fleet.map;
@@ -131,8 +136,15 @@ impl Source {
                             !map.conflicts(s, fleet.area(j)) && !map.conflicts(s, fleet.goal(j))
                         }) && !dispatch.open_tasks().any(|t| t.spec.stations.contains(&s))
                     })
+                    // Reachable from where it will stand: closed areas (a robot that will not move
+                    // again) may cut the map in parts.
+                    .filter(|&s| {
+                        !fleet.has_closed()
+                            || fleet.route_avoiding_closed(fleet.goal(i), s).is_some()
+                    })
                     .collect();
                 if open.is_empty() {
+                    fed.starved.push(i);
                     continue;
                 }
                 let spec = TaskSpec {
@@ -140,8 +152,9 @@ impl Source {
                     robot: Some(i),
                     ..TaskSpec::goto(open[self.rng.usize(..open.len())])
                 };
-                if dispatch.submit(fleet, spec, now_s).is_ok() {
-                    fed.submitted += 1;
+                match dispatch.submit(fleet, spec, now_s) {
+                    Ok(_) => fed.submitted += 1,
+                    Err(e) => fed.rejected.push((i, e)),
                 }
             }
         }
