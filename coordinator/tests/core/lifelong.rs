@@ -227,6 +227,129 @@ fn a_gone_robots_tasks_fail_and_the_others_stay() {
         assert_eq!(t.failure.as_deref(), Some("agent gone"));
     }
     assert_ne!(d.task(other).unwrap().state, TaskState::Failed);
-    assert!(d.is_free(1));
+    // Out of service: nothing is given to it again.
+    assert!(!d.is_free(1));
     assert_eq!(d.open(), 1);
+    let again = d.submit(
+        &fleet,
+        TaskSpec {
+            robot: Some(1),
+            ..TaskSpec::goto(id("PW"))
+        },
+        4.0,
+    );
+    assert_eq!(
+        again,
+        Err(claimnav_coordinator::lifelong::TaskRejection::RobotGone { robot: 1 })
+    );
+}
+
+/// A robot that will never move again (its agent died) at a random moment of a random task
+/// stream on S2 and S4: what everyone holds is untouched, its route and those of the robots
+/// that went out of service with it end with what they hold (nothing held is given back), no robot still in service is
+/// left with a route through their areas, and the others go on doing tasks, safely.
+#[test]
+fn a_retired_robot_is_routed_round_and_the_others_go_on() {
+    use claimnav_coordinator::lifelong::source::{Source, Tasks, draw_starts};
+    let mut after = 0;
+    for (rel, robots) in [("scenarios/s2.toml", 6), ("scenarios/s4.toml", 12)] {
+        let map = load(rel);
+        for seed in 0..12u64 {
+            let at = format!("{rel} seed {seed}");
+            let starts = draw_starts(&map, robots, seed).unwrap();
+            let mut fleet = Fleet::new(&map, &starts, ClaimParams::default()).unwrap();
+            let mut d = Dispatcher::new(robots);
+            let mut src = Source::new(&map, robots, &Tasks::Random { dwell_s: 0.0 }, seed);
+            let mut rng = fastrand::Rng::with_seed(seed);
+            let kill_at = rng.usize(5..40);
+            let dead = rng.usize(..robots);
+            let mut out: Vec<usize> = Vec::new();
+            let mut done_after = 0;
+            for round in 0..200 {
+                let now = round as f64;
+                src.feed(&fleet, &mut d, now);
+                let report = d.tick(&mut fleet, now, |_| true);
+                if round > kill_at {
+                    done_after += report
+                        .changes
+                        .iter()
+                        .filter(|c| c.state == TaskState::Done)
+                        .count();
+                }
+                if round == kill_at {
+                    let held: Vec<(usize, usize)> = (0..robots)
+                        .map(|i| (fleet.claims().k(i), fleet.claims().held_to(i)))
+                        .collect();
+                    let areas: Vec<Vec<claimnav_map::AreaId>> = (0..robots)
+                        .map(|i| fleet.ctx().table.route(i)[held[i].0..=held[i].1].to_vec())
+                        .collect();
+                    d.fail_robot(dead, now, "agent gone");
+                    let r = fleet.retire(dead).unwrap();
+                    for &j in &r.stopped_short {
+                        d.abandon(j, now, "blocked");
+                    }
+                    for &j in &r.out_of_service {
+                        d.fail_robot(j, now, "cut off");
+                    }
+                    out = std::iter::once(dead).chain(r.out_of_service).collect();
+                    // Nothing held is given back (the policy may grant more once routes change).
+                    for i in 0..robots {
+                        let (k, h) = (fleet.claims().k(i), fleet.claims().held_to(i));
+                        let now_held = &fleet.ctx().table.route(i)[k..=h];
+                        assert!(
+                            now_held.starts_with(&areas[i]),
+                            "{at}: robot {i} held {:?}, now {:?}",
+                            areas[i],
+                            now_held
+                        );
+                    }
+                    for &x in &out {
+                        assert!(
+                            fleet.is_idle(x)
+                                || fleet.ctx().table.last(x) == fleet.claims().held_to(x),
+                            "{at}: robot {x} still has a way ahead"
+                        );
+                    }
+                }
+                if !out.is_empty() {
+                    for i in (0..robots).filter(|i| !out.contains(i)) {
+                        let route = fleet.ctx().table.route(i);
+                        let gone_areas: Vec<claimnav_map::AreaId> = out
+                            .iter()
+                            .flat_map(|&x| {
+                                let (k, h) = (fleet.claims().k(x), fleet.claims().held_to(x));
+                                fleet.ctx().table.route(x)[k..=h].to_vec()
+                            })
+                            .collect();
+                        for a in &route[fleet.claims().k(i)..] {
+                            assert!(
+                                !gone_areas.iter().any(|g| map.conflicts(*g, *a)),
+                                "{at}: robot {i} in service is routed through \"{}\", held by a robot that will not move",
+                                map.area(*a).name
+                            );
+                        }
+                    }
+                }
+                for i in 0..robots {
+                    if out.contains(&i) {
+                        continue;
+                    }
+                    if fleet.claims().can_move(i) && rng.bool() {
+                        fleet.cross(i).unwrap();
+                        assert_eq!(fleet.claims().safety_violation(fleet.ctx()), None, "{at}");
+                    }
+                }
+                for i in (0..robots).filter(|i| !out.contains(i)) {
+                    if !fleet.claims().can_move(i) && !fleet.is_idle(i) {
+                        fleet.nudge(i);
+                    }
+                }
+            }
+            after += done_after;
+        }
+    }
+    assert!(
+        after > 100,
+        "the fleets went on doing tasks after the deaths: {after} done"
+    );
 }
