@@ -190,7 +190,8 @@ impl<'m> Life<'m> {
         if self.figures.tasks_done_since_gone.is_some() {
             self.figures.stranded = fed.starved.iter().map(|&i| i as u32).collect();
         }
-        if tracing::enabled!(tracing::Level::DEBUG) && (now_s / self.dt_s).round() as u64 % 100 == 0
+        if tracing::enabled!(tracing::Level::DEBUG)
+            && ((now_s / self.dt_s).round() as u64).is_multiple_of(100)
         {
             tracing::debug!(sim_s = now_s, robots = ?self.describe(), "fleet");
         }

@@ -21,7 +21,7 @@ async fn ask(bus: &Bus, key: &str, payload: Option<String>, wait: Duration) -> R
         let replies = get
             .await
             .map_err(|e| Error::zenoh(format!("query {key}"), e))?;
-        while let Ok(reply) = replies.recv_async().await {
+        if let Ok(reply) = replies.recv_async().await {
             match reply.result() {
                 Ok(sample) => {
                     return String::from_utf8(sample.payload().to_bytes().into_owned())

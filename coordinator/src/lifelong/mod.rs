@@ -78,6 +78,10 @@ pub struct Adopted {
     pub stepped_aside: Option<AreaId>,
 }
 
+/// A robot's new route: its areas, the interfaces between them, and the index in it of the
+/// area the robot is in.
+type NewRoute = (Vec<AreaId>, Vec<InterfaceId>, usize);
+
 /// What [`Fleet::retire`] did to the other robots.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Retired {
@@ -404,11 +408,7 @@ impl<'m> Fleet<'m> {
 
     /// Robot `i`'s route with the part beyond what it holds replaced by the shortest way to
     /// the same goal round `blocked` (`None`: it does not meet them).
-    fn way_round(
-        &self,
-        i: usize,
-        blocked: &AreaSet,
-    ) -> Result<Option<(Vec<AreaId>, Vec<InterfaceId>, usize)>, Refusal> {
+    fn way_round(&self, i: usize, blocked: &AreaSet) -> Result<Option<NewRoute>, Refusal> {
         let route = self.ctx.table.route(i);
         let held_to = self.claims.held_to(i);
         if !route[held_to + 1..]
@@ -590,10 +590,7 @@ impl<'m> Fleet<'m> {
 
     /// Adopts `(areas, interfaces, k)` for the robots given, each holding
     /// `areas[k..=k + (held_to − old k)]` as before, if a schedule still exists.
-    fn adopt_routes(
-        &mut self,
-        new_routes: BTreeMap<usize, (Vec<AreaId>, Vec<InterfaceId>, usize)>,
-    ) -> Result<(), Refusal> {
+    fn adopt_routes(&mut self, new_routes: BTreeMap<usize, NewRoute>) -> Result<(), Refusal> {
         let n = self.n_robots();
         let mut routes = Vec::with_capacity(n);
         let (mut k, mut held_to) = (Vec::with_capacity(n), Vec::with_capacity(n));

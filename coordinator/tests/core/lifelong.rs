@@ -293,14 +293,12 @@ fn a_retired_robot_is_routed_round_and_the_others_go_on() {
                     }
                     out = std::iter::once(dead).chain(r.out_of_service).collect();
                     // Nothing held is given back (the policy may grant more once routes change).
-                    for i in 0..robots {
+                    for (i, before) in areas.iter().enumerate() {
                         let (k, h) = (fleet.claims().k(i), fleet.claims().held_to(i));
                         let now_held = &fleet.ctx().table.route(i)[k..=h];
                         assert!(
-                            now_held.starts_with(&areas[i]),
-                            "{at}: robot {i} held {:?}, now {:?}",
-                            areas[i],
-                            now_held
+                            now_held.starts_with(before),
+                            "{at}: robot {i} held {before:?}, now {now_held:?}"
                         );
                     }
                     for &x in &out {
