@@ -76,6 +76,69 @@ pub struct Setup {
     pub lifelong: bool,
 }
 
+/// Longest control period a setup may ask, s.
+pub const SETUP_MAX_DT_S: f64 = 10.0;
+/// Longest run a setup may ask, s of sim time (a year).
+pub const SETUP_MAX_TIME_S: f64 = 3.2e7;
+
+impl Setup {
+    /// Refused: a control period or time limit that is not a finite positive number in range,
+    /// tasks not numbered 0.. in order, a route that is empty or whose interfaces do not join
+    /// it, or a start or goal that is not finite. (Indices are checked against the map by
+    /// whoever loads it, [`Task::fits`].)
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.dt_control_s.is_finite()
+            && self.dt_control_s > 0.0
+            && self.dt_control_s <= SETUP_MAX_DT_S)
+        {
+            return Err(format!(
+                "setup with a control period of {} s (0 to {SETUP_MAX_DT_S} s)",
+                self.dt_control_s
+            ));
+        }
+        if !(self.max_time_s.is_finite()
+            && self.max_time_s > 0.0
+            && self.max_time_s <= SETUP_MAX_TIME_S)
+        {
+            return Err(format!(
+                "setup with a time limit of {} s (0 to {SETUP_MAX_TIME_S} s)",
+                self.max_time_s
+            ));
+        }
+        if self.tasks.is_empty() {
+            return Err("setup with no robot".to_owned());
+        }
+        for (i, t) in self.tasks.iter().enumerate() {
+            if t.robot as usize != i {
+                return Err(format!("setup's task {i} is for robot {}", t.robot));
+            }
+            if t.route.is_empty()
+                || t.route.len() > ROUTE_MAX_AREAS
+                || t.interfaces.len() + 1 != t.route.len()
+            {
+                return Err(format!(
+                    "setup's route of robot {i}: {} areas, {} interfaces",
+                    t.route.len(),
+                    t.interfaces.len()
+                ));
+            }
+            if !(t.start.iter().chain(&t.goal).all(|x| x.is_finite())) {
+                return Err(format!("setup's start or goal of robot {i} is not finite"));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Task {
+    /// Whether every area and interface index is one of a map of `areas` areas and
+    /// `interfaces` interfaces.
+    pub fn fits(&self, areas: usize, interfaces: usize) -> bool {
+        self.route.iter().all(|&a| (a as usize) < areas)
+            && self.interfaces.iter().all(|&f| (f as usize) < interfaces)
+    }
+}
+
 /// The sim's measurement of one robot at a control step.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Pose {
@@ -256,8 +319,15 @@ pub struct Leader {
 }
 
 impl Grant {
-    /// Refused: a leader position that is not finite, or a leader that is the robot itself.
+    /// Refused: a holding that ends before the area the robot is in, a leader position that
+    /// is not finite, or a leader that is the robot itself.
     pub fn validate(&self) -> Result<(), String> {
+        if self.held_to < self.k {
+            return Err(format!(
+                "grant of robot {} held to {} before its area {}",
+                self.robot, self.held_to, self.k
+            ));
+        }
         match self.leader {
             Some(l) if l.robot == self.robot => Err(format!(
                 "grant of robot {} naming itself its leader",
@@ -443,4 +513,79 @@ pub struct RobotEnd {
     pub needs_gone: bool,
     /// Its route ahead needs an area held by a robot that is blocked so (transitively).
     pub behind_gone: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn setup() -> Setup {
+        Setup {
+            version: crate::PROTOCOL_VERSION,
+            epoch: 1,
+            map_toml: String::new(),
+            map_source: "m.toml".into(),
+            seed: 1,
+            method: Method::Claim,
+            tasks: vec![Task {
+                robot: 0,
+                route: vec![0, 1],
+                interfaces: vec![0],
+                start: [0.0, 0.0, 0.0],
+                goal: [1.0, 0.0],
+            }],
+            dt_control_s: 0.2,
+            max_time_s: 60.0,
+            sharing: true,
+            lifelong: false,
+        }
+    }
+
+    /// The setup numbers a process would panic on or loop on, and routes that do not hang
+    /// together, are refused with what is wrong; a sound setup passes.
+    #[test]
+    fn setups_that_would_break_a_process_are_refused() {
+        assert_eq!(setup().validate(), Ok(()));
+        for dt in [-0.2, 0.0, f64::NAN, f64::INFINITY, 11.0] {
+            let e = Setup {
+                dt_control_s: dt,
+                ..setup()
+            }
+            .validate()
+            .unwrap_err();
+            assert!(e.contains("control period"), "{dt}: {e}");
+        }
+        let e = Setup {
+            max_time_s: f64::NAN,
+            ..setup()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(e.contains("time limit"), "{e}");
+        let mut s = setup();
+        s.tasks[0].interfaces.clear();
+        assert!(s.validate().unwrap_err().contains("route of robot 0"));
+        let mut s = setup();
+        s.tasks[0].robot = 3;
+        assert!(s.validate().unwrap_err().contains("for robot 3"));
+        let mut s = setup();
+        s.tasks[0].goal[1] = f64::NAN;
+        assert!(s.validate().unwrap_err().contains("not finite"));
+        assert!(setup().tasks[0].fits(2, 1));
+        assert!(!setup().tasks[0].fits(1, 1));
+        // A grant held to before the robot's own area.
+        let g = Grant {
+            epoch: 1,
+            seq: 1,
+            step: 1,
+            robot: 0,
+            k: 3,
+            held_to: 2,
+            progress_seen: 0,
+            leader: None,
+            route_version: 0,
+        };
+        assert!(g.validate().unwrap_err().contains("before its area"));
+    }
 }

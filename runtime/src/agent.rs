@@ -478,6 +478,14 @@ impl AgentCore {
             ));
         }
         g.validate()?;
+        if g.route_version == self.route_version && g.held_to as usize > self.last() {
+            return Err(format!(
+                "grant of robot {} held to {}, past the end of its route ({})",
+                g.robot,
+                g.held_to,
+                self.last()
+            ));
+        }
         if let Some(l) = g.leader {
             let Some(slot) = self.leaders_at.get_mut(l.robot as usize) else {
                 return Err(format!(
@@ -757,6 +765,15 @@ mod tests {
             a.receive_grant(Grant {
                 epoch: 6,
                 ..grant(1, 0, 0, 2)
+            })
+            .is_err()
+        );
+        // Held past the end of its route (three areas), or to before its own area: forged.
+        assert!(a.receive_grant(grant(9, 0, 0, 10_000)).is_err());
+        assert!(
+            a.receive_grant(Grant {
+                k: 2,
+                ..grant(9, 0, 0, 1)
             })
             .is_err()
         );

@@ -492,6 +492,19 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     None => None,
                 })
                 .collect();
+            // A lifelong fleet under way cannot be taken over: its routes and tasks lived in the
+            // coordinator that went, and reports on routes this one never gave cannot be
+            // placed. Granting nothing keeps every robot inside what it holds.
+            if life.is_some()
+                && latest
+                    .iter()
+                    .flatten()
+                    .any(|r| r.route_version != 0 || r.k != 0 || r.held_to != 0)
+            {
+                return Err(Error::Protocol(
+                    "the robots report routes of an earlier lifelong coordinator: a lifelong fleet under way cannot be taken over (its routes and tasks are not recovered); granting nothing".into(),
+                ));
+            }
             if let Some(rows) = rows.filter(|r| r.iter().any(|x| x.2.is_some())) {
                 let k: Vec<usize> = rows.iter().map(|r| r.0).collect();
                 let held: Vec<usize> = rows.iter().map(|r| r.1).collect();

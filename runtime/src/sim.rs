@@ -258,8 +258,10 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
                 },
                 s = cmd_sub.recv_async() => {
                     let Ok(s) = s else { return Err(Error::zenoh("receiving commands", "the session closed")) };
+                    // Checked before it can take a step's slot: a forged or broken command
+                    // must not crowd out the real one.
                     match decode_sample::<Command>(&s) {
-                        Ok(c) if (c.robot as usize) < n && c.step == step => {
+                        Ok(c) if (c.robot as usize) < n && c.validate().is_ok() && c.step == step => {
                             let i = c.robot as usize;
                             if got[i].is_none() {
                                 latency_ms.push(published.elapsed().as_secs_f64() * 1e3);

@@ -254,6 +254,25 @@ impl Bus {
                             claimnav_protocol::PROTOCOL_VERSION
                         )));
                     }
+                    // A setup that would make a process panic or index off its map is no
+                    // setup: the processes refuse to start on it.
+                    setup.validate().map_err(|why| {
+                        Error::Protocol(format!("the setup served on {key}: {why}"))
+                    })?;
+                    let map = claimnav_map::SemanticMap::from_toml_str(
+                        &setup.map_toml,
+                        &setup.map_source,
+                    )?;
+                    if let Some(t) = setup
+                        .tasks
+                        .iter()
+                        .find(|t| !t.fits(map.areas.len(), map.interfaces.len()))
+                    {
+                        return Err(Error::Protocol(format!(
+                            "the setup served on {key}: robot {}'s route is not on its map",
+                            t.robot
+                        )));
+                    }
                     return Ok(setup);
                 }
             }

@@ -22,6 +22,11 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         if a.method != crate::args::ProcessMethod::Claim {
             bail!("a lifelong run drives on claims: --method claim");
         }
+        if !a.kill_coordinator_at.is_empty() {
+            bail!(
+                "--kill-coordinator-at: a lifelong coordinator's routes and tasks are not recovered by a new one (docs/tasks.md)"
+            );
+        }
         let cfg = crate::cmd::lifelong::config(
             &src.map,
             &fleet,
