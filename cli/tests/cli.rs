@@ -585,3 +585,35 @@ fn verify_lifelong_counts_the_tasks_of_every_stream() {
         (Some(0), Some(0))
     );
 }
+
+/// The task client against no coordinator, and with a task no fleet could take: clear errors,
+/// non-zero exits, nothing sent.
+#[test]
+fn the_task_client_says_what_is_wrong() {
+    let port = claimnav_tests::free_port().to_string();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let out = claimnav(&["task", "list", "--connect", &endpoint, "--wait-s", "1"]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(
+        err.contains("no answer on claimnav/default/task/list"),
+        "{err}"
+    );
+    assert!(err.contains("claimnav run --lifelong"), "{err}");
+    // Checked before anything is sent: a negative dwell.
+    let out = claimnav(&[
+        "task",
+        "submit",
+        "--connect",
+        &endpoint,
+        "--goal",
+        "A33",
+        "--dwell-s=-1",
+    ]);
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(err.contains("dwell_s -1"), "{err}");
+    // Neither a goal nor stations.
+    let out = claimnav(&["task", "submit", "--connect", &endpoint]);
+    assert!(!out.status.success());
+}

@@ -35,7 +35,7 @@ async fn ask(bus: &Bus, key: &str, payload: Option<String>, wait: Duration) -> R
         }
         if tokio::time::Instant::now() >= deadline {
             return Err(Error::Timeout {
-                what: format!("an answer on {key}"),
+                what: format!("no answer on {key}"),
                 after: wait,
                 hint: " (is a `claimnav run --lifelong` coordinator reachable at --connect, with this --fleet?)".into(),
             });

@@ -64,6 +64,18 @@ pub fn config(
     Ok(cfg)
 }
 
+/// The lifelong configuration of a run over processes (method claim): the run's time limit
+/// becomes its duration.
+pub fn for_processes(
+    map: &claimnav_map::SemanticMap,
+    fleet: &mut Fleet,
+    a: &LifelongArgs,
+) -> Result<LifelongConfig> {
+    let cfg = config(map, fleet, claimnav_runner::Method::Claim, a)?;
+    fleet.max_time_s = cfg.duration_s;
+    Ok(cfg)
+}
+
 /// This process's resident set size, KiB (Linux; `None` elsewhere).
 fn rss_kib() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;

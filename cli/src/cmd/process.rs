@@ -27,17 +27,11 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
                 "--kill-coordinator-at: a lifelong coordinator's routes and tasks are not recovered by a new one (docs/tasks.md)"
             );
         }
-        let cfg = crate::cmd::lifelong::config(
-            &src.map,
-            &fleet,
-            claimnav_runner::Method::Claim,
-            &a.lifelong,
-        )?;
+        let cfg = crate::cmd::lifelong::for_processes(&src.map, &mut fleet, &a.lifelong)?;
         if cfg.starts.is_none() {
             claimnav_coordinator::lifelong::source::draw_starts(&src.map, fleet.robots, fleet.seed)
                 .with_context(|| src.label.clone())?;
         }
-        fleet.max_time_s = cfg.duration_s;
         crate::cmd::lifelong::coordinator_flags(&a.lifelong, cfg.duration_s)?
     } else {
         claimnav_coordinator::instance::draw_feasible(
@@ -207,13 +201,7 @@ pub fn coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
     let src = scenario::resolve(&a.source)?;
     let mut fleet = a.fleet.validate(&src.label, src.default_robots)?;
     let lifelong = if a.lifelong.any() {
-        let cfg = crate::cmd::lifelong::config(
-            &src.map,
-            &fleet,
-            claimnav_runner::Method::Claim,
-            &a.lifelong,
-        )?;
-        fleet.max_time_s = cfg.duration_s;
+        let cfg = crate::cmd::lifelong::for_processes(&src.map, &mut fleet, &a.lifelong)?;
         Some(claimnav_runtime::lifelong::LifelongPlan {
             tasks: cfg.tasks,
             starts: cfg.starts,
