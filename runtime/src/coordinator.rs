@@ -516,11 +516,21 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     })
                     .collect();
                 let cut = Ctx::new(&map, routes, cfg.claims);
-                let mut restored = Claims::restore(&cut, &k, &held).map_err(|e| {
-                    Error::Protocol(format!(
-                        "the robots' reported holdings cannot be restored: {e}; granting nothing"
-                    ))
-                })?;
+                let mut restored = match Claims::restore(&cut, &k, &held) {
+                    Ok(r) => r,
+                    Err(e) => {
+                        // Holdings that overlap cannot all be true: a forged or stale report
+                        // among them. Grant nothing on them (every robot stays inside what it
+                        // holds), forget them and wait for fresh ones: the agents repeat theirs
+                        // every half second.
+                        rejected.note(
+                            "coordinator",
+                            format_args!("the robots' reported holdings cannot be restored ({e}): waiting for fresh reports"),
+                        );
+                        latest.iter_mut().for_each(|l| *l = None);
+                        continue;
+                    }
+                };
                 ctx = cut;
                 for (i, r) in rows.iter().enumerate() {
                     if r.2.is_none() {
