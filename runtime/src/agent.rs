@@ -296,6 +296,9 @@ pub struct AgentCore {
     /// This robot's plan of its last MPC step, to publish.
     plan: Option<Plan>,
     report: AgentReport,
+    /// The report's timing samples, bounded ([`crate::transport::Samples`]).
+    t_mpc_ms: crate::transport::Samples,
+    t_total_ms: crate::transport::Samples,
 }
 
 impl std::fmt::Debug for AgentCore {
@@ -362,6 +365,8 @@ impl AgentCore {
                 faults_dropped: 0,
                 rejected_messages: 0,
             },
+            t_mpc_ms: crate::transport::Samples::default(),
+            t_total_ms: crate::transport::Samples::default(),
         })
     }
 
@@ -640,8 +645,8 @@ impl AgentCore {
         // `t_total_ms` is sampled on the same steps as `t_mpc_ms` (those that solved a QP), so
         // that the two compare: total = configuration + MPC on every such step.
         if solved_qp {
-            self.report.t_mpc_ms.push(command.mpc_ms);
-            self.report.t_total_ms.push(total_ms);
+            self.t_mpc_ms.push(command.mpc_ms);
+            self.t_total_ms.push(total_ms);
         }
         let command = Command {
             total_ms,
@@ -653,7 +658,11 @@ impl AgentCore {
 
     /// The run's figures so far (the shell adds CPU and traffic).
     pub fn into_report(self) -> AgentReport {
-        self.report
+        AgentReport {
+            t_mpc_ms: self.t_mpc_ms.into_vec(),
+            t_total_ms: self.t_total_ms.into_vec(),
+            ..self.report
+        }
     }
 }
 

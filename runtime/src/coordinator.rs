@@ -241,7 +241,10 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     let mut reported: Vec<Option<u64>> = vec![None; n];
     let mut decided_step: Vec<Option<u64>> = vec![None; n];
     let mut next_step = 0u64;
-    let (mut group_sizes, mut step_ms) = (Vec::new(), Vec::new());
+    // The mean of the largest group over steps (a sum and a count: bounded however long the
+    // run), and the newest steps' times.
+    let (mut group_sum, mut group_steps) = (0.0_f64, 0u64);
+    let mut step_ms = crate::transport::Samples::default();
     let (mut updates, mut refused) = (0u64, 0u64);
     let hello = claimnav_protocol::msg::Hello {
         version: PROTOCOL_VERSION,
@@ -643,10 +646,11 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 }
             }
             step_ms.push(started.elapsed().as_secs_f64() * 1e3);
-            group_sizes.push(match setup.method {
+            group_sum += match setup.method {
                 Method::Claim => groups.iter().map(Vec::len).max().unwrap_or(1) as f64,
                 Method::Never => 1.0,
-            });
+            };
+            group_steps += 1;
             for (&robot, p) in &reports {
                 let i = robot as usize;
                 grant_seq[i] += 1;
@@ -705,10 +709,9 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     let (messages_sent, bytes_sent) = bus.sent();
     let report = CoordinatorReport {
         robots,
-        largest_group_mean: (!group_sizes.is_empty())
-            .then(|| group_sizes.iter().sum::<f64>() / group_sizes.len() as f64),
+        largest_group_mean: (group_steps > 0).then(|| group_sum / group_steps as f64),
         updates,
-        step_ms,
+        step_ms: step_ms.into_vec(),
         refused_reports: refused,
         cpu_s: cpu_time_s(),
         messages_sent: messages_sent + 1,

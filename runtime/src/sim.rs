@@ -214,7 +214,7 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
     let mut arrival: Vec<Option<f64>> = vec![None; n];
     let mut trajectories: Vec<Vec<[f64; 2]>> =
         starts.iter().map(|p| vec![[p.x_m, p.y_m]]).collect();
-    let mut latency_ms = Vec::new();
+    let mut latency_ms = crate::transport::Samples::default();
     let mut late = 0u64;
     let mut step = 0u64;
     let period = Duration::from_secs_f64(setup.dt_control_s);
@@ -402,7 +402,7 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
         wall_time_s: wall.elapsed().as_secs_f64(),
         trajectories,
         contact_points,
-        latency_ms,
+        latency_ms: latency_ms.into_vec(),
         late_commands: late,
         agents,
         coordinator,

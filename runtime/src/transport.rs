@@ -445,3 +445,53 @@ impl Rejections {
         }
     }
 }
+
+/// Most samples a process keeps of one per-step figure (MPC times, step times, latencies): the
+/// newest, so that a process's memory does not grow with the run's length (a lifelong run
+/// goes on for hours). 65 536 is 3.6 hours of one robot's control steps at 5 Hz.
+pub const SAMPLES_KEPT: usize = 1 << 16;
+
+/// A bounded sample: the newest [`SAMPLES_KEPT`] values, written round a ring once full.
+#[derive(Debug, Clone, Default)]
+pub struct Samples {
+    values: Vec<f64>,
+    seen: u64,
+}
+
+impl Samples {
+    pub fn push(&mut self, x: f64) {
+        if self.values.len() < SAMPLES_KEPT {
+            self.values.push(x);
+        } else {
+            self.values[(self.seen % SAMPLES_KEPT as u64) as usize] = x;
+        }
+        self.seen += 1;
+    }
+
+    /// The values kept (in ring order once it has wrapped; statistics do not care).
+    pub fn values(&self) -> &[f64] {
+        &self.values
+    }
+
+    pub fn into_vec(self) -> Vec<f64> {
+        self.values
+    }
+}
+
+#[cfg(test)]
+mod samples_tests {
+    use super::*;
+
+    /// A sample stops growing at its bound and keeps the newest values.
+    #[test]
+    fn samples_keep_the_newest_and_stop_growing() {
+        let mut s = Samples::default();
+        for i in 0..SAMPLES_KEPT + 10 {
+            s.push(i as f64);
+        }
+        assert_eq!(s.values().len(), SAMPLES_KEPT);
+        assert!(s.values().contains(&((SAMPLES_KEPT + 9) as f64)));
+        assert!(!s.values().contains(&9.0));
+        assert!(s.values().contains(&10.0));
+    }
+}
