@@ -11,6 +11,7 @@ done; the run's own figures count exactly these submissions. Exits non-zero on a
 and when it checked nothing.
 """
 
+import importlib.metadata
 import json
 import socket
 import subprocess
@@ -114,7 +115,8 @@ def main():
             run.wait()
     if checks == 0:
         raise SystemExit("checked nothing")
-    print(f"task API from Python (eclipse-zenoh {zenoh.__version__ if hasattr(zenoh, '__version__') else '?'}): "
+    version = importlib.metadata.version("eclipse-zenoh")
+    print(f"task API from Python (eclipse-zenoh {version}): "
           f"{checks} checks passed; task {task_id} {' → '.join(states)}, by robot {seen[-1]['robot']} "
           f"in {seen[-1]['latency_s']:.1f} s")
 

@@ -556,6 +556,22 @@ fn sim_lifelong_reports_throughput_and_memory_and_names_bad_task_lines() {
     let out = claimnav(&["sim", "--scenario", "s1", "--duration-s", "20"]);
     assert!(!out.status.success());
     assert!(text(&out.stderr).contains("--duration-s"));
+    // A fleet fed only by the task API runs only where the API is served.
+    let out = claimnav(&[
+        "sim",
+        "--scenario",
+        "s2",
+        "--robots",
+        "3",
+        "--tasks",
+        "scenarios/tasks/s2-api.toml",
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        text(&out.stderr).contains("task API"),
+        "{}",
+        text(&out.stderr)
+    );
 }
 
 /// `verify --lifelong`: streams of tasks, every robot's done, in the JSON.

@@ -109,6 +109,11 @@ pub fn sim(
     json: bool,
 ) -> Result<ExitCode> {
     let cfg = config(&src.map, fleet, method, a)?;
+    if matches!(&cfg.tasks, Tasks::Listed(t) if t.is_empty()) {
+        bail!(
+            "the task file has no [[task]]: such a fleet is fed through the task API, which only `claimnav run` serves (docs/task-api.md)"
+        );
+    }
     let mut memory = Memory::default();
     let mut sampled = false;
     let result = claimnav_runner::lifelong::run_lifelong_observed(&src.map, &cfg, &mut |t_s| {
