@@ -23,9 +23,7 @@ use serde::Serialize;
 use crate::closed_loop::{RunConfig, RunError, act, prepare};
 use crate::result::{Histogram, Method, Spread, Stats};
 
-/// How long a robot waits at the end of its claims before it asks with the full schedule
-/// search, s.
-pub const NUDGE_AFTER_S: f64 = 1.0;
+pub use claimnav_coordinator::lifelong::NUDGE_AFTER_S;
 
 pub use claimnav_coordinator::lifelong::source::{Planned, Tasks};
 
@@ -48,7 +46,7 @@ impl LifelongConfig {
             run: RunConfig::new(robots, seed),
             duration_s,
             tasks,
-            stall_s: 30.0,
+            stall_s: claimnav_coordinator::lifelong::STALL_AFTER_S,
             starts: None,
         }
     }

@@ -339,7 +339,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     }
                     Liveness::Back(_) => full_routes[i].len() - 1,
                 };
-                match reroute(&map, cfg.claims, &ctx, c, i, &full_routes[i][..=end]) {
+                match c.with_route(&ctx, i, &full_routes[i][..=end]) {
                     Ok((cut, mut restored)) => {
                         groups = update(&cut, &mut restored).groups;
                         ctx = cut;
@@ -444,10 +444,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                         // without it: tell it what it holds now.
                         None if !liveness.dead.contains(&p.robot) => {
                             grant_seq[i] += 1;
-                            let (v, cx, cl) = match life.as_ref() {
-                                Some(l) => (l.version(i), l.fleet.ctx(), l.fleet.claims()),
-                                None => (0, &ctx, &*claims),
-                            };
+                            let (v, cx, cl) = deciding(life.as_ref(), &ctx, claims, i);
                             let g = grant_now(v, cx, &heard, cl, &k_never, &last, grant_seq[i], p.step, &p);
                             last_grant[i] = Some(g);
                             g
@@ -654,10 +651,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             for (&robot, p) in &reports {
                 let i = robot as usize;
                 grant_seq[i] += 1;
-                let (v, cx, cl) = match life.as_ref() {
-                    Some(l) => (l.version(i), l.fleet.ctx(), l.fleet.claims()),
-                    None => (0, &ctx, &*claims),
-                };
+                let (v, cx, cl) = deciding(life.as_ref(), &ctx, claims, i);
                 let g = grant_now(
                     v,
                     cx,
@@ -759,41 +753,18 @@ fn footprint(
 /// back from a partition reports the sim's current step; a step beyond this is forged.
 const FUTURE_STEPS: u64 = 3000;
 
-/// The claim state with robot `i`'s route replaced by `route` (cut short behind a gone agent's
-/// robot, or whole again when the agent is back): every robot keeps where it is and what it
-/// holds, the part of `i`'s holding beyond `route` is given back.
-fn reroute<'m>(
-    map: &'m SemanticMap,
-    params: ClaimParams,
-    ctx: &Ctx<'_>,
-    claims: &Claims,
+/// What robot `i`'s grant is decided on: a lifelong fleet's route version, context and claims,
+/// or the one-shot run's (route version 0).
+fn deciding<'a, 'm>(
+    life: Option<&'a crate::lifelong::Life<'m>>,
+    ctx: &'a Ctx<'m>,
+    claims: &'a Claims,
     i: usize,
-    route: &[claimnav_map::AreaId],
-) -> Result<(Ctx<'m>, Claims), claimnav_coordinator::RestoreError> {
-    let n = ctx.table.len();
-    let last = route.len().saturating_sub(1);
-    let k: Vec<usize> = (0..n).map(|j| claims.k(j)).collect();
-    let held: Vec<usize> = (0..n)
-        .map(|j| {
-            if j == i {
-                claims.held_to(j).min(last)
-            } else {
-                claims.held_to(j)
-            }
-        })
-        .collect();
-    let routes = (0..n)
-        .map(|j| {
-            if j == i {
-                route.to_vec()
-            } else {
-                ctx.table.route(j).to_vec()
-            }
-        })
-        .collect();
-    let cut = Ctx::new(map, routes, params);
-    let restored = Claims::restore(&cut, &k, &held)?;
-    Ok((cut, restored))
+) -> (u32, &'a Ctx<'m>, &'a Claims) {
+    match life {
+        Some(l) => (l.version(i), l.fleet.ctx(), l.fleet.claims()),
+        None => (0, ctx, claims),
+    }
 }
 
 /// Whether a progress report may be looked at: it names the robot whose key it came on, a

@@ -7,17 +7,12 @@ use std::collections::VecDeque;
 
 use claimnav_coordinator::ClaimParams;
 use claimnav_coordinator::lifelong::source::{Source, Tasks};
-use claimnav_coordinator::lifelong::{Dispatcher, Fleet, TaskSpec, TaskState};
+use claimnav_coordinator::lifelong::{
+    Dispatcher, Fleet, NUDGE_AFTER_S, STALL_AFTER_S, TaskSpec, TaskState,
+};
 use claimnav_map::{AreaId, SemanticMap};
 use claimnav_protocol::msg::{LATENCIES_KEPT, LifelongReport, Progress, Route};
 use claimnav_protocol::task_api::{TaskEntry, TaskReply, TaskRequest, TaskStateWord, TaskStatus};
-
-/// How long a robot waits at the end of its claims before it asks with the full schedule
-/// search, s (as in the in-process run).
-pub const NUDGE_AFTER_S: f64 = 1.0;
-
-/// No crossing and no task change for this long while tasks are open is a stall, s.
-pub const STALL_S: f64 = 30.0;
 
 /// What a lifelong coordinator serves: its task stream, and where the robots start.
 #[derive(Debug, Clone, PartialEq)]
@@ -180,9 +175,6 @@ impl<'m> Life<'m> {
         let fed = self.source.feed(&self.fleet, &mut self.dispatch, now_s);
         self.figures.tasks_submitted += fed.submitted;
         self.figures.tasks_failed += fed.refused;
-        if !fed.rejected.is_empty() {
-            tracing::debug!(rejected = ?fed.rejected, sim_s = now_s, "random tasks not accepted");
-        }
         if !fed.starved.is_empty() {
             tracing::debug!(robots = ?fed.starved, sim_s = now_s, "free robots with no station open to them");
         }
@@ -195,7 +187,7 @@ impl<'m> Life<'m> {
         {
             tracing::debug!(sim_s = now_s, robots = ?self.describe(), "fleet");
         }
-        let arrived = self.arrived.clone();
+        let arrived = &self.arrived;
         let report = self.dispatch.tick(&mut self.fleet, now_s, |i| arrived[i]);
         self.figures.routes_adopted += report.routes_adopted as u64;
         self.figures.moved_out += report.moved_out as u64;
@@ -237,7 +229,7 @@ impl<'m> Life<'m> {
             }
         }
         if self.dispatch.open() > 0
-            && now_s - self.last_progress_s > STALL_S
+            && now_s - self.last_progress_s > STALL_AFTER_S
             && self.figures.stalled_at_s.is_none()
         {
             self.figures.stalled_at_s = Some(now_s);
@@ -246,7 +238,7 @@ impl<'m> Life<'m> {
                 sim_s = now_s,
                 open = self.dispatch.open(),
                 robots = ?robots,
-                "stalled: no crossing and no task change for {STALL_S} s while tasks are open"
+                "stalled: no crossing and no task change for {STALL_AFTER_S} s while tasks are open"
             );
         }
         self.changed_routes()
@@ -483,21 +475,6 @@ impl<'m> Life<'m> {
         r.refused.sort();
         r
     }
-
-    /// Planned tasks still to come, or open ones.
-    pub fn busy(&mut self) -> bool {
-        self.source.pending() || self.dispatch.open() > 0
-    }
-}
-
-/// Robots' legs by id, for tests: (robot, stations) of every task done.
-#[cfg(test)]
-fn done_by(life: &Life<'_>) -> std::collections::BTreeMap<u64, Option<u32>> {
-    life.list()
-        .into_iter()
-        .filter(|t| t.state == TaskStateWord::Done)
-        .map(|t| (t.task_id, t.robot))
-        .collect()
 }
 
 #[cfg(test)]
@@ -506,6 +483,15 @@ mod tests {
 
     use super::*;
     use crate::test_maps::CORRIDOR;
+
+    /// The robot that did each task done, by task id.
+    fn done_by(life: &Life<'_>) -> std::collections::BTreeMap<u64, Option<u32>> {
+        life.list()
+            .into_iter()
+            .filter(|t| t.state == TaskStateWord::Done)
+            .map(|t| (t.task_id, t.robot))
+            .collect()
+    }
 
     /// A task submitted by name is accepted, its route sent to the robot as version 1 with
     /// its area index, and it is done once the robot reports it stands at the end; a station

@@ -30,6 +30,14 @@ pub mod verify;
 
 pub use dispatch::{Change, Dispatcher, Task, TaskRejection, TaskSpec, TaskState, TickReport};
 
+/// How long a robot waits at the end of its claims before it asks with the full schedule
+/// search ([`Fleet::nudge`]), s: the rule of both lifelong runs, in process and over
+/// processes.
+pub const NUDGE_AFTER_S: f64 = 1.0;
+
+/// No crossing and no task change for this long while tasks are open is a stall, s.
+pub const STALL_AFTER_S: f64 = 30.0;
+
 /// Why a route was not adopted now. Every refusal leaves the fleet as it was.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, thiserror::Error)]
 #[serde(tag = "reason", rename_all = "snake_case")]
@@ -553,24 +561,11 @@ impl<'m> Fleet<'m> {
     /// Robot `x`'s route ends with what it holds, its holdings unchanged: no schedule check
     /// (for a robot that will not move again; see [`Fleet::retire`]).
     fn cut_short(&mut self, x: usize) {
-        let n = self.n_robots();
         let held_to = self.claims.held_to(x);
-        let k: Vec<usize> = (0..n).map(|j| self.claims.k(j)).collect();
-        let held: Vec<usize> = (0..n).map(|j| self.claims.held_to(j)).collect();
-        let routes: Vec<Vec<AreaId>> = (0..n)
-            .map(|j| {
-                let r = self.ctx.table.route(j);
-                if j == x {
-                    r[..=held_to].to_vec()
-                } else {
-                    r.to_vec()
-                }
-            })
-            .collect();
-        let ctx = Ctx::new(self.map, routes, self.ctx.params);
+        let route = self.ctx.table.route(x)[..=held_to].to_vec();
         // The same holdings on routes that contain them: this cannot fail; if it did, the
         // fleet stays as it was.
-        if let Ok(claims) = Claims::restore(&ctx, &k, &held) {
+        if let Ok((ctx, claims)) = self.claims.with_route(&self.ctx, x, &route) {
             self.interfaces[x].truncate(held_to);
             self.ctx = ctx;
             self.claims = claims;

@@ -68,8 +68,6 @@ pub struct Fed {
     /// Free robots for which no station was open (random tasks): none they can reach, or
     /// all taken.
     pub starved: Vec<usize>,
-    /// Random tasks the dispatcher did not accept, by robot (none should be).
-    pub rejected: Vec<(usize, super::TaskRejection)>,
 }
 
 /// The task stream of a run: planned tasks at their times, or a random station for each free
@@ -152,9 +150,8 @@ impl Source {
                     robot: Some(i),
                     ..TaskSpec::goto(open[self.rng.usize(..open.len())])
                 };
-                match dispatch.submit(fleet, spec, now_s) {
-                    Ok(_) => fed.submitted += 1,
-                    Err(e) => fed.rejected.push((i, e)),
+                if dispatch.submit(fleet, spec, now_s).is_ok() {
+                    fed.submitted += 1;
                 }
             }
         }
@@ -166,10 +163,5 @@ impl Source {
             self.was_free[i] = free;
         }
         fed
-    }
-
-    /// Planned tasks not yet due.
-    pub fn pending(&mut self) -> bool {
-        self.planned.peek().is_some()
     }
 }

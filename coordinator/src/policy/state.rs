@@ -24,6 +24,36 @@ impl Claims {
         c
     }
 
+    /// The claim state with robot `i`'s route replaced by `route` (cut short, or restored
+    /// whole): every robot keeps where it is and what it holds, except the part of `i`'s
+    /// holding beyond `route`, which is given back. `route` must start like the old one up to
+    /// where `i` is ([`Claims::restore`] refuses otherwise).
+    pub fn with_route<'m>(
+        &self,
+        ctx: &Ctx<'m>,
+        i: usize,
+        route: &[AreaId],
+    ) -> Result<(Ctx<'m>, Self), RestoreError> {
+        let n = ctx.table.len();
+        let last = route.len().saturating_sub(1);
+        let k: Vec<usize> = (0..n).map(|j| self.k(j)).collect();
+        let held: Vec<usize> = (0..n)
+            .map(|j| match j == i {
+                true => self.held_to(j).min(last),
+                false => self.held_to(j),
+            })
+            .collect();
+        let routes = (0..n)
+            .map(|j| match j == i {
+                true => route.to_vec(),
+                false => ctx.table.route(j).to_vec(),
+            })
+            .collect();
+        let cut = Ctx::new(ctx.map, routes, ctx.params);
+        let restored = Self::restore(&cut, &k, &held)?;
+        Ok((cut, restored))
+    }
+
     /// Rebuilds the claim state from what every robot reports it is in (`k[i]`) and holds
     /// (`route[k[i]..=held_to[i]]`): how a restarted coordinator starts, before it grants
     /// anything. Refused, naming the robots and the area, when two reported holdings overlap
