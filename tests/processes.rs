@@ -535,6 +535,8 @@ fn launch_of(
         lifelong: vec![],
         coordinator_listen: None,
         fleet: None,
+        secure: false,
+        impostor: None,
     }
 }
 

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::{Result, bail};
 use claimnav_coordinator::{ClaimParams, feasibility};
+use claimnav_protocol::acl::Identity;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 #[derive(Debug, Parser)]
@@ -44,6 +45,26 @@ pub enum Command {
     /// Zenoh: docs/task-api.md).
     #[command(subcommand)]
     Task(TaskCommand),
+    /// Make a secure fleet's CA and every process's certificate (docs/security.md), or renew
+    /// one identity's certificate.
+    Certs(CertsArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct CertsArgs {
+    /// The fleet's certificate directory (created if missing).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// The fleet's name (its processes' `--fleet`).
+    #[arg(long, default_value = "default", env = "CLAIMNAV_FLEET")]
+    pub fleet: String,
+    /// How many robots (one agent certificate each: agent-0 …).
+    #[arg(long, default_value_t = 3)]
+    pub robots: u32,
+    /// Renew one identity's key and certificate with the fleet's CA in --out (coordinator,
+    /// sim, agent-<i>, observer, operator) instead of making a fleet.
+    #[arg(long, value_name = "NAME")]
+    pub renew: Option<String>,
 }
 
 #[derive(Debug, Subcommand)]
@@ -68,6 +89,11 @@ pub struct TaskClientArgs {
     /// How long to wait for the coordinator's answer, s.
     #[arg(long, default_value_t = 10.0, value_name = "S")]
     pub wait_s: f64,
+    /// A secure fleet's certificate directory (`claimnav certs`): every link is mutual TLS
+    /// (endpoints tls/HOST:PORT) and what the client receives is checked against the
+    /// fleet's access control.
+    #[arg(long, value_name = "DIR", env = "CLAIMNAV_TLS")]
+    pub tls: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Args)]
@@ -138,6 +164,11 @@ pub struct ViewCmdArgs {
     pub serve: Option<String>,
     #[command(flatten)]
     pub view: ViewArgs,
+    /// A secure fleet's certificate directory (`claimnav certs`): every link is mutual TLS
+    /// (endpoints tls/HOST:PORT) and what the viewer (the observer's certificate) receives is checked against the
+    /// fleet's access control.
+    #[arg(long, value_name = "DIR", env = "CLAIMNAV_TLS")]
+    pub tls: Option<PathBuf>,
 }
 
 /// A fleet that runs continuously: tasks keep coming (docs/tasks.md).
@@ -371,16 +402,33 @@ pub struct NetArgs {
     /// Inject faults into what this process sends (see `claimnav run --help`).
     #[arg(long)]
     pub faults: Option<claimnav_runtime::faults::FaultSpec>,
+    /// A secure fleet's certificate directory (`claimnav certs`): every link is mutual TLS
+    /// (endpoints tls/HOST:PORT) and what this process receives is checked against the
+    /// fleet's access control.
+    #[arg(long, value_name = "DIR", env = "CLAIMNAV_TLS")]
+    pub tls: Option<PathBuf>,
 }
 
 impl NetArgs {
-    pub fn transport(&self) -> claimnav_runtime::Transport {
-        claimnav_runtime::Transport {
+    /// The process's transport, with the certificate of `who` when the fleet is secure.
+    pub fn transport(&self, who: Identity) -> Result<claimnav_runtime::Transport> {
+        Ok(claimnav_runtime::Transport {
             listen: self.listen.clone(),
             connect: self.connect.clone(),
             faults: self.faults.clone(),
-        }
+            tls: tls_of(self.tls.as_deref(), who)?,
+        })
     }
+}
+
+/// The TLS files of `who` in a fleet's certificate directory, if one is given.
+pub fn tls_of(
+    dir: Option<&std::path::Path>,
+    who: Identity,
+) -> Result<Option<claimnav_runtime::certs::Tls>> {
+    dir.map(|d| claimnav_runtime::certs::Tls::load(d, who))
+        .transpose()
+        .map_err(Into::into)
 }
 
 /// How robots are coordinated, as separate processes.
@@ -460,6 +508,15 @@ pub struct RunArgs {
     /// bytes, stale or misaddressed grants, impossible progress, poses off the map, …).
     #[arg(long, default_value_t = 0.0, value_name = "PER_S")]
     pub hostile: f64,
+    /// Mutual TLS on every link, with a CA and certificates made for the run, and the fleet's
+    /// access control enforced by every process (who may say what: docs/security.md).
+    #[arg(long)]
+    pub secure: bool,
+    /// Start one more process that attacks the run and reports what it achieved in the
+    /// JSON's `impostor`: nocert (no certificate), robot:ID (robot ID's valid certificate,
+    /// forging grants, progress, commands, poses and setup replies) or replay.
+    #[arg(long, value_name = "KIND")]
+    pub impostor: Option<claimnav_runtime::impostor::ImpostorKind>,
     /// Print every metric as one JSON object instead of the summary lines.
     #[arg(long)]
     pub json: bool,
@@ -554,6 +611,11 @@ pub struct SimArgs {
     /// the first step, so that they record the whole run.
     #[arg(long, default_value_t = 0)]
     pub watchers: usize,
+    /// Sim process: a secure fleet's certificate directory (`claimnav certs`): every link is mutual TLS
+    /// (endpoints tls/HOST:PORT) and what this process receives is checked against the
+    /// fleet's access control.
+    #[arg(long, value_name = "DIR", env = "CLAIMNAV_TLS")]
+    pub tls: Option<PathBuf>,
 }
 
 impl SimArgs {

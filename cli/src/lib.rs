@@ -32,6 +32,7 @@ pub fn run(cli: Cli) -> Result<ExitCode> {
         Command::Agent(a) => cmd::process::agent(a),
         Command::View(a) => cmd::process::view(a),
         Command::Task(c) => cmd::task::run(c),
+        Command::Certs(a) => cmd::certs::run(a),
     }
 }
 

@@ -96,6 +96,11 @@ impl Keys {
         })
     }
 
+    /// Every key of the fleet.
+    pub fn all(&self) -> String {
+        format!("{}/**", self.prefix)
+    }
+
     pub fn setup(&self) -> String {
         format!("{}/setup", self.prefix)
     }

@@ -10,6 +10,7 @@
 //! ignored); an area becomes free only when its holder reports, in a [`msg::Progress`], that
 //! it has left it.
 
+pub mod acl;
 pub mod codec;
 pub mod keys;
 pub mod msg;

@@ -164,6 +164,12 @@ pub struct Launch {
     pub coordinator_listen: Option<String>,
     /// The fleet's name (default: `run<pid>`).
     pub fleet: Option<String>,
+    /// A secure run: the launcher makes the fleet's CA and certificates (in the run's log
+    /// directory), every link is mutual TLS and every process enforces the fleet's access
+    /// control ([`crate::certs`], [`claimnav_protocol::acl`]).
+    pub secure: bool,
+    /// One more process that attacks the run ([`crate::impostor`]).
+    pub impostor: Option<crate::impostor::ImpostorKind>,
 }
 
 /// A process fault during a run, at (the first control step at or after) a sim time.
@@ -246,6 +252,8 @@ pub struct Launched {
     pub restarts: Vec<(f64, f64)>,
     /// What the recorder heard, when the run had one ([`launch_recorded`]).
     pub recording: Option<crate::recorder::Recorded>,
+    /// What the impostor achieved, when the run had one.
+    pub impostor: Option<crate::impostor::ImpostorReport>,
 }
 
 /// Starts the run's processes and the safety monitor, waits for the sim's outcome, stops
@@ -285,7 +293,8 @@ pub fn launch_recorded(
     // configured one that Zenoh re-opens whenever it closes: see `Transport`); the hostile
     // peer of `--hostile` connects to every process.
     let ports = free_ports(2 + l.robots)?;
-    let at = |port: u16| format!("tcp/127.0.0.1:{port}");
+    let proto = if l.secure { "tls" } else { "tcp" };
+    let at = |port: u16| format!("{proto}/127.0.0.1:{port}");
     let endpoint = l.coordinator_listen.clone().unwrap_or_else(|| at(ports[0]));
     let sim_endpoint = at(ports[1]);
     let agent_endpoints: Vec<String> = ports[2..].iter().map(|&p| at(p)).collect();
@@ -296,6 +305,20 @@ pub fn launch_recorded(
         .unwrap_or_else(|| format!("run{}", std::process::id()));
     let log_dir = LogDir::create(std::env::temp_dir().join(format!("claimnav-{fleet}")))?;
     let logs = log_dir.path.clone();
+    // A secure run's certificates: made for this run, removed with its logs.
+    let certs = match l.secure {
+        true => {
+            let dir = logs.join("certs");
+            let _ = std::fs::remove_dir_all(&dir);
+            crate::certs::make(&dir, &fleet, l.robots as u32)?;
+            Some(dir)
+        }
+        false => None,
+    };
+    let observer_tls = certs
+        .as_deref()
+        .map(|d| crate::certs::Tls::load(d, claimnav_protocol::acl::Identity::Observer))
+        .transpose()?;
     let method = match l.method {
         WireMethod::Claim => "claim",
         WireMethod::Never => "never",
@@ -314,6 +337,9 @@ pub fn launch_recorded(
             None => u64::from(name == "sim"),
         };
         args.extend(faults_for(index));
+        if let Some(dir) = &certs {
+            args.extend(["--tls".to_owned(), dir.display().to_string()]);
+        }
         let log = std::fs::File::create(logs.join(format!("{name}.log")))
             .map_err(Error::io(format!("creating {name}.log")))?;
         Proc::new(exe)
@@ -363,6 +389,7 @@ pub fn launch_recorded(
             listen: vec![],
             connect: l.monitor_connect.clone().unwrap_or_else(|| both.clone()),
             faults: None,
+            tls: observer_tls.clone(),
         };
         let (fleet, sim_time) = (fleet.clone(), sim_time.clone());
         std::thread::spawn(move || -> Result<MonitorReport> {
@@ -413,6 +440,7 @@ pub fn launch_recorded(
                 listen: vec![],
                 connect: both.iter().chain(&agent_endpoints).cloned().collect(),
                 faults: None,
+                tls: observer_tls.clone(),
             };
             let fleet = fleet.clone();
             let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
@@ -443,6 +471,25 @@ pub fn launch_recorded(
             Some(thread)
         }
     };
+    // The impostor starts before the agents, so that their setup queries can reach it.
+    let (impostor_stop, impostor_rx) = tokio::sync::oneshot::channel::<()>();
+    let impostor = l.impostor.map(|kind| {
+        let targets: Vec<String> = both.iter().chain(&agent_endpoints).cloned().collect();
+        let (fleet, certs) = (fleet.clone(), certs.clone());
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
+        let thread = std::thread::spawn(move || -> Result<crate::impostor::ImpostorReport> {
+            let rt = crate::transport::runtime(1)?;
+            let stop = async {
+                let _ = impostor_rx.await;
+            };
+            rt.block_on(crate::impostor::run(
+                kind, targets, fleet, certs, ready_tx, stop,
+            ))
+        });
+        // An impostor that never gets in place still attacks later: its report says what.
+        let _ = ready_rx.recv_timeout(Duration::from_secs(15));
+        thread
+    });
     for (i, agent_endpoint) in agent_endpoints.iter().enumerate() {
         let agent = spawn(
             format!("agent-{i}"),
@@ -503,6 +550,7 @@ pub fn launch_recorded(
             listen: vec![],
             connect: both.iter().chain(&agent_endpoints).cloned().collect(),
             faults: None,
+            tls: observer_tls.clone(),
         };
         let (fleet, robots, rate, seed) = (fleet.clone(), l.robots as u32, l.hostile_hz, l.seed);
         std::thread::spawn(move || -> u64 {
@@ -624,6 +672,7 @@ pub fn launch_recorded(
     let text = reader.join().unwrap_or_default();
     let _ = stop_tx.send(());
     let _ = hostile_stop.send(());
+    let _ = impostor_stop.send(());
     let monitor = match monitor.join() {
         Ok(Ok(report)) => report,
         Ok(Err(e)) => {
@@ -638,6 +687,12 @@ pub fn launch_recorded(
         }
     };
     let hostile_sent = hostile.and_then(|h| h.join().ok()).unwrap_or(0);
+    let impostor = match impostor.map(|h| h.join()) {
+        None => None,
+        Some(Ok(Ok(r))) => Some(r),
+        Some(Ok(Err(e))) => return Err(Error::Run(format!("the impostor failed: {e:#}"))),
+        Some(Err(_)) => return Err(Error::Run("the impostor panicked".into())),
+    };
     // The recorder ends on the sim's `finished`; a recorder that missed it is stopped.
     let _ = recorder_stop.send(());
     let recording = match recorder.map(|r| r.join()) {
@@ -675,6 +730,7 @@ pub fn launch_recorded(
         hostile_sent,
         restarts,
         recording,
+        impostor,
     })
 }
 

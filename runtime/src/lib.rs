@@ -11,10 +11,12 @@
 //! it), and stale or duplicated messages are recognised by their step and sequence numbers.
 
 pub mod agent;
+pub mod certs;
 pub mod coordinator;
 pub mod error;
 pub mod faults;
 pub mod hostile;
+pub mod impostor;
 pub mod launch;
 pub mod lifelong;
 pub mod monitor;

@@ -26,6 +26,10 @@ pub struct Transport {
     pub connect: Vec<String>,
     /// Faults to inject into what this process sends (tests and the reliability matrix).
     pub faults: Option<crate::faults::FaultSpec>,
+    /// A secure fleet's certificates ([`crate::certs`]): every link is then mutual TLS, and
+    /// the session enforces the fleet's access control on what it receives
+    /// ([`claimnav_protocol::acl`]). Every endpoint must be a `tls/` one.
+    pub tls: Option<crate::certs::Tls>,
 }
 
 fn json_list(v: &[String]) -> String {
@@ -52,8 +56,56 @@ pub fn init_logs_from_env() {
         .try_init();
 }
 
+/// The TLS links and access control of a secure fleet's process, or why its endpoints cannot
+/// be secure (a `tcp/` endpoint would let anyone in).
+fn secure(
+    c: &mut zenoh::Config,
+    tls: &crate::certs::Tls,
+    fleet: &str,
+    endpoints: &[&String],
+) -> Result<()> {
+    if tls.fleet.fleet != fleet {
+        return Err(Error::Argument(format!(
+            "the certificates are for fleet {:?}, this process is of fleet {fleet:?}",
+            tls.fleet.fleet
+        )));
+    }
+    if let Some(e) = endpoints.iter().find(|e| !e.starts_with("tls/")) {
+        return Err(Error::Argument(format!(
+            "endpoint {e} of a secure fleet: every endpoint must be tls/HOST:PORT"
+        )));
+    }
+    let link = serde_json::json!({
+        "root_ca_certificate": tls.ca.display().to_string(),
+        "listen_private_key": tls.key.display().to_string(),
+        "listen_certificate": tls.cert.display().to_string(),
+        "connect_private_key": tls.key.display().to_string(),
+        "connect_certificate": tls.cert.display().to_string(),
+        "enable_mtls": true,
+        "verify_name_on_connect": true,
+        "close_link_on_expiration": true,
+    });
+    let set = |c: &mut zenoh::Config, k: &str, v: String| {
+        c.insert_json5(k, &v)
+            .map_err(|e| Error::zenoh(format!("zenoh config {k}"), e))
+    };
+    set(c, "transport/link/tls", link.to_string())?;
+    let keys = Keys::new(fleet)?;
+    set(
+        c,
+        "access_control",
+        claimnav_protocol::acl::access_control(&keys, tls.fleet.robots).to_string(),
+    )
+}
+
 /// Opens a peer-mode session.
 pub async fn open(t: &Transport) -> Result<Session> {
+    open_for(t, None).await
+}
+
+/// Opens a peer-mode session of `fleet` (needed to check and build a secure fleet's access
+/// control; `None` only without TLS).
+async fn open_for(t: &Transport, fleet: Option<&str>) -> Result<Session> {
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: &str| {
         c.insert_json5(k, v)
@@ -65,11 +117,24 @@ pub async fn open(t: &Transport) -> Result<Session> {
     // Without an explicit listen endpoint a peer listens on every interface: keep it on the
     // loopback unless told otherwise.
     let listen = if t.listen.is_empty() {
-        vec!["tcp/127.0.0.1:0".to_owned()]
+        let proto = if t.tls.is_some() { "tls" } else { "tcp" };
+        vec![format!("{proto}/127.0.0.1:0")]
     } else {
         t.listen.clone()
     };
     set(&mut c, "listen/endpoints", &json_list(&listen))?;
+    match (&t.tls, fleet) {
+        (Some(tls), Some(fleet)) => {
+            let endpoints: Vec<&String> = listen.iter().chain(&t.connect).collect();
+            secure(&mut c, tls, fleet, &endpoints)?;
+        }
+        (Some(_), None) => {
+            return Err(Error::Argument(
+                "a secure session needs its fleet's name".to_owned(),
+            ));
+        }
+        (None, _) => {}
+    }
     set(&mut c, "connect/endpoints", &json_list(&t.connect))?;
     // Reconnect fast to an endpoint that went away (a restarted coordinator): Zenoh's default
     // first retry is after 1 s.
@@ -111,7 +176,7 @@ impl Bus {
     pub async fn open(t: &Transport, fleet: &str) -> Result<Self> {
         let keys = Keys::new(fleet)?;
         Ok(Self {
-            session: open(t).await?,
+            session: open_for(t, Some(fleet)).await?,
             keys,
             sent_messages: AtomicU64::new(0),
             sent_bytes: AtomicU64::new(0),

@@ -2,6 +2,7 @@
 //! crate and prints the result.
 
 pub mod bench;
+pub mod certs;
 pub mod lifelong;
 pub mod map;
 pub mod process;

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail};
 use claimnav_coordinator::ClaimParams;
+use claimnav_protocol::acl::Identity;
 use claimnav_runtime::launch;
 
 use crate::args::{AgentArgs, CoordinatorArgs, RunArgs};
@@ -83,6 +84,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         lifelong,
         coordinator_listen: a.coordinator_listen.clone(),
         fleet: a.fleet_name.clone(),
+        secure: a.secure,
+        impostor: a.impostor,
     };
     let children = std::sync::Arc::new(launch::Children::default());
     let on_signal = children.clone();
@@ -110,6 +113,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     let mut transport = report::transport_json(&launched.outcome);
     transport["monitor"] = serde_json::to_value(&launched.monitor)?;
     transport["hostile_sent"] = launched.hostile_sent.into();
+    transport["secure"] = a.secure.into();
+    transport["impostor"] = serde_json::to_value(&launched.impostor)?;
     transport["coordinator_restarts"] = launched
         .restarts
         .iter()
@@ -169,6 +174,7 @@ pub fn view(a: crate::args::ViewCmdArgs) -> Result<ExitCode> {
         listen: vec![],
         connect: a.connect.clone(),
         faults: None,
+        tls: crate::args::tls_of(a.tls.as_deref(), Identity::Observer)?,
     };
     let rt = claimnav_runtime::transport::runtime(2)?;
     let stop = async {
@@ -210,7 +216,7 @@ pub fn coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
         None
     };
     let cfg = claimnav_runtime::coordinator::CoordinatorConfig {
-        transport: a.net.transport(),
+        transport: a.net.transport(Identity::Coordinator)?,
         fleet: a.net.fleet.clone(),
         map_toml: src.text.clone(),
         map_source: src.label.clone(),
@@ -236,7 +242,7 @@ pub fn agent(a: AgentArgs) -> Result<ExitCode> {
         );
     }
     let cfg = claimnav_runtime::agent::AgentConfig {
-        transport: a.net.transport(),
+        transport: a.net.transport(Identity::Agent(a.id))?,
         fleet: a.net.fleet.clone(),
         robot: a.id,
         mpc,

@@ -105,6 +105,7 @@ fn process(a: SimArgs) -> Result<ExitCode> {
             listen: a.listen.clone(),
             connect: a.connect.clone(),
             faults: a.faults.clone(),
+            tls: crate::args::tls_of(a.tls.as_deref(), claimnav_protocol::acl::Identity::Sim)?,
         },
         fleet: a.fleet_name.clone().unwrap_or_else(|| "default".into()),
         sim: claimnav_sim::SimParams {

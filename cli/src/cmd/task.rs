@@ -28,6 +28,7 @@ fn transport(a: &TaskClientArgs) -> Result<(claimnav_runtime::Transport, Duratio
             listen: vec![],
             connect: a.connect.clone(),
             faults: None,
+            tls: crate::args::tls_of(a.tls.as_deref(), claimnav_protocol::acl::Identity::Operator)?,
         },
         Duration::from_secs_f64(a.wait_s),
     ))
