@@ -4,14 +4,20 @@
 # pace and cuts one agent's container off the network mid-run (docker network disconnect /
 # connect), for 3 s (within Zenoh's 10 s lease: the others wait for it) and then for 15 s (past
 # the lease: it is given up for gone and taken back when the network heals): each run must
-# still complete with every robot home and no collision. Exits non-zero on any failure.
+# still complete with every robot home and no collision. The fleet is secure (mutual TLS and
+# access control, certificates made here for the test): during a wall-clock run, containers
+# without a certificate try to join, over TLS and over plain TCP, and must be refused while the
+# fleet completes. Exits non-zero on any failure.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 project=claimnav-test
 compose=(docker-compose -f deploy/docker-compose.yml -p "$project")
+CLAIMNAV_CERTS=$(mktemp -d)/certs
+export CLAIMNAV_CERTS
 cleanup() { "${compose[@]}" down -v --remove-orphans >/dev/null 2>&1 || true; }
-trap cleanup EXIT
+trap 'cleanup; rm -rf "$(dirname "$CLAIMNAV_CERTS")"' EXIT
 deploy/build-image.sh
+target/release/claimnav certs --out "$CLAIMNAV_CERTS" --fleet compose --robots 3
 cleanup
 "${compose[@]}" up -d
 sim=$("${compose[@]}" ps -q sim)
@@ -27,6 +33,31 @@ for service in coordinator agent-0 agent-1 agent-2; do
   [ "$c" = 0 ] || { echo "compose-test: $service exited with $c"; docker logs "$id" | tail -20; exit 1; }
 done
 printf '%s\n' "$out" | python3 deploy/check_outcome.py
+
+# Containers without a certificate try to join a running secure fleet: each must fail (no
+# setup from the coordinator, no task list), and the fleet must complete as if they were not.
+echo "compose-test: intruders without a certificate, at wall-clock pace"
+cleanup
+CLAIMNAV_REALTIME=true "${compose[@]}" up -d
+sim=$("${compose[@]}" ps -q sim)
+network="${project}_default"
+sleep 3
+pids=()
+for how in "tls/coordinator:7447" "tcp/coordinator:7447"; do
+  docker run --rm --network "$network" claimnav:local agent --id 1 --connect "$how" \
+    --fleet compose --patience-s 5 >/dev/null 2>&1 & pids+=("$!:agent over $how")
+  docker run --rm --network "$network" claimnav:local task list --connect "$how" \
+    --fleet compose --wait-s 5 >/dev/null 2>&1 & pids+=("$!:task client over $how")
+done
+for p in "${pids[@]}"; do
+  if wait "${p%%:*}"; then
+    echo "compose-test: an intruder without a certificate got in: ${p#*:}"; exit 1
+  fi
+done
+echo "compose-test: 4 intruders refused (agent and task client, over TLS and plain TCP)"
+code=$(timeout 300 docker wait "$sim") || { echo "compose-test: the run with intruders did not finish"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
+[ "$code" = 0 ] || { echo "compose-test: the sim exited with $code"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
+docker logs "$sim" 2>/dev/null | python3 deploy/check_outcome.py --never-gone
 
 partition() {
   local cut_s=$1 expect=$2

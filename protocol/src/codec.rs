@@ -48,7 +48,10 @@ mod tests {
     #[test]
     fn round_trip_and_malformed_input() {
         let g = Grant {
-            epoch: 3,
+            epoch: crate::msg::Epoch {
+                run: u128::MAX - 3,
+                restart: 2,
+            },
             seq: 17,
             step: 40,
             robot: 2,

@@ -6,7 +6,7 @@
 //!
 //! The claim protocol keeps SPEC's safety rule across the network: a robot drives only into
 //! areas of a [`msg::Grant`] it has received (grants are never revoked, and each carries the
-//! coordinator's epoch and a sequence number, so a stale or duplicated one is recognised and
+//! coordinator's epoch (the run's random id and the coordinator's restart count) and a sequence number, so a stale or duplicated one is recognised and
 //! ignored); an area becomes free only when its holder reports, in a [`msg::Progress`], that
 //! it has left it.
 
@@ -17,4 +17,4 @@ pub mod msg;
 pub mod task_api;
 
 /// Bumped on any incompatible change of a message or a key; sent in [`msg::Hello`].
-pub const PROTOCOL_VERSION: u16 = 4;
+pub const PROTOCOL_VERSION: u16 = 5;

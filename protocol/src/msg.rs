@@ -26,6 +26,44 @@ pub struct Hello {
     pub robot: Option<u32>,
 }
 
+impl Hello {
+    /// Refused: an agent without a robot id or with one beyond a fleet of `robots`, or another
+    /// role naming a robot. (Another protocol version is not refused here: it is the news.)
+    pub fn validate(&self, robots: usize) -> Result<(), String> {
+        match (self.role, self.robot) {
+            (Role::Agent, Some(r)) if (r as usize) < robots => Ok(()),
+            (Role::Agent, r) => Err(format!("hello of agent {r:?} (the fleet has {robots})")),
+            (Role::Recorder, _) | (_, None) => Ok(()),
+            (role, Some(r)) => Err(format!("hello of the {role:?} naming robot {r}")),
+        }
+    }
+}
+
+/// Which coordinator of which run speaks: the run's random 128-bit id, drawn by its first
+/// coordinator, and how many times the coordinator has been replaced since. A restarted
+/// coordinator learns the run and the count from the robots' progress and speaks with the next
+/// count, so its grants are heard whatever its host's clock says, and grants of another run
+/// (an earlier one on the same fleet name) are not.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct Epoch {
+    pub run: u128,
+    pub restart: u32,
+}
+
+impl Epoch {
+    /// Whether a message of epoch `self` is to be heard by a process at `ours`: the same run,
+    /// from this coordinator or a later one.
+    pub fn admits(&self, ours: Epoch) -> bool {
+        self.run == ours.run && self.restart >= ours.restart
+    }
+}
+
+impl std::fmt::Display for Epoch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:032x}.{}", self.run, self.restart)
+    }
+}
+
 /// How robots are coordinated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Method {
@@ -54,8 +92,9 @@ pub struct Task {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Setup {
     pub version: u16,
-    /// The coordinator's epoch (its start time, ms): grants of an older epoch are stale.
-    pub epoch: u64,
+    /// The run and its coordinator ([`Epoch`]): grants of another run or an earlier
+    /// coordinator are not heard.
+    pub epoch: Epoch,
     /// The map file's text, exactly as loaded by the coordinator.
     pub map_toml: String,
     /// Where the coordinator read it (for messages).
@@ -229,6 +268,30 @@ pub struct Progress {
     pub arrived: bool,
     /// The version of the route `k` and `held_to` index ([`Route::version`]; 0: the setup's).
     pub route_version: u32,
+    /// The epoch of the newest grant the agent has (the setup's before the first): what a
+    /// restarted coordinator learns the run from.
+    pub epoch: Epoch,
+}
+
+impl Progress {
+    /// Refused: a robot beyond a fleet of `robots`, or an area index after what it holds, or
+    /// a holding beyond `last_index` (the last index of the robot's route; `None`: a route the
+    /// receiver does not know, so only the order of `k` and `held_to` is checked).
+    pub fn validate(&self, robots: usize, last_index: Option<usize>) -> Result<(), String> {
+        if self.robot as usize >= robots {
+            return Err(format!(
+                "progress of robot {} (the fleet has {robots})",
+                self.robot
+            ));
+        }
+        if self.k > self.held_to || last_index.is_some_and(|l| self.held_to as usize > l) {
+            return Err(format!(
+                "robot {} reports area {} held to {}: not on its route",
+                self.robot, self.k, self.held_to
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Most areas a [`Route`] may have.
@@ -242,7 +305,7 @@ pub const ROUTE_MAX_AREAS: usize = 4096;
 /// index, in the new route, of the area the robot is in.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Route {
-    pub epoch: u64,
+    pub epoch: Epoch,
     pub robot: u32,
     /// Increases with every route of this robot in an epoch (the setup's is 0).
     pub version: u32,
@@ -290,7 +353,7 @@ impl Route {
 /// The coordinator's grant to one robot: it may drive in `route[k..=held_to]`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Grant {
-    pub epoch: u64,
+    pub epoch: Epoch,
     /// Increases with every grant the coordinator sends this robot in an epoch.
     pub seq: u64,
     /// The control step this grant answers.
@@ -344,9 +407,10 @@ impl Grant {
         }
     }
 
-    /// Whether `self` is newer than `other` (a later epoch, or a later seq in the same one).
+    /// Whether `self` is newer than `other` (a later coordinator of the run, or a later seq
+    /// of the same one).
     pub fn newer_than(&self, other: &Grant) -> bool {
-        (self.epoch, self.seq) > (other.epoch, other.seq)
+        (self.epoch.restart, self.seq) > (other.epoch.restart, other.seq)
     }
 }
 
@@ -439,6 +503,87 @@ pub struct Finished {
     pub all_arrived: bool,
 }
 
+impl Finished {
+    /// Refused: a time that is not finite, negative, or past the run's limit `max_time_s`
+    /// (the setup's, with `dt_s`, one control period, of slack: the sim ends on the step that
+    /// reaches it).
+    pub fn validate(&self, dt_s: f64, max_time_s: f64) -> Result<(), String> {
+        if !(self.t_s.is_finite() && self.t_s >= 0.0 && self.t_s <= max_time_s + dt_s) {
+            return Err(format!(
+                "finished at step {} and {} s (the run ends by {max_time_s} s)",
+                self.step, self.t_s
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Most samples of one kind a report may carry (a bounded ring of the newest).
+pub const REPORT_MAX_SAMPLES: usize = 65_536;
+
+/// Whether every sample is a finite non-negative number and there are at most
+/// [`REPORT_MAX_SAMPLES`].
+fn samples_ok(v: &[f64]) -> bool {
+    v.len() <= REPORT_MAX_SAMPLES && v.iter().all(|x| x.is_finite() && *x >= 0.0)
+}
+
+fn time_ok(x: Option<f64>) -> bool {
+    x.is_none_or(|x| x.is_finite() && x >= 0.0)
+}
+
+impl AgentReport {
+    /// Refused: a robot beyond a fleet of `robots`, a time that is not a finite non-negative
+    /// number, or more samples than [`REPORT_MAX_SAMPLES`].
+    pub fn validate(&self, robots: usize) -> Result<(), String> {
+        if self.robot as usize >= robots {
+            return Err(format!(
+                "report of robot {} (the fleet has {robots})",
+                self.robot
+            ));
+        }
+        if !(samples_ok(&self.t_mpc_ms) && samples_ok(&self.t_total_ms) && time_ok(self.cpu_s)) {
+            return Err(format!(
+                "report of robot {} with times out of range or too many",
+                self.robot
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl CoordinatorReport {
+    /// Refused: times or means that are not finite non-negative numbers, too many samples,
+    /// more robots than a fleet of `robots`, or area ids beyond a map of `areas`.
+    pub fn validate(&self, robots: usize, areas: usize) -> Result<(), String> {
+        let why = if !(samples_ok(&self.step_ms)
+            && time_ok(self.cpu_s)
+            && time_ok(self.largest_group_mean))
+        {
+            Some("times out of range or too many")
+        } else if self.robots.len() > robots {
+            Some("more robots than the fleet's")
+        } else if self
+            .robots
+            .iter()
+            .any(|r| r.area as usize >= areas || r.held_to_area as usize >= areas)
+        {
+            Some("an area not on the map")
+        } else if self.lifelong.as_ref().is_some_and(|l| {
+            !samples_ok(&l.task_latency_s)
+                || l.tasks_done_by_robot.len() > robots
+                || l.stalled_at_s.is_some_and(|t| !(t.is_finite() && t >= 0.0))
+        }) {
+            Some("lifelong figures out of range")
+        } else {
+            None
+        };
+        match why {
+            Some(why) => Err(format!("the coordinator's report with {why}")),
+            None => Ok(()),
+        }
+    }
+}
+
 /// The coordinator's figures, sent when the run ends.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CoordinatorReport {
@@ -523,7 +668,7 @@ mod tests {
     fn setup() -> Setup {
         Setup {
             version: crate::PROTOCOL_VERSION,
-            epoch: 1,
+            epoch: Epoch { run: 1, restart: 0 },
             map_toml: String::new(),
             map_source: "m.toml".into(),
             seed: 1,
@@ -576,7 +721,7 @@ mod tests {
         assert!(!setup().tasks[0].fits(1, 1));
         // A grant held to before the robot's own area.
         let g = Grant {
-            epoch: 1,
+            epoch: Epoch { run: 1, restart: 0 },
             seq: 1,
             step: 1,
             robot: 0,

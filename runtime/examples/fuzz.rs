@@ -2,11 +2,15 @@
 //! - `decode`: every message type of the wire protocol (random bytes, and valid encodings with
 //!   bytes flipped, cut or appended), and
 //! - `map`: the map loader (the scenario files with random edits: bytes flipped, lines
-//!   dropped or repeated, numbers replaced).
+//!   dropped or repeated, numbers replaced), and
+//! - `fields`: structure-aware: valid encodings of every message type with out-of-range
+//!   values (NaN, infinities, ids and indices past the fleet, the map and the route, steps
+//!   far from the receiver's), decoded and validated, and the grants, routes and poses among
+//!   them fed to a robot's agent on S2: a message refused changes none of its state.
 //!
 //! A panic is the failure (the process aborts with its message); otherwise it prints how many
 //! inputs ran and how many were accepted. Usage:
-//! `cargo run --release -p claimnav-runtime --example fuzz -- decode|map INPUTS [SEED]`
+//! `cargo run --release -p claimnav-runtime --example fuzz -- decode|map|fields INPUTS [SEED]`
 
 use claimnav_map::SemanticMap;
 use claimnav_protocol::codec::{decode, encode};
@@ -14,7 +18,7 @@ use claimnav_protocol::msg::*;
 
 fn samples() -> Vec<Vec<u8>> {
     let grant = Grant {
-        epoch: 7,
+        epoch: Epoch { run: 7, restart: 1 },
         seq: 3,
         step: 11,
         robot: 2,
@@ -46,9 +50,10 @@ fn samples() -> Vec<Vec<u8>> {
             held_to: 3,
             arrived: false,
             route_version: 1,
+            epoch: Epoch { run: 7, restart: 1 },
         }),
         encode(&Route {
-            epoch: 7,
+            epoch: Epoch { run: 7, restart: 1 },
             robot: 1,
             version: 2,
             route: vec![0, 1, 2],
@@ -167,6 +172,375 @@ fn mutate_text(rng: &mut fastrand::Rng, base: &str) -> String {
     lines.join("\n")
 }
 
+/// Values where validators break: the edges of each type and of the run's ranges.
+struct Pick<'a> {
+    rng: &'a mut fastrand::Rng,
+}
+
+impl Pick<'_> {
+    fn f(&mut self) -> f64 {
+        const ODD: [f64; 10] = [
+            0.0,
+            -0.0,
+            -1.0,
+            1e9,
+            -1e9,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MIN_POSITIVE,
+            f64::MAX,
+        ];
+        if self.rng.bool() {
+            ODD[self.rng.usize(..ODD.len())]
+        } else {
+            self.rng.f64() * 20.0 - 2.0
+        }
+    }
+    /// An id or index near `n` (the count it must stay below), or far past it.
+    fn u(&mut self, n: u32) -> u32 {
+        match self.rng.u8(0..6) {
+            0 => u32::MAX,
+            1 => n,
+            2 => n.saturating_sub(1),
+            3 => 4096,
+            _ => self.rng.u32(0..n.max(1) + 2),
+        }
+    }
+    fn step(&mut self, now: u64) -> u64 {
+        match self.rng.u8(0..5) {
+            0 => u64::MAX,
+            1 => now + self.rng.u64(0..3),
+            2 => now.saturating_sub(self.rng.u64(0..3)),
+            3 => self.rng.u64(..),
+            _ => now,
+        }
+    }
+    fn epoch(&mut self, ours: Epoch) -> Epoch {
+        match self.rng.u8(0..4) {
+            0 => Epoch {
+                run: self.rng.u128(..),
+                restart: self.rng.u32(..),
+            },
+            1 => Epoch {
+                restart: ours.restart + self.rng.u32(0..3),
+                ..ours
+            },
+            _ => ours,
+        }
+    }
+    fn pair(&mut self) -> [f64; 2] {
+        [self.f(), self.f()]
+    }
+}
+
+/// One structure-aware input of a message type: encoded, decoded, validated; for the agent's
+/// messages, fed to it. Panics (the failure) when a refused message changed the agent.
+struct Fields {
+    agent: claimnav_runtime::agent::AgentCore,
+    setup: Setup,
+    robots: usize,
+    areas: usize,
+    interfaces: usize,
+    route_len: u32,
+    step: u64,
+    refused: [u64; 11],
+}
+
+fn round_trip<T: serde::Serialize + serde::de::DeserializeOwned>(m: &T) -> T {
+    match decode(&encode(m)) {
+        Ok(t) => t,
+        Err(e) => panic!("a valid encoding did not decode: {e}"),
+    }
+}
+
+impl Fields {
+    fn new(map_text: String) -> Self {
+        let cfg = claimnav_runtime::coordinator::CoordinatorConfig {
+            transport: claimnav_runtime::Transport::default(),
+            fleet: "fuzz".into(),
+            map_toml: map_text,
+            map_source: "s2.toml".into(),
+            robots: 6,
+            seed: 1,
+            method: Method::Claim,
+            max_time_s: 120.0,
+            dt_control_s: 0.2,
+            claims: claimnav_coordinator::ClaimParams::default(),
+            lifelong: None,
+        };
+        let epoch = Epoch { run: 7, restart: 0 };
+        let (map, setup) = match claimnav_runtime::coordinator::build_setup(&cfg, epoch) {
+            Ok(x) => x,
+            Err(e) => panic!("no setup for S2: {e}"),
+        };
+        let agent = match claimnav_runtime::agent::AgentCore::new(
+            2,
+            &setup,
+            claimnav_agent::MpcParams::default(),
+        ) {
+            Ok(a) => a,
+            Err(e) => panic!("no agent: {e}"),
+        };
+        Self {
+            route_len: setup.tasks[2].route.len() as u32,
+            agent,
+            robots: setup.tasks.len(),
+            areas: map.areas.len(),
+            interfaces: map.interfaces.len(),
+            setup,
+            step: 0,
+            refused: [0; 11],
+        }
+    }
+
+    /// Where robot 2 starts, as a pose of the next step: the agent's real traffic, so that its
+    /// state moves on between hostile inputs.
+    fn real_pose(&mut self) -> Pose {
+        self.step += 1;
+        let s = self.setup.tasks[2].start;
+        Pose {
+            step: self.step,
+            t_s: self.step as f64 * 0.2,
+            robot: 2,
+            x_m: s[0],
+            y_m: s[1],
+            heading_rad: s[2],
+            v_mps: 0.0,
+        }
+    }
+
+    fn unchanged(&self, before: &str, what: &str) {
+        let after = format!("{:?}", self.agent);
+        if after != before {
+            panic!("a refused {what} changed the agent:\n{before}\n{after}");
+        }
+    }
+
+    fn one(&mut self, rng: &mut fastrand::Rng) {
+        let ours = self.setup.epoch;
+        let (n, areas, ifs, len) = (
+            self.robots as u32,
+            self.areas as u32,
+            self.interfaces as u32,
+            self.route_len,
+        );
+        let now = self.step;
+        let mut p = Pick { rng };
+        let kind = p.rng.usize(..11);
+        let refused = match kind {
+            0 => {
+                let leader = match p.rng.u8(0..3) {
+                    0 => None,
+                    _ => Some(Leader {
+                        robot: p.u(n),
+                        heard: p.rng.bool().then(|| (p.step(now), p.pair())),
+                    }),
+                };
+                let g = round_trip(&Grant {
+                    epoch: p.epoch(ours),
+                    seq: p.step(now),
+                    step: p.step(now),
+                    robot: if p.rng.bool() { 2 } else { p.u(n) },
+                    k: p.u(len),
+                    held_to: p.u(len),
+                    progress_seen: p.step(now),
+                    leader,
+                    route_version: p.u(2),
+                });
+                let before = format!("{:?}", self.agent);
+                let invalid = g.validate().is_err();
+                let r = self.agent.receive_grant(g);
+                if invalid && r.is_ok() {
+                    panic!("an invalid grant was taken: {g:?}");
+                }
+                if r.is_err() {
+                    self.unchanged(&before, "grant");
+                }
+                r.is_err()
+            }
+            1 => {
+                let size = p.u(len + 2).min(64) as usize;
+                let route: Vec<u32> = (0..size).map(|_| p.u(areas)).collect();
+                let interfaces: Vec<u32> = (0..size
+                    .saturating_sub(usize::from(p.rng.u8(0..4) != 0)))
+                    .map(|_| p.u(ifs))
+                    .collect();
+                let r = round_trip(&Route {
+                    epoch: p.epoch(ours),
+                    robot: if p.rng.bool() { 2 } else { p.u(n) },
+                    version: p.u(3),
+                    route,
+                    interfaces,
+                    k: p.u(size as u32),
+                    goal: p.pair(),
+                });
+                let before = format!("{:?}", self.agent);
+                let invalid = r.validate(self.areas, self.interfaces).is_err();
+                let got = self.agent.receive_route(&r);
+                if invalid && got.is_ok() {
+                    panic!("an invalid route was taken: {r:?}");
+                }
+                if got.is_err() {
+                    self.unchanged(&before, "route");
+                }
+                got.is_err()
+            }
+            2 => {
+                let pose = round_trip(&Pose {
+                    step: p.step(now),
+                    t_s: p.f(),
+                    robot: 2,
+                    x_m: p.f(),
+                    y_m: p.f(),
+                    heading_rad: p.f(),
+                    v_mps: p.f(),
+                });
+                // The shell drops a pose that does not validate before the core sees it;
+                // the core refuses one far from what the robot holds on its own.
+                if pose.validate().is_err() {
+                    true
+                } else {
+                    let before = format!("{:?}", self.agent);
+                    let seen = self.agent.observe(&pose);
+                    let refused = matches!(seen, claimnav_runtime::agent::Observed::Refused(_));
+                    if refused {
+                        self.unchanged(&before, "pose");
+                    }
+                    refused
+                }
+            }
+            3 => round_trip(&Progress {
+                step: p.step(now),
+                robot: p.u(n),
+                seq: p.step(now),
+                k: p.u(len),
+                held_to: p.u(len),
+                arrived: p.rng.bool(),
+                route_version: p.u(2),
+                epoch: p.epoch(ours),
+            })
+            .validate(self.robots, Some(len as usize - 1))
+            .is_err(),
+            4 => round_trip(&Command {
+                step: p.step(now),
+                robot: p.u(n),
+                v_mps: p.f(),
+                omega_radps: p.f(),
+                arrived: p.rng.bool(),
+                outcome: SolveOutcome::Solved,
+                mpc_ms: p.f(),
+                total_ms: p.f(),
+            })
+            .validate()
+            .is_err(),
+            5 => {
+                let k = p.rng.usize(0..80);
+                round_trip(&Plan {
+                    robot: p.u(n),
+                    step: p.step(now),
+                    t_s: p.f(),
+                    pose: [p.f(), p.f(), p.f()],
+                    v_mps: p.f(),
+                    predicted: (0..k).map(|_| p.pair()).collect(),
+                })
+                .validate()
+                .is_err()
+            }
+            6 => round_trip(&Hello {
+                version: p.rng.u16(..),
+                role: [Role::Coordinator, Role::Agent, Role::Sim, Role::Recorder][p.rng.usize(..4)],
+                robot: p.rng.bool().then(|| p.u(n)),
+            })
+            .validate(self.robots)
+            .is_err(),
+            7 => round_trip(&Finished {
+                step: p.step(now),
+                t_s: p.f(),
+                all_arrived: p.rng.bool(),
+            })
+            .validate(0.2, 120.0)
+            .is_err(),
+            8 => {
+                let k = p.rng.usize(0..8);
+                round_trip(&AgentReport {
+                    robot: p.u(n),
+                    t_mpc_ms: (0..k).map(|_| p.f()).collect(),
+                    t_total_ms: (0..k).map(|_| p.f()).collect(),
+                    infeasible_solves: p.u(9),
+                    capped_solves: p.u(9),
+                    left_held_steps: p.u(9),
+                    cpu_s: p.rng.bool().then(|| p.f()),
+                    messages_sent: p.step(now),
+                    bytes_sent: p.step(now),
+                    faults_dropped: 0,
+                    rejected_messages: 0,
+                })
+                .validate(self.robots)
+                .is_err()
+            }
+            9 => {
+                let k = p.rng.usize(0..4);
+                round_trip(&CoordinatorReport {
+                    largest_group_mean: p.rng.bool().then(|| p.f()),
+                    updates: p.step(now),
+                    step_ms: (0..k).map(|_| p.f()).collect(),
+                    refused_reports: 0,
+                    cpu_s: p.rng.bool().then(|| p.f()),
+                    messages_sent: 0,
+                    bytes_sent: 0,
+                    faults_dropped: 0,
+                    rejected_messages: 0,
+                    robots: (0..p.rng.usize(0..8))
+                        .map(|_| RobotEnd {
+                            area: p.u(areas),
+                            held_to_area: p.u(areas),
+                            gone: false,
+                            needs_gone: false,
+                            behind_gone: false,
+                        })
+                        .collect(),
+                    lifelong: None,
+                })
+                .validate(self.robots, self.areas)
+                .is_err()
+            }
+            _ => {
+                let mut setup = self.setup.clone();
+                setup.dt_control_s = p.f();
+                setup.max_time_s = p.f();
+                if p.rng.bool() && !setup.tasks.is_empty() {
+                    let t = p.rng.usize(..setup.tasks.len());
+                    setup.tasks[t].start[0] = p.f();
+                    setup.tasks[t].robot = p.u(n);
+                }
+                round_trip(&setup).validate().is_err()
+            }
+        };
+        self.refused[kind] += u64::from(refused);
+    }
+
+    /// The agent's real traffic between hostile inputs: a pose where it is, the grant of its
+    /// start area for it.
+    fn real(&mut self) {
+        let pose = self.real_pose();
+        if let claimnav_runtime::agent::Observed::Report(p) = self.agent.observe(&pose) {
+            let g = Grant {
+                epoch: self.setup.epoch,
+                seq: 1_000_000 + self.step,
+                step: p.step,
+                robot: 2,
+                k: p.k,
+                held_to: p.k,
+                progress_seen: p.seq,
+                leader: None,
+                route_version: p.route_version,
+            };
+            let _ = self.agent.receive_grant(g);
+        }
+    }
+}
+
 fn main() {
     let mut args = std::env::args().skip(1);
     let target = args.next().unwrap_or_default();
@@ -214,8 +588,47 @@ fn main() {
                 accepted += u64::from(SemanticMap::from_toml_str(&text, "fuzz.toml").is_ok());
             }
         }
+        "fields" => {
+            let dir = std::env::var("CLAIMNAV_SCENARIOS").unwrap_or_else(|_| "scenarios".into());
+            let path = format!("{dir}/s2.toml");
+            let text = std::fs::read_to_string(&path).unwrap_or_else(|e| {
+                eprintln!("fuzz fields: cannot read {path}: {e} (run from the repository's root)");
+                std::process::exit(2);
+            });
+            let mut f = Fields::new(text);
+            for t in 0..inputs {
+                if t % 8 == 0 {
+                    f.real();
+                }
+                f.one(&mut rng);
+            }
+            let refused: u64 = f.refused.iter().sum();
+            accepted = inputs - refused;
+            let names = [
+                "grant",
+                "route",
+                "pose",
+                "progress",
+                "command",
+                "plan",
+                "hello",
+                "finished",
+                "agent report",
+                "coordinator report",
+                "setup",
+            ];
+            let by: Vec<String> = names
+                .iter()
+                .zip(f.refused)
+                .map(|(n, r)| format!("{n} {r}"))
+                .collect();
+            println!(
+                "fuzz fields: refused by type: {}; every refused grant, route and pose left the agent unchanged",
+                by.join(", ")
+            );
+        }
         _ => {
-            eprintln!("usage: fuzz decode|map INPUTS [SEED]");
+            eprintln!("usage: fuzz decode|map|fields INPUTS [SEED]");
             std::process::exit(2);
         }
     }

@@ -12,7 +12,7 @@ use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2, robot};
 use claimnav_protocol::PROTOCOL_VERSION;
 use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{
-    AgentReport, Command, Finished, Grant, Hello, Plan, Pose, Progress, Role, Route, Setup,
+    AgentReport, Command, Epoch, Grant, Hello, Plan, Pose, Progress, Role, Route, Setup,
     SolveOutcome,
 };
 
@@ -143,7 +143,7 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                 p
             }
             f = finished_sub.recv_async() => {
-                match f.map(|s| decode_sample::<Finished>(&s)) {
+                match f.map(|s| crate::transport::decode_finished(&s, &setup)) {
                     Ok(Ok(_)) | Err(_) => break,
                     Ok(Err(e)) => { rejected.note(&who, format_args!("{e:#}")); continue; }
                 }
@@ -198,7 +198,7 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                     }
                 }
                 f = finished_sub.recv_async() => {
-                    if f.is_err() || f.is_ok_and(|s| decode_sample::<Finished>(&s).is_ok()) {
+                    if f.is_err() || f.is_ok_and(|s| crate::transport::decode_finished(&s, &setup).is_ok()) {
                         break 'run;
                     }
                 }
@@ -280,8 +280,9 @@ pub struct AgentCore {
     /// The version of `route` ([`Route::version`]): a grant of another version is not acted
     /// on.
     route_version: u32,
-    /// Grants of an older epoch are a previous coordinator's.
-    epoch: u64,
+    /// The run and the newest coordinator heard: grants of another run or an earlier
+    /// coordinator are not heard.
+    epoch: Epoch,
     mpc: Mpc,
     /// The index of the area the robot is in.
     k: usize,
@@ -303,11 +304,22 @@ pub struct AgentCore {
 
 impl std::fmt::Debug for AgentCore {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // Every piece of state a message can change (the map, the MPC and the timing
+        // samples aside): what the fuzzer compares to see that a refused message changed none.
         f.debug_struct("AgentCore")
             .field("id", &self.id)
+            .field("route", &self.route)
+            .field("interfaces", &self.interfaces)
+            .field("goal", &self.goal)
+            .field("route_version", &self.route_version)
+            .field("epoch", &self.epoch)
             .field("k", &self.k)
             .field("arrived", &self.arrived)
+            .field("seq", &self.seq)
             .field("grant", &self.grant)
+            .field("cached", &self.cached)
+            .field("last_progress", &self.last_progress)
+            .field("leaders_at", &self.leaders_at)
             .finish_non_exhaustive()
     }
 }
@@ -391,7 +403,7 @@ impl AgentCore {
     /// version say, and has not arrived. One for another robot, of an older epoch, or that
     /// does not fit the map is refused (the reason returned, to be counted).
     pub fn receive_route(&mut self, r: &Route) -> Result<(), String> {
-        if r.robot != self.id || r.epoch < self.epoch {
+        if r.robot != self.id || !r.epoch.admits(self.epoch) {
             return Err(format!(
                 "route for robot {} of epoch {} (ours: {}, epoch {})",
                 r.robot, r.epoch, self.id, self.epoch
@@ -468,6 +480,7 @@ impl AgentCore {
             held_to: held_to as u32,
             arrived: self.arrived,
             route_version: self.route_version,
+            epoch: self.epoch,
         };
         self.last_progress = Some(progress);
         Observed::Report(progress)
@@ -476,13 +489,21 @@ impl AgentCore {
     /// Step 2: a grant. One for another robot or of an older epoch is refused (the reason
     /// returned, to be counted); an older one than we have is ignored; a newer one is adopted.
     pub fn receive_grant(&mut self, g: Grant) -> Result<(), String> {
-        if g.robot != self.id || g.epoch < self.epoch {
+        if g.robot != self.id || !g.epoch.admits(self.epoch) {
             return Err(format!(
                 "grant for robot {} of epoch {} (ours: {}, epoch {})",
                 g.robot, g.epoch, self.id, self.epoch
             ));
         }
         g.validate()?;
+        // A grant answers a report: one for a step not reported yet is no coordinator's.
+        let reported = self.last_progress.map_or(0, |p| p.step);
+        if g.step > reported {
+            return Err(format!(
+                "grant of robot {} for step {}, not reported yet ({reported})",
+                g.robot, g.step
+            ));
+        }
         if g.route_version == self.route_version && g.held_to as usize > self.last() {
             return Err(format!(
                 "grant of robot {} held to {}, past the end of its route ({})",
@@ -507,6 +528,8 @@ impl AgentCore {
         }
         if self.grant.is_none_or(|old| g.newer_than(&old)) {
             self.grant = Some(g);
+            // A new coordinator of the run: earlier ones are not heard from here on.
+            self.epoch = g.epoch;
         }
         Ok(())
     }
@@ -525,10 +548,11 @@ impl AgentCore {
     /// repeated while a grant is awaited and between poses.
     pub fn repeat_progress(&mut self) -> Option<Progress> {
         let held_to = self.held_to() as u32;
-        let (k, version) = (self.k as u32, self.route_version);
+        let (k, version, epoch) = (self.k as u32, self.route_version, self.epoch);
         let p = self.last_progress.as_mut()?;
         self.seq += 1;
         p.seq = self.seq;
+        p.epoch = epoch;
         if p.route_version != version {
             // A new route since the report: where the robot is in it.
             p.k = k;
@@ -675,6 +699,8 @@ mod tests {
     use super::*;
     use crate::test_maps::CORRIDOR;
 
+    const RUN: Epoch = Epoch { run: 7, restart: 0 };
+
     fn core() -> AgentCore {
         core_of(1)
     }
@@ -690,7 +716,7 @@ mod tests {
         };
         let setup = Setup {
             version: PROTOCOL_VERSION,
-            epoch: 7,
+            epoch: RUN,
             map_toml: CORRIDOR.into(),
             map_source: "corridor.toml".into(),
             seed: 1,
@@ -718,7 +744,7 @@ mod tests {
 
     fn grant(seq: u64, step: u64, k: u32, held_to: u32) -> Grant {
         Grant {
-            epoch: 7,
+            epoch: RUN,
             seq,
             step,
             robot: 0,
@@ -770,13 +796,18 @@ mod tests {
             })
             .is_err()
         );
+        // Another run's coordinator, even a later one of it.
         assert!(
             a.receive_grant(Grant {
-                epoch: 6,
+                epoch: Epoch { run: 6, restart: 5 },
                 ..grant(1, 0, 0, 2)
             })
             .is_err()
         );
+        // A grant for a step the robot has not reported: no coordinator's answer.
+        let e = a.receive_grant(grant(1, 3, 0, 1)).unwrap_err();
+        assert!(e.contains("not reported yet"), "{e}");
+        let _ = a.observe(&pose(3, 1.0, 0.0));
         // Held past the end of its route (three areas), or to before its own area: forged.
         assert!(a.receive_grant(grant(9, 0, 0, 10_000)).is_err());
         assert!(
@@ -790,6 +821,17 @@ mod tests {
         a.receive_grant(grant(5, 3, 0, 1)).unwrap();
         a.receive_grant(grant(4, 2, 0, 2)).unwrap();
         assert_eq!(a.held_to(), 1, "the older grant did not replace the newer");
+        // A restarted coordinator of the run (its sequence numbers start again): heard, and
+        // from then on the one before it is not; the progress names the new one.
+        let next = Epoch { restart: 1, ..RUN };
+        a.receive_grant(Grant {
+            epoch: next,
+            ..grant(1, 3, 0, 2)
+        })
+        .unwrap();
+        assert_eq!(a.held_to(), 2);
+        assert!(a.receive_grant(grant(6, 3, 0, 2)).is_err());
+        assert_eq!(a.repeat_progress().unwrap().epoch, next);
     }
 
     /// A pose sent again gets the same command; an older one nothing; the heartbeat repeats

@@ -16,8 +16,8 @@ use claimnav_protocol::PROTOCOL_VERSION;
 use claimnav_protocol::codec::encode;
 use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{
-    CoordinatorReport, Finished, Grant, Leader, Method, Plan, Pose, Progress, RobotEnd, Role,
-    Setup, Task,
+    CoordinatorReport, Epoch, Grant, Leader, Method, Plan, Pose, Progress, RobotEnd, Role, Setup,
+    Task,
 };
 use claimnav_protocol::task_api::{TaskReply, TaskRequest};
 
@@ -70,7 +70,7 @@ fn hear_plan(
 
 /// Builds the run's setup: the map, and the instance drawn exactly as the in-process runner
 /// draws it ([`instance::draw_feasible`]).
-pub fn build_setup(cfg: &CoordinatorConfig, epoch: u64) -> Result<(SemanticMap, Setup)> {
+pub fn build_setup(cfg: &CoordinatorConfig, epoch: Epoch) -> Result<(SemanticMap, Setup)> {
     let map = SemanticMap::from_toml_str(&cfg.map_toml, &cfg.map_source)?;
     let tasks = match &cfg.lifelong {
         Some(plan) => lifelong_starts(&map, cfg, plan)?,
@@ -158,14 +158,16 @@ pub async fn run(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
 }
 
 async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
-    let epoch = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(1, |d| d.as_millis() as u64);
-    let (map, setup) = build_setup(&cfg, epoch)?;
+    // A new run (a restarted coordinator takes the run of the robots' reports, below).
+    let epoch = std::cell::Cell::new(Epoch {
+        run: new_run_id()?,
+        restart: 0,
+    });
+    let (map, mut setup) = build_setup(&cfg, epoch.get())?;
     let n = setup.tasks.len();
     let bus = Bus::open(&cfg.transport, &cfg.fleet).await?;
     let keys = bus.keys.clone();
-    let setup_bytes = encode(&setup);
+    let mut setup_bytes = encode(&setup);
     let queryable = bus
         .session
         .declare_queryable(keys.setup())
@@ -197,7 +199,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     cfg.claims,
                     &plan.tasks,
                     cfg.seed,
-                    epoch,
+                    epoch.get(),
                     setup.dt_control_s,
                 )
                 .map_err(Error::Protocol)?,
@@ -278,7 +280,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             Method::Never => (k_never[i], last[i], None),
         };
         Grant {
-            epoch,
+            epoch: epoch.get(),
             seq,
             step,
             robot: p.robot,
@@ -463,7 +465,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 reported[i] = reported[i].max(Some(p.step));
             }
             f = finished_sub.recv_async() => {
-                match f.map(|s| decode_sample::<Finished>(&s)) {
+                match f.map(|s| crate::transport::decode_finished(&s, &setup)) {
                     Ok(Ok(_)) | Err(_) => break,
                     Ok(Err(e)) => rejected.note("coordinator", format_args!("{e:#}")),
                 }
@@ -492,6 +494,25 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     None => None,
                 })
                 .collect();
+            // A restarted coordinator: the robots' reports name the run and the coordinator
+            // before this one. It takes that run with the next restart count (and serves the
+            // setup so), so that its grants are heard; reports that name different runs
+            // cannot all be true (one is forged, or of an earlier run on the fleet's name):
+            // they are forgotten until fresh ones agree.
+            match adopted_epoch(epoch.get(), latest.iter().flatten().map(|r| r.epoch)) {
+                Ok(Some(e)) => {
+                    tracing::info!(run = %e, "the robots report a run under way: taking it over as its coordinator {}", e.restart);
+                    epoch.set(e);
+                    setup.epoch = e;
+                    setup_bytes = encode(&setup);
+                }
+                Ok(None) => {}
+                Err(why) => {
+                    rejected.note("coordinator", why);
+                    latest.iter_mut().for_each(|l| *l = None);
+                    continue;
+                }
+            }
             // A lifelong fleet under way cannot be taken over: its routes and tasks lived in the
             // coordinator that went, and reports on routes this one never gave cannot be
             // placed. Granting nothing keeps every robot inside what it holds.
@@ -545,7 +566,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     }
                 }
                 if held.iter().zip(&k).any(|(h, k)| h > k) || k.iter().any(|&k| k > 0) {
-                    tracing::info!(robots = n, epoch, "restored what every robot holds");
+                    tracing::info!(robots = n, epoch = %epoch.get(), "restored what every robot holds");
                 }
                 groups = update(&ctx, &mut restored).groups;
                 k_never = k.clone();
@@ -770,25 +791,59 @@ fn deciding<'a, 'm>(
 /// Whether a progress report may be looked at: it names the robot whose key it came on, a
 /// robot of the run, and a holding that fits its route (what a restore would be built from).
 /// The reason otherwise, to be counted.
+/// A new run's id: 128 random bits from the OS.
+fn new_run_id() -> Result<u128> {
+    let mut b = [0u8; 16];
+    getrandom::fill(&mut b)
+        .map_err(|e| Error::Protocol(format!("no randomness for the run's id: {e}")))?;
+    Ok(u128::from_le_bytes(b))
+}
+
+/// The epoch a coordinator at `ours` that has granted nothing yet takes from the robots'
+/// reports: `None` when they are of its own run (a fresh start), the run they name with the
+/// next restart count when they all name another (this coordinator replaces one), refused
+/// when they name different runs.
+fn adopted_epoch(
+    ours: Epoch,
+    reported: impl Iterator<Item = Epoch>,
+) -> Result<Option<Epoch>, String> {
+    let mut theirs: Option<Epoch> = None;
+    for e in reported {
+        match theirs {
+            None => theirs = Some(e),
+            Some(t) if t.run != e.run => {
+                return Err(format!(
+                    "the robots report different runs ({t} and {e}): waiting for fresh reports"
+                ));
+            }
+            Some(t) if e.restart > t.restart => theirs = Some(e),
+            Some(_) => {}
+        }
+    }
+    Ok(theirs.and_then(|t| {
+        (t.run != ours.run || t.restart > ours.restart).then_some(Epoch {
+            run: t.run,
+            restart: t.restart.saturating_add(1),
+        })
+    }))
+}
+
 fn admit_progress(
     p: &Progress,
     from_key: Option<u32>,
     last: &[usize],
     stale: bool,
 ) -> Result<(), String> {
-    if from_key != Some(p.robot) || p.robot as usize >= last.len() {
+    if from_key != Some(p.robot) {
         return Err(format!(
             "progress of robot {} on the key of robot {from_key:?}",
             p.robot
         ));
     }
-    if p.k > p.held_to || (!stale && p.held_to as usize > last[p.robot as usize]) {
-        return Err(format!(
-            "robot {} reports area {} held to {}: not on its route",
-            p.robot, p.k, p.held_to
-        ));
-    }
-    Ok(())
+    let route_last = (!stale)
+        .then(|| last.get(p.robot as usize).copied())
+        .flatten();
+    p.validate(last.len(), route_last)
 }
 
 /// What [`apply_crossings`] did: the groups after the last claim update, and how many updates.
@@ -855,7 +910,23 @@ mod tests {
             held_to,
             arrived: false,
             route_version: 0,
+            epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
         }
+    }
+
+    /// A fresh coordinator keeps its run; a restarted one takes the robots' run with the next
+    /// count; reports of different runs are refused.
+    #[test]
+    fn a_restarted_coordinator_takes_the_run_under_way() {
+        let ours = Epoch { run: 5, restart: 0 };
+        let run = |run, restart| Epoch { run, restart };
+        assert_eq!(adopted_epoch(ours, [ours, ours].into_iter()), Ok(None));
+        assert_eq!(
+            adopted_epoch(ours, [run(9, 0), run(9, 2)].into_iter()),
+            Ok(Some(run(9, 3)))
+        );
+        assert!(adopted_epoch(ours, [run(9, 0), run(8, 0)].into_iter()).is_err());
+        assert_eq!(adopted_epoch(ours, std::iter::empty()), Ok(None));
     }
 
     /// A report on another robot's key, of a robot not in the run, or of a holding off its

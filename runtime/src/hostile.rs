@@ -1,11 +1,11 @@
 //! A hostile peer for tests: publishes random bytes and well-formed but wrong messages onto
-//! every key of a fleet while it runs: grants of an old epoch, for unknown robots, or on another
+//! every key of a fleet while it runs: grants of another run, for unknown robots, or on another
 //! robot's key; progress of unknown robots, beyond a robot's grant or far in the future; poses
 //! far off the map; commands for unknown robots or not finite; hellos of another protocol
 //! version. Every process must ignore and count them; none may change a grant.
 //!
 //! It does not forge what only authentication can tell from the real thing (a grant with the
-//! live epoch and the next sequence number, a plausible pose): that needs Zenoh's access control
+//! live run id and the next sequence number, a plausible pose): that needs Zenoh's access control
 //! or TLS on the network, which claimnav assumes in deployment.
 
 use std::time::Duration;
@@ -55,7 +55,7 @@ pub async fn run(
             }
             1 => {
                 let g = Grant {
-                    epoch: 1,
+                    epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
                     seq: u64::MAX,
                     step: rng.u64(0..1000),
                     robot: r,
@@ -69,7 +69,10 @@ pub async fn run(
             }
             2 => {
                 let g = Grant {
-                    epoch: u64::MAX,
+                    epoch: claimnav_protocol::msg::Epoch {
+                        run: u128::MAX,
+                        restart: u32::MAX,
+                    },
                     seq: u64::MAX,
                     step: 0,
                     robot: robots + 7,
@@ -90,6 +93,7 @@ pub async fn run(
                     held_to: 1,
                     arrived: false,
                     route_version: 0,
+                    epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
                 };
                 bus.put(&keys.robot(robots + 3, RobotTopic::Progress), &p)
                     .await
@@ -104,6 +108,7 @@ pub async fn run(
                     held_to: 10_000,
                     arrived: true,
                     route_version: 0,
+                    epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
                 };
                 bus.put(&keys.robot(r, RobotTopic::Progress), &p).await
             }

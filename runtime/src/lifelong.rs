@@ -38,7 +38,7 @@ pub struct Life<'m> {
     pub fleet: Fleet<'m>,
     dispatch: Dispatcher,
     source: Source,
-    epoch: u64,
+    epoch: claimnav_protocol::msg::Epoch,
     dt_s: f64,
     /// Per robot: the version of its route, the areas sent under it, and whether its agent
     /// has reported on it.
@@ -73,7 +73,7 @@ impl<'m> Life<'m> {
         params: ClaimParams,
         tasks: &Tasks,
         seed: u64,
-        epoch: u64,
+        epoch: claimnav_protocol::msg::Epoch,
         dt_s: f64,
     ) -> Result<Self, String> {
         let fleet = Fleet::new(map, starts, params).map_err(|e| format!("starts: {e}"))?;
@@ -509,7 +509,7 @@ mod tests {
             ClaimParams::default(),
             &Tasks::Listed(vec![]),
             1,
-            7,
+            claimnav_protocol::msg::Epoch { run: 7, restart: 0 },
             0.2,
         )
         .unwrap();
@@ -545,6 +545,7 @@ mod tests {
             held_to: 3,
             arrived: true,
             route_version: 1,
+            epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
         };
         life.heard(&p);
         assert!(!life.untaken(0));

@@ -21,7 +21,7 @@ use std::time::Duration;
 use crate::error::Result;
 use claimnav_map::{AreaId, AreaSet, SemanticMap};
 use claimnav_protocol::keys::RobotTopic;
-use claimnav_protocol::msg::{Finished, Grant, Pose, Route};
+use claimnav_protocol::msg::{Grant, Pose, Route};
 use serde::{Deserialize, Serialize};
 
 use crate::transport::{Bus, Transport, decode_sample};
@@ -103,7 +103,7 @@ pub async fn run(
                 // the agents refuse too.
                 let from_key = keys.parse_robot(s.key_expr().as_str()).map(|(id, _)| id);
                 let g = match decode_sample::<Grant>(&s) {
-                    Ok(g) if (g.robot as usize) < n && from_key == Some(g.robot) && g.epoch >= setup.epoch => g,
+                    Ok(g) if (g.robot as usize) < n && from_key == Some(g.robot) && g.epoch.admits(setup.epoch) => g,
                     _ => { r.malformed += 1; continue; }
                 };
                 r.grants_seen += 1;
@@ -175,7 +175,7 @@ pub async fn run(
                 }
             }
             f = finished_sub.recv_async() => {
-                if f.is_err() || f.is_ok_and(|s| decode_sample::<Finished>(&s).is_ok()) {
+                if f.is_err() || f.is_ok_and(|s| crate::transport::decode_finished(&s, &setup).is_ok()) {
                     break;
                 }
             }
@@ -192,7 +192,7 @@ fn hear_route(
     keys: &claimnav_protocol::keys::Keys,
     s: &zenoh::sample::Sample,
     map: &SemanticMap,
-    epoch: u64,
+    epoch: claimnav_protocol::msg::Epoch,
     routes: &mut [BTreeMap<u32, Vec<AreaId>>],
     r: &mut MonitorReport,
 ) {
@@ -201,7 +201,7 @@ fn hear_route(
         Ok(rt)
             if (rt.robot as usize) < routes.len()
                 && from_key == Some(rt.robot)
-                && rt.epoch >= epoch
+                && rt.epoch.admits(epoch)
                 && rt.validate(map.areas.len(), map.interfaces.len()).is_ok() =>
         {
             r.routes_seen += 1;
@@ -319,7 +319,7 @@ mod tests {
 
     fn grant(robot: u32, k: u32, held_to: u32) -> Grant {
         Grant {
-            epoch: 1,
+            epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
             seq: 1,
             step: 5,
             robot,

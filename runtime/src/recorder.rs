@@ -52,7 +52,7 @@ struct Builder {
     /// Each robot's grants by the step they answer (the newest per step).
     grants: Vec<BTreeMap<u64, Grant>>,
     arrived: Vec<bool>,
-    epoch: Option<u64>,
+    epoch: Option<claimnav_protocol::msg::Epoch>,
     v_max_mps: f64,
     n: usize,
     /// Events heard ahead of the steps recorded (faults the launcher injected, a new
@@ -334,12 +334,12 @@ pub async fn run(
             s = grant_sub.recv_async() => {
                 let Ok(s) = s else { break };
                 match decode_sample::<Grant>(&s) {
-                    Ok(g) if robot_of(&s) == Some(g.robot) && g.validate().is_ok() && g.epoch >= setup.epoch => {
+                    Ok(g) if robot_of(&s) == Some(g.robot) && g.validate().is_ok() && g.epoch.admits(setup.epoch) => {
                         counts.grants += 1;
-                        if b.epoch.is_some_and(|e| g.epoch > e) {
+                        if b.epoch.is_some_and(|e| g.epoch.restart > e.restart) {
                             b.later(None, EventKind::Fault, format!("a new coordinator grants (epoch {}): the old one is gone", g.epoch));
                         }
-                        b.epoch = Some(b.epoch.map_or(g.epoch, |e| e.max(g.epoch)));
+                        b.epoch = Some(b.epoch.map_or(g.epoch, |e| if g.epoch.restart > e.restart { g.epoch } else { e }));
                         let slot = b.grants[g.robot as usize].entry(g.step).or_insert(g);
                         if g.newer_than(slot) {
                             *slot = g;
@@ -349,7 +349,7 @@ pub async fn run(
                 }
             }
             f = finished_sub.recv_async() => {
-                match f.map(|s| decode_sample::<Finished>(&s)) {
+                match f.map(|s| crate::transport::decode_finished(&s, &setup)) {
                     Ok(Ok(f)) => { finished = Some(f); break; }
                     Ok(Err(_)) => counts.refused += 1,
                     Err(_) => break,

@@ -178,6 +178,7 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
             return Err(Error::zenoh("receiving", "the session closed"));
         };
         match decode_sample::<Hello>(&s) {
+            Ok(h) if h.validate(n).is_err() => {}
             Ok(h) if h.version != PROTOCOL_VERSION => {
                 // Not fatal here (anyone can send a hello): named if the wait times out.
                 mismatch = Some(format!(
@@ -366,13 +367,16 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
         tokio::select! {
             s = report_sub.recv_async() => {
                 if let Ok(Ok(r)) = s.map(|s| decode_sample::<AgentReport>(&s))
+                    && r.validate(n).is_ok()
                     && let Some(slot) = agents.get_mut(r.robot as usize)
                 {
                     *slot = Some(r);
                 }
             }
             s = coord_sub.recv_async() => {
-                if let Ok(Ok(r)) = s.map(|s| decode_sample::<CoordinatorReport>(&s)) {
+                if let Ok(Ok(r)) = s.map(|s| decode_sample::<CoordinatorReport>(&s))
+                    && r.validate(n, map.areas.len()).is_ok()
+                {
                     coordinator = Some(r);
                 }
             }

@@ -367,6 +367,18 @@ pub fn decode_sample<T: DeserializeOwned>(sample: &zenoh::sample::Sample) -> Res
     })
 }
 
+/// The sim's `finished`, decoded and checked against the run's setup (a time that is not its
+/// step's, past the run's limit: refused, so that junk does not end a process).
+pub fn decode_finished(
+    sample: &zenoh::sample::Sample,
+    setup: &Setup,
+) -> Result<claimnav_protocol::msg::Finished> {
+    let f: claimnav_protocol::msg::Finished = decode_sample(sample)?;
+    f.validate(setup.dt_control_s, setup.max_time_s)
+        .map_err(Error::Protocol)?;
+    Ok(f)
+}
+
 /// CPU time this process has used, s (Linux: `/proc/self/schedstat`).
 pub fn cpu_time_s() -> Option<f64> {
     let text = std::fs::read_to_string("/proc/self/schedstat").ok()?;
