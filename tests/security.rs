@@ -73,10 +73,32 @@ fn an_open_fleet_shows_what_an_impostor_got_through() {
     // The coordinator, the sim and six agents.
     assert_eq!(imp["messages"][0]["sent"], 8, "{imp}");
     assert_eq!(imp["accepted"], 8, "{imp}");
-    let v = run_json(&[&S2[..], &["--impostor", "robot:2", "--max-time-s", "60"]].concat());
-    let imp = impostor(&v);
-    assert!(imp["accepted"].as_u64().unwrap() > 0, "{imp}");
-    assert_eq!(v["transport"]["secure"], false);
+    // The forger may break the run (a robot whose agent then never answers ends it): the
+    // launcher's error says what the impostor got, else the run's JSON does.
+    let args = [
+        &S2[..],
+        &["--impostor", "robot:2", "--max-time-s", "60", "--json"],
+    ]
+    .concat();
+    let out = claimnav(&args);
+    match serde_json::from_slice::<serde_json::Value>(&out.stdout) {
+        Ok(v) => {
+            let imp = impostor(&v);
+            assert!(imp["accepted"].as_u64().unwrap() > 0, "{imp}");
+            assert_eq!(v["transport"]["secure"], false);
+        }
+        Err(_) => {
+            let err = text(&out.stderr);
+            let accepted: u64 = err
+                .split("impostor robot:2: ")
+                .nth(1)
+                .and_then(|r| r.split(" accepted").next())
+                .and_then(|r| r.rsplit(' ').next())
+                .and_then(|n| n.parse().ok())
+                .unwrap_or_else(|| panic!("no impostor figures in: {err}"));
+            assert!(accepted > 0, "{err}");
+        }
+    }
 }
 
 /// `claimnav certs` makes a fleet once, renews one identity, and names what is wrong.

@@ -246,7 +246,7 @@ mod tests {
             Tls::load(&dir, Identity::Agent(5))
                 .unwrap_err()
                 .to_string()
-                .contains("agent-5.key")
+                .contains("agent-5.pem")
         );
         let _ = std::fs::remove_dir_all(&dir);
     }

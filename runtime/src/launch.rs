@@ -374,8 +374,11 @@ pub fn launch_recorded(
     coordinator_args.extend(l.lifelong.iter().cloned());
     if !l.lifelong.is_empty() {
         tracing::info!(endpoint = %endpoint, fleet = %fleet, "task API");
+        let tls = certs
+            .as_ref()
+            .map_or(String::new(), |d| format!(" --tls {}", d.display()));
         eprintln!(
-            "task API: claimnav task submit --connect {endpoint} --fleet {fleet} --goal STATION"
+            "task API: claimnav task submit --connect {endpoint} --fleet {fleet}{tls} --goal STATION"
         );
     }
     let coordinator = spawn(s("coordinator"), coordinator_args.clone(), Stdio::null())?;
@@ -707,8 +710,18 @@ pub fn launch_recorded(
     };
     let bad = children.finish(Duration::from_secs(10), &ended);
     if !sim_status.success() {
+        // What an impostor achieved is the news of a run it broke.
+        let impostor = impostor.as_ref().map_or(String::new(), |r| {
+            format!(
+                "\nimpostor {}: {} sent, {} accepted{}",
+                r.kind,
+                r.sent,
+                r.accepted,
+                serde_json::to_string(&r.messages).map_or(String::new(), |m| format!(" {m}"))
+            )
+        });
         return Err(Error::Run(format!(
-            "the sim failed ({sim_status}):\n{}\nlogs in {}",
+            "the sim failed ({sim_status}):\n{}{impostor}\nlogs in {}",
             log_tail(&logs.join("sim.log")),
             log_dir.keep().display()
         )));

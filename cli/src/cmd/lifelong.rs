@@ -345,6 +345,7 @@ pub fn run_report(
     src: &Resolved,
     launched: &claimnav_runtime::launch::Launched,
     json: bool,
+    secure: bool,
 ) -> Result<ExitCode> {
     let o = &launched.outcome;
     let m = &launched.monitor;
@@ -414,6 +415,8 @@ pub fn run_report(
         transport: {
             let mut t = crate::report::transport_json(o);
             t["monitor"] = serde_json::to_value(m)?;
+            t["secure"] = secure.into();
+            t["impostor"] = serde_json::to_value(&launched.impostor)?;
             t
         },
     };

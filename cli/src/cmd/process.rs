@@ -107,7 +107,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         }
     };
     if a.lifelong.any() {
-        return crate::cmd::lifelong::run_report(&src, &launched, a.json);
+        return crate::cmd::lifelong::run_report(&src, &launched, a.json, a.secure);
     }
     let result = report::from_processes(&src.map, &launched.outcome);
     let mut transport = report::transport_json(&launched.outcome);
