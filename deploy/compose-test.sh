@@ -42,18 +42,21 @@ CLAIMNAV_REALTIME=true "${compose[@]}" up -d
 sim=$("${compose[@]}" ps -q sim)
 network="${project}_default"
 sleep 3
+# An intruder must be refused by the fleet: its own command runs, and times out unanswered.
+intrude() {
+  local out
+  if out=$(docker run --rm --network "$network" claimnav:local "$@" 2>&1); then
+    echo "compose-test: an intruder without a certificate got in: $*"; return 1
+  fi
+  printf '%s\n' "$out" | grep -qE "answer(ed)? .*within" || {
+    echo "compose-test: an intruder failed for another reason than no answer: $*"; printf '%s\n' "$out" | tail -3; return 1; }
+}
 pids=()
 for how in "tls/coordinator:7447" "tcp/coordinator:7447"; do
-  docker run --rm --network "$network" claimnav:local agent --id 1 --connect "$how" \
-    --fleet compose --patience-s 5 >/dev/null 2>&1 & pids+=("$!:agent over $how")
-  docker run --rm --network "$network" claimnav:local task list --connect "$how" \
-    --fleet compose --wait-s 5 >/dev/null 2>&1 & pids+=("$!:task client over $how")
+  intrude agent --id 1 --connect "$how" --fleet compose --patience-s 5 & pids+=("$!")
+  intrude task list --connect "$how" --fleet compose --wait-s 5 & pids+=("$!")
 done
-for p in "${pids[@]}"; do
-  if wait "${p%%:*}"; then
-    echo "compose-test: an intruder without a certificate got in: ${p#*:}"; exit 1
-  fi
-done
+for p in "${pids[@]}"; do wait "$p" || exit 1; done
 echo "compose-test: 4 intruders refused (agent and task client, over TLS and plain TCP)"
 code=$(timeout 300 docker wait "$sim") || { echo "compose-test: the run with intruders did not finish"; "${compose[@]}" logs --no-color | tail -40; exit 1; }
 [ "$code" = 0 ] || { echo "compose-test: the sim exited with $code"; "${compose[@]}" logs --no-color | tail -40; exit 1; }

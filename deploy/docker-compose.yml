@@ -21,7 +21,7 @@ services:
     command: ["coordinator", "--scenario", "s1", "--robots", "3", "--seed", "1",
               "--listen", "tls/0.0.0.0:7447", "--fleet", "compose", "--tls", "/certs"]
     volumes:
-      - ${CLAIMNAV_CERTS:?make the certificates: claimnav certs --out DIR --fleet compose --robots 3}/ca.pem:/certs/ca.pem:ro
+      - "${CLAIMNAV_CERTS:?set CLAIMNAV_CERTS to the directory claimnav certs made}/ca.pem:/certs/ca.pem:ro"
       - ${CLAIMNAV_CERTS}/fleet.json:/certs/fleet.json:ro
       - ${CLAIMNAV_CERTS}/coordinator.pem:/certs/coordinator.pem:ro
       - ${CLAIMNAV_CERTS}/coordinator.key:/certs/coordinator.key:ro
