@@ -170,3 +170,66 @@ fn claimnav_certs_makes_a_fleet_and_renews_an_identity() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The task API of a secure lifelong fleet answers the operator's certificate and no peer
+/// without one.
+#[test]
+fn a_secure_fleets_task_api_answers_only_its_operator() {
+    let endpoint = format!("tls/127.0.0.1:{}", claimnav_tests::free_port());
+    let fleet = format!("secapi{}", std::process::id());
+    let mut run = claimnav_tests::spawn(
+        &[
+            "run",
+            "--scenario",
+            "s2",
+            "--robots",
+            "3",
+            "--tasks",
+            "scenarios/tasks/s2-api.toml",
+            "--duration-s",
+            "30",
+            "--realtime",
+            "--secure",
+            "--coordinator-listen",
+            &endpoint,
+            "--fleet-name",
+            &fleet,
+            "--json",
+        ],
+        std::process::Stdio::piped(),
+    );
+    // The run's certificates, where the launcher makes them (its log directory).
+    let certs = std::env::temp_dir()
+        .join(format!("claimnav-{fleet}"))
+        .join("certs");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(30);
+    while !certs.join("operator.key").is_file() && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let certs = certs.display().to_string();
+    let client = |extra: &[&str], tls: bool| {
+        let mut args = vec!["task"];
+        args.extend_from_slice(extra);
+        args.extend(["--connect", &endpoint, "--fleet", &fleet, "--wait-s", "10"]);
+        if tls {
+            args.extend(["--tls", &certs]);
+        }
+        claimnav(&args)
+    };
+    let good = client(&["submit", "--goal", "A33"], true);
+    let reply: serde_json::Value = serde_json::from_slice(&good.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", text(&good.stderr)));
+    assert_eq!(reply["result"], "accepted", "{reply}");
+    let stranger = client(&["list"], false);
+    assert!(!stranger.status.success());
+    assert!(
+        text(&stranger.stderr).contains("no answer"),
+        "{}",
+        text(&stranger.stderr)
+    );
+    let out = run.wait_with_output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    claimnav_tests::assert_safe(&v, "secure api run");
+    assert_eq!(v["transport"]["secure"], true, "{v}");
+    assert_eq!(v["api_submitted"], 1, "{v}");
+}
