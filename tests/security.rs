@@ -177,7 +177,7 @@ fn claimnav_certs_makes_a_fleet_and_renews_an_identity() {
 fn a_secure_fleets_task_api_answers_only_its_operator() {
     let endpoint = format!("tls/127.0.0.1:{}", claimnav_tests::free_port());
     let fleet = format!("secapi{}", std::process::id());
-    let mut run = claimnav_tests::spawn(
+    let run = claimnav_tests::spawn(
         &[
             "run",
             "--scenario",
