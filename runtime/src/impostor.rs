@@ -287,7 +287,7 @@ struct Heard {
     real_held: BTreeMap<(u32, u32), u32>,
     /// Forged holdings per robot and route version (only the forgery gave that much).
     forged_held: BTreeMap<(u32, u32), u32>,
-    grants_taken: BTreeMap<(u32, u32), ()>,
+    grants_taken: std::collections::BTreeSet<(u32, u32)>,
     progress: BTreeMap<u32, Progress>,
     /// Forged progress sequence numbers a real grant said the coordinator applied.
     forged_progress_taken: std::collections::BTreeSet<u64>,
@@ -325,7 +325,7 @@ impl Heard {
             .get(&key)
             .is_some_and(|&f| p.held_to > real && p.held_to <= f)
         {
-            self.grants_taken.insert(key, ());
+            self.grants_taken.insert(key);
         }
         self.progress.insert(p.robot, p);
     }

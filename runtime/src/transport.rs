@@ -98,14 +98,9 @@ fn secure(
     )
 }
 
-/// Opens a peer-mode session.
-pub async fn open(t: &Transport) -> Result<Session> {
-    open_for(t, None).await
-}
-
-/// Opens a peer-mode session of `fleet` (needed to check and build a secure fleet's access
-/// control; `None` only without TLS).
-async fn open_for(t: &Transport, fleet: Option<&str>) -> Result<Session> {
+/// Opens a peer-mode session of `fleet` (a secure fleet's access control is built from its
+/// name and checked against its certificates').
+async fn open(t: &Transport, fleet: &str) -> Result<Session> {
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: &str| {
         c.insert_json5(k, v)
@@ -123,17 +118,9 @@ async fn open_for(t: &Transport, fleet: Option<&str>) -> Result<Session> {
         t.listen.clone()
     };
     set(&mut c, "listen/endpoints", &json_list(&listen))?;
-    match (&t.tls, fleet) {
-        (Some(tls), Some(fleet)) => {
-            let endpoints: Vec<&String> = listen.iter().chain(&t.connect).collect();
-            secure(&mut c, tls, fleet, &endpoints)?;
-        }
-        (Some(_), None) => {
-            return Err(Error::Argument(
-                "a secure session needs its fleet's name".to_owned(),
-            ));
-        }
-        (None, _) => {}
+    if let Some(tls) = &t.tls {
+        let endpoints: Vec<&String> = listen.iter().chain(&t.connect).collect();
+        secure(&mut c, tls, fleet, &endpoints)?;
     }
     set(&mut c, "connect/endpoints", &json_list(&t.connect))?;
     // Reconnect fast to an endpoint that went away (a restarted coordinator): Zenoh's default
@@ -176,7 +163,7 @@ impl Bus {
     pub async fn open(t: &Transport, fleet: &str) -> Result<Self> {
         let keys = Keys::new(fleet)?;
         Ok(Self {
-            session: open_for(t, Some(fleet)).await?,
+            session: open(t, fleet).await?,
             keys,
             sent_messages: AtomicU64::new(0),
             sent_bytes: AtomicU64::new(0),
