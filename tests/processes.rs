@@ -537,6 +537,7 @@ fn launch_of(
         fleet: None,
         secure: false,
         impostor: None,
+        ros: false,
     }
 }
 

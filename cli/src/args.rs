@@ -517,6 +517,10 @@ pub struct RunArgs {
     /// forging grants, progress, commands, poses and setup replies) or replay.
     #[arg(long, value_name = "KIND")]
     pub impostor: Option<claimnav_runtime::impostor::ImpostorKind>,
+    /// Every robot a ROS 2 base: the sim's robots publish odometry and take cmd_vel over
+    /// rmw_zenoh, and every agent drives its robot through them (at wall-clock pace).
+    #[arg(long)]
+    pub ros: bool,
     /// Print every metric as one JSON object instead of the summary lines.
     #[arg(long)]
     pub json: bool,
@@ -570,6 +574,61 @@ pub struct AgentArgs {
     pub patience_s: f64,
     #[command(flatten)]
     pub net: NetArgs,
+    #[command(flatten)]
+    pub ros: AgentRosArgs,
+}
+
+/// Driving a ROS 2 base over rmw_zenoh (docs/ros2.md).
+#[derive(Debug, Args)]
+pub struct AgentRosArgs {
+    /// Drive a ROS 2 base: the robot's pose from a ROS topic, its commands on cmd_vel, over
+    /// rmw_zenoh (no ROS install needed here). The claims still go to the coordinator.
+    #[arg(long)]
+    pub ros: bool,
+    /// The robot's ROS graph: where its Zenoh router (rmw_zenoh's `rmw_zenohd`) or a ROS peer
+    /// listens (repeatable).
+    #[arg(long, value_name = "ENDPOINT", default_value = "tcp/127.0.0.1:7447")]
+    pub ros_connect: Vec<String>,
+    /// The ROS domain id (ROS_DOMAIN_ID).
+    #[arg(long, default_value_t = 0, env = "ROS_DOMAIN_ID")]
+    pub ros_domain: u32,
+    /// The robot's namespace [default: /robot_<ID>]; relative topics are under it.
+    #[arg(long, value_name = "NS")]
+    pub ros_namespace: Option<String>,
+    /// The topic of the robot's pose: nav_msgs/msg/Odometry, or with --pose-msg pose a
+    /// geometry_msgs/msg/PoseWithCovarianceStamped (a localiser's `amcl_pose`).
+    #[arg(long, default_value = "odom")]
+    pub pose_topic: String,
+    /// The pose topic's type [default: pose for a topic named amcl_pose, else odometry].
+    #[arg(long, value_enum)]
+    pub pose_msg: Option<PoseMsgArg>,
+    /// The topic the agent publishes geometry_msgs/msg/Twist commands on.
+    #[arg(long, default_value = "cmd_vel")]
+    pub cmd_topic: String,
+    /// The frame the pose must be in (its header's frame_id); any other is refused
+    /// [default: odom for odometry, map for a pose].
+    #[arg(long, value_name = "FRAME")]
+    pub ros_frame_id: Option<String>,
+    /// Where that frame sits in the claimnav map: X,Y,YAW (m, m, rad): a point p of the ROS
+    /// frame is R(YAW) p + (X, Y) on the map.
+    #[arg(
+        long,
+        value_name = "X,Y,YAW",
+        default_value = "0,0,0",
+        allow_hyphen_values = true
+    )]
+    pub ros_map_frame: claimnav_protocol::ros::MapFrame,
+    /// No valid pose for this long: zero velocity until one comes, s.
+    #[arg(long, value_name = "S", default_value_t = 0.5)]
+    pub pose_timeout_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PoseMsgArg {
+    /// nav_msgs/msg/Odometry.
+    Odometry,
+    /// geometry_msgs/msg/PoseWithCovarianceStamped.
+    Pose,
 }
 
 #[derive(Debug, Args)]
@@ -616,6 +675,17 @@ pub struct SimArgs {
     /// fleet's access control.
     #[arg(long, value_name = "DIR", env = "CLAIMNAV_TLS")]
     pub tls: Option<PathBuf>,
+    /// Sim process: every robot a ROS 2 base over rmw_zenoh (node base in /robot_<i>:
+    /// odometry on odom, Twist on cmd_vel, a 0.5 s command watchdog), at wall-clock pace.
+    #[arg(long)]
+    pub ros: bool,
+    /// Sim process with --ros: the ROS graph's endpoint to listen on (the agents'
+    /// --ros-connect).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub ros_listen: Vec<String>,
+    /// Sim process with --ros: the ROS domain id.
+    #[arg(long, default_value_t = 0, env = "ROS_DOMAIN_ID")]
+    pub ros_domain: u32,
 }
 
 impl SimArgs {

@@ -265,5 +265,18 @@ pub fn transport_json(o: &SimOutcome) -> serde_json::Value {
             + agents.iter().map(|a| a.faults_dropped).sum::<u64>(),
         "wall_time_s": o.wall_time_s,
         "sim_time_s": o.t_end_s,
+        "ros": o.ros_odometry_sent.map(|odometry| {
+            let sum = |f: fn(&claimnav_protocol::msg::RosBaseReport) -> u64| {
+                agents.iter().filter_map(|a| a.ros.as_ref()).map(f).sum::<u64>()
+            };
+            serde_json::json!({
+                "odometry_sent": odometry,
+                "poses_received": sum(|r| r.poses_received),
+                "poses_refused": sum(|r| r.poses_refused),
+                "pose_timeouts": sum(|r| r.pose_timeouts),
+                "twists_sent": sum(|r| r.twists_sent),
+                "stops_sent": sum(|r| r.stops_sent),
+            })
+        }),
     })
 }

@@ -14,7 +14,8 @@ pub mod acl;
 pub mod codec;
 pub mod keys;
 pub mod msg;
+pub mod ros;
 pub mod task_api;
 
 /// Bumped on any incompatible change of a message or a key; sent in [`msg::Hello`].
-pub const PROTOCOL_VERSION: u16 = 5;
+pub const PROTOCOL_VERSION: u16 = 6;

@@ -493,6 +493,25 @@ pub struct AgentReport {
     /// Messages it ignored: undecodable, for another robot, stale, or a pose far from what
     /// it holds.
     pub rejected_messages: u64,
+    /// An agent driving a ROS 2 base (`--ros`): what went over the robot's ROS graph.
+    pub ros: Option<RosBaseReport>,
+}
+
+/// What an agent driving a ROS 2 base heard and sent on the robot's ROS graph.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct RosBaseReport {
+    /// Pose messages received (Odometry or PoseWithCovarianceStamped).
+    pub poses_received: u64,
+    /// Of those, refused: bad CDR, another frame, a non-finite or implausible pose, or one
+    /// far from every area the robot holds.
+    pub poses_refused: u64,
+    /// Control periods without a fresh valid pose (the pose timeout passed): the agent sent
+    /// zero velocity instead of a step.
+    pub pose_timeouts: u64,
+    /// `cmd_vel` messages sent, and of those the zero-velocity ones sent for want of a pose or
+    /// of a grant in time.
+    pub twists_sent: u64,
+    pub stops_sent: u64,
 }
 
 /// Published by the sim when the run is over; every process then reports and exits.

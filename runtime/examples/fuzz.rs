@@ -475,6 +475,7 @@ impl Fields {
                     bytes_sent: p.step(now),
                     faults_dropped: 0,
                     rejected_messages: 0,
+                    ros: p.rng.bool().then(Default::default),
                 })
                 .validate(self.robots)
                 .is_err()

@@ -16,7 +16,12 @@ use claimnav_protocol::msg::{
     SolveOutcome,
 };
 
-use crate::transport::{Bus, Transport, cpu_time_s, decode_sample};
+use crate::ros::{NodeTokens, RosGraph, RosPublisher};
+use crate::transport::{Bus, NewestSubscription, Transport, cpu_time_s, decode_sample};
+use claimnav_protocol::msg::RosBaseReport;
+use claimnav_protocol::ros::{
+    self, MapFrame, Odometry, PlanarPose, PoseWithCovarianceStamped, RosNode, Twist,
+};
 
 #[derive(Debug, Clone)]
 pub struct AgentConfig {
@@ -26,6 +31,229 @@ pub struct AgentConfig {
     pub mpc: MpcParams,
     /// How long to wait for the coordinator's setup, and for a grant, before giving up.
     pub patience: Duration,
+    /// Drive a ROS 2 base instead of the sim's robot: its pose from a ROS topic, its commands
+    /// on `cmd_vel`.
+    pub ros: Option<RosAgent>,
+}
+
+/// Which ROS message carries the robot's pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PoseMsg {
+    /// `nav_msgs/msg/Odometry` (a base's odometry; its speed is read from it too).
+    Odometry,
+    /// `geometry_msgs/msg/PoseWithCovarianceStamped` (a localiser's pose, e.g. `amcl_pose`;
+    /// the speed is taken to be the last one commanded).
+    PoseWithCovarianceStamped,
+}
+
+/// How an agent drives a ROS 2 base over rmw_zenoh ([`claimnav_protocol::ros`]).
+#[derive(Debug, Clone)]
+pub struct RosAgent {
+    /// The robot's ROS graph: where its rmw_zenoh router (or a peer) is.
+    pub transport: Transport,
+    /// The agent's node: domain, the robot's namespace, the node's name.
+    pub node: RosNode,
+    pub pose_topic: String,
+    pub pose_msg: PoseMsg,
+    pub cmd_topic: String,
+    /// The frame a pose must be given in; a pose in any other is refused.
+    pub frame_id: String,
+    /// Where that frame sits in the claimnav map.
+    pub map_frame: MapFrame,
+    /// No valid pose for this long: the agent sends zero velocity and takes no step until a
+    /// fresh one comes.
+    pub pose_timeout: Duration,
+}
+
+/// The default pose timeout: two and a half control periods at 5 Hz.
+pub const POSE_TIMEOUT: Duration = Duration::from_millis(500);
+
+/// A ROS 2 base as the agent drives it: the newest valid pose, a control clock of its own
+/// (a base publishes odometry at its own rate), and `cmd_vel`.
+struct RosBase {
+    graph: RosGraph,
+    cmd: RosPublisher,
+    _tokens: NodeTokens,
+    poses: NewestSubscription,
+    cfg: RosAgent,
+    period: Duration,
+    /// When the next step is due (none before the first pose).
+    due: Option<Instant>,
+    step: u64,
+    newest: Option<(PlanarPose, Instant)>,
+    /// Since when no valid pose has come (the pose timeout passed).
+    lost_since: Option<Instant>,
+    last_v_mps: f64,
+    report: RosBaseReport,
+}
+
+impl RosBase {
+    async fn open(cfg: &RosAgent, period_s: f64) -> Result<Self> {
+        let graph = RosGraph::open(&cfg.transport).await?;
+        let pose_ty = match cfg.pose_msg {
+            PoseMsg::Odometry => ros::ODOMETRY,
+            PoseMsg::PoseWithCovarianceStamped => ros::POSE_WITH_COVARIANCE_STAMPED,
+        };
+        let (mut pubs, tokens) = graph
+            .node(
+                &cfg.node,
+                &[(&cfg.cmd_topic, ros::TWIST)],
+                &[(&cfg.pose_topic, pose_ty)],
+            )
+            .await?;
+        let fq = cfg
+            .node
+            .topic(&cfg.pose_topic)
+            .map_err(|e| Error::Argument(e.to_string()))?;
+        let poses = graph
+            .subscribe_newest(&ros::data_key(cfg.node.domain, &fq, pose_ty), 16)
+            .await?;
+        let cmd = pubs
+            .pop()
+            .ok_or_else(|| Error::Run("no cmd_vel publisher".into()))?;
+        let period = Duration::from_secs_f64(period_s.max(1e-3));
+        Ok(Self {
+            graph,
+            cmd,
+            _tokens: tokens,
+            poses,
+            cfg: cfg.clone(),
+            period,
+            due: None,
+            step: 0,
+            newest: None,
+            lost_since: None,
+            last_v_mps: 0.0,
+            report: RosBaseReport::default(),
+        })
+    }
+
+    /// A pose message, in the map, or why it is refused.
+    fn read(&self, s: &zenoh::sample::Sample) -> std::result::Result<PlanarPose, String> {
+        let bytes = s.payload().to_bytes();
+        let frame = &self.cfg.frame_id;
+        let p = match self.cfg.pose_msg {
+            PoseMsg::Odometry => {
+                let o: Odometry = ros::decode(&bytes).map_err(|e| e.to_string())?;
+                self.cfg.map_frame.odometry(&o, frame)?
+            }
+            PoseMsg::PoseWithCovarianceStamped => {
+                let m: PoseWithCovarianceStamped =
+                    ros::decode(&bytes).map_err(|e| e.to_string())?;
+                self.cfg.map_frame.planar(&m.header, &m.pose.pose, frame)?
+            }
+        };
+        Ok(p)
+    }
+
+    /// The pose of the next control step: the first valid pose heard once the step is due
+    /// (a quarter period early at most: a base's odometry need not be in phase with this
+    /// clock, and at the control rate itself it jitters), so the agent acts on a fresh pose
+    /// at once. While no valid pose comes for the pose timeout, it sends zero velocity every
+    /// control period and takes no step.
+    async fn next_pose(
+        &mut self,
+        core: &AgentCore,
+        rejected: &mut crate::transport::Rejections,
+    ) -> Result<Pose> {
+        let robot = core.id;
+        let slack = self.period / 4;
+        loop {
+            let now = tokio::time::Instant::now();
+            let quiet_until = match self.newest {
+                Some((_, at)) => tokio::time::Instant::from_std(at) + self.cfg.pose_timeout,
+                None => self
+                    .lost_since
+                    .map_or(now + self.cfg.pose_timeout, |_| now + self.period),
+            };
+            tokio::select! {
+                s = self.poses.recv_async() => {
+                    let Ok(s) = s else {
+                        return Err(Error::zenoh("receiving poses", "the ROS session closed"));
+                    };
+                    self.report.poses_received += 1;
+                    let p = match self.read(&s).and_then(|p| core.near_held(p.x_m, p.y_m).map(|()| p)) {
+                        Ok(p) => p,
+                        Err(why) => {
+                            self.report.poses_refused += 1;
+                            rejected.note(&format!("agent {robot} (ros)"), why);
+                            continue;
+                        }
+                    };
+                    let now = Instant::now();
+                    self.newest = Some((p, now));
+                    if self.lost_since.take().is_some() {
+                        tracing::info!(topic = %self.cfg.pose_topic, "poses again");
+                    }
+                    if self.due.is_some_and(|due| now + slack < due) {
+                        continue;
+                    }
+                    self.due = Some(self.due.map_or(now, |d| d + self.period).max(now + self.period - slack));
+                    let step = self.step;
+                    self.step += 1;
+                    return Ok(Pose {
+                        step,
+                        t_s: step as f64 * self.period.as_secs_f64(),
+                        robot,
+                        x_m: p.x_m,
+                        y_m: p.y_m,
+                        heading_rad: p.heading_rad,
+                        v_mps: p.v_mps.unwrap_or(self.last_v_mps),
+                    });
+                }
+                _ = tokio::time::sleep_until(quiet_until) => {
+                    if self.lost_since.is_none() {
+                        tracing::warn!(topic = %self.cfg.pose_topic, timeout_s = self.cfg.pose_timeout.as_secs_f64(), "no fresh pose: zero velocity until one comes");
+                        self.lost_since = Some(Instant::now());
+                    }
+                    self.newest = None;
+                    self.report.pose_timeouts += 1;
+                    self.stop().await?;
+                }
+            }
+        }
+    }
+
+    /// The pose just used was refused after all: it is not where the robot is, so the agent
+    /// acts as on a lost pose.
+    fn forget_pose(&mut self) {
+        self.newest = None;
+        self.report.poses_refused += 1;
+    }
+
+    async fn drive(&mut self, c: &Command) -> Result<()> {
+        self.last_v_mps = c.v_mps;
+        self.report.twists_sent += 1;
+        self.graph
+            .publish(&self.cmd, &Twist::planar(c.v_mps, c.omega_radps))
+            .await
+    }
+
+    async fn stop(&mut self) -> Result<()> {
+        self.last_v_mps = 0.0;
+        self.report.twists_sent += 1;
+        self.report.stops_sent += 1;
+        self.graph.publish(&self.cmd, &Twist::default()).await
+    }
+}
+
+/// Where an agent's commands go: the sim's robot (claimnav's own key) or a ROS 2 base.
+async fn send_command(bus: &Bus, base: Option<&mut RosBase>, id: u32, c: &Command) -> Result<()> {
+    match base {
+        Some(b) => b.drive(c).await,
+        None => bus.put(&bus.keys.robot(id, RobotTopic::Cmd), c).await,
+    }
+}
+
+async fn next_ros_pose(
+    base: &mut Option<RosBase>,
+    core: &AgentCore,
+    rejected: &mut crate::transport::Rejections,
+) -> Result<Pose> {
+    match base {
+        Some(b) => b.next_pose(core, rejected).await,
+        None => std::future::pending().await,
+    }
 }
 
 /// A pose farther than this from every area the robot holds is refused, m.
@@ -87,6 +315,14 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
     let _alive = bus.alive(Role::Agent, Some(id)).await?;
     let setup = bus.fetch_setup(cfg.patience).await?;
     let mut core = AgentCore::new(id, &setup, cfg.mpc)?;
+    let mut base = match &cfg.ros {
+        Some(r) => Some(RosBase::open(r, setup.dt_control_s).await?),
+        None => None,
+    };
+    let pose_source = match &cfg.ros {
+        Some(r) => format!("no valid pose on ROS topic {}", r.pose_topic),
+        None => "no pose from the sim".to_owned(),
+    };
 
     let hello = Hello {
         version: PROTOCOL_VERSION,
@@ -106,9 +342,13 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
             _ = hello_tick.tick(), if !started => {
                 if first_pose.expired() {
                     return Err(Error::Timeout {
-                        what: format!("agent {id}: no pose from the sim"),
+                        what: format!("agent {id}: {pose_source}"),
                         after: cfg.patience,
-                        hint: " (the coordinator answered): is this agent connected to the sim's endpoint too (a second --connect)?".into(),
+                        hint: if cfg.ros.is_some() {
+                            " (the coordinator answered): is --ros-connect the robot's ROS graph, and --ros-namespace, --pose-topic and --ros-frame-id its own?".into()
+                        } else {
+                            " (the coordinator answered): is this agent connected to the sim's endpoint too (a second --connect)?".into()
+                        },
                     });
                 }
                 bus.put(&keys.hello(Role::Agent, Some(id)), &hello).await?;
@@ -127,7 +367,8 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                 }
                 continue;
             }
-            s = pose_sub.recv_async() => {
+            p = next_ros_pose(&mut base, &core, &mut rejected), if base.is_some() => p?,
+            s = pose_sub.recv_async(), if base.is_none() => {
                 let Ok(s) = s else { break };
                 // Poses that queued up while we waited (at wall-clock pace, or after a pause):
                 // only the newest is where the robot is.
@@ -154,11 +395,14 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
         let progress = match core.observe(&pose) {
             Observed::Refused(why) => {
                 rejected.note(&who, why);
+                if let Some(b) = base.as_mut() {
+                    b.forget_pose();
+                }
                 continue;
             }
             Observed::Repeat(c) => {
                 started = true;
-                bus.put(&keys.robot(id, RobotTopic::Cmd), &c).await?;
+                send_command(&bus, base.as_mut(), id, &c).await?;
                 continue;
             }
             Observed::Stale => continue,
@@ -170,6 +414,7 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
         let prepare_s = began.elapsed().as_secs_f64();
         // Wait for this step's grant, repeating the report while it does not come.
         let mut patience = crate::transport::Patience::new(cfg.patience);
+        let mut stopped = false;
         while !core.granted(pose.step) {
             tokio::select! {
                 s = grant_sub.recv_async() => {
@@ -196,6 +441,15 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                     if let Some(p) = core.repeat_progress() {
                         bus.put(&keys.robot(id, RobotTopic::Progress), &p).await?;
                     }
+                    // A ROS base goes on with its last command: past one period without the
+                    // grant it is told to stop (the sim's robot waits for its command).
+                    if let Some(b) = base.as_mut()
+                        && !stopped
+                        && began.elapsed() > b.period
+                    {
+                        b.stop().await?;
+                        stopped = true;
+                    }
                 }
                 f = finished_sub.recv_async() => {
                     if f.is_err() || f.is_ok_and(|s| crate::transport::decode_finished(&s, &setup).is_ok()) {
@@ -207,7 +461,7 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
         }
         heartbeat.reset();
         let command = core.act(&pose, prepare_s)?;
-        bus.put(&keys.robot(id, RobotTopic::Cmd), &command).await?;
+        send_command(&bus, base.as_mut(), id, &command).await?;
         // Every step it acts: the coordinator passes its position on to a follower, and the
         // recorder shows its plan.
         if let Some(plan) = core.take_plan() {
@@ -215,6 +469,11 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
         }
     }
     let mut report = core.into_report();
+    if let Some(b) = base.as_mut() {
+        // The robot is left standing.
+        let _ = b.stop().await;
+        report.ros = Some(b.report);
+    }
     report.cpu_s = cpu_time_s();
     let (m, b) = bus.sent();
     report.messages_sent = m + 1;
@@ -228,6 +487,9 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     bus.close().await;
+    if let Some(b) = base {
+        b.graph.close().await;
+    }
     Ok(report)
 }
 
@@ -376,6 +638,7 @@ impl AgentCore {
                 bytes_sent: 0,
                 faults_dropped: 0,
                 rejected_messages: 0,
+                ros: None,
             },
             t_mpc_ms: crate::transport::Samples::default(),
             t_total_ms: crate::transport::Samples::default(),
@@ -438,20 +701,31 @@ impl AgentCore {
         self.last_progress.is_some()
     }
 
+    /// Refused: a position farther than [`POSE_TOLERANCE_M`] from every area the robot holds
+    /// (a robot is always inside what it holds: a fault or a forgery, not where it is).
+    pub fn near_held(&self, x_m: f64, y_m: f64) -> std::result::Result<(), String> {
+        let here = Vec2::new(x_m, y_m);
+        let held = &self.route[self.k.min(self.last())..=self.held_to()];
+        if held.iter().any(|a| {
+            claimnav_map::geometry::disc_touches(&self.map.area(*a).polygon, here, POSE_TOLERANCE_M)
+        }) {
+            Ok(())
+        } else {
+            Err(format!(
+                "pose ({x_m:.2}, {y_m:.2}) far from every area robot {} holds",
+                self.id
+            ))
+        }
+    }
+
     /// Step 1: a pose. A robot is always inside what it holds, so a pose far from every held
     /// area is refused; a pose sent again gets the command again; a new one advances the
     /// robot's area index (a crossing needs the disc clear of the area left, and never goes
     /// past the grant) and gives the progress to report.
     pub fn observe(&mut self, pose: &Pose) -> Observed {
         let here = Vec2::new(pose.x_m, pose.y_m);
-        let held = &self.route[self.k.min(self.last())..=self.held_to()];
-        if !held.iter().any(|a| {
-            claimnav_map::geometry::disc_touches(&self.map.area(*a).polygon, here, POSE_TOLERANCE_M)
-        }) {
-            return Observed::Refused(format!(
-                "pose ({:.2}, {:.2}) far from every area robot {} holds",
-                pose.x_m, pose.y_m, self.id
-            ));
+        if let Err(why) = self.near_held(pose.x_m, pose.y_m) {
+            return Observed::Refused(why);
         }
         if let Some(c) = self.cached {
             if pose.step == c.step {

@@ -170,6 +170,10 @@ pub struct Launch {
     pub secure: bool,
     /// One more process that attacks the run ([`crate::impostor`]).
     pub impostor: Option<crate::impostor::ImpostorKind>,
+    /// Every robot a ROS 2 base: the sim publishes odometry and takes `cmd_vel` over
+    /// rmw_zenoh on a ROS graph of its own (it listens, every agent connects), and the agents
+    /// drive through it (`--ros`). Implies wall-clock pace.
+    pub ros: bool,
 }
 
 /// A process fault during a run, at (the first control step at or after) a sim time.
@@ -292,12 +296,14 @@ pub fn launch_recorded(
     // coordinator and the sim, the sim to the coordinator (the lockstep's links, each a
     // configured one that Zenoh re-opens whenever it closes: see `Transport`); the hostile
     // peer of `--hostile` connects to every process.
-    let ports = free_ports(2 + l.robots)?;
+    let ports = free_ports(3 + l.robots)?;
+    // The ROS graph of a `--ros` run: plain TCP (a robot's own graph is not the fleet's).
+    let ros_endpoint = format!("tcp/127.0.0.1:{}", ports[2 + l.robots]);
     let proto = if l.secure { "tls" } else { "tcp" };
     let at = |port: u16| format!("{proto}/127.0.0.1:{port}");
     let endpoint = l.coordinator_listen.clone().unwrap_or_else(|| at(ports[0]));
     let sim_endpoint = at(ports[1]);
-    let agent_endpoints: Vec<String> = ports[2..].iter().map(|&p| at(p)).collect();
+    let agent_endpoints: Vec<String> = ports[2..2 + l.robots].iter().map(|&p| at(p)).collect();
     let both = vec![endpoint.clone(), sim_endpoint.clone()];
     let fleet = l
         .fleet
@@ -494,25 +500,34 @@ pub fn launch_recorded(
         thread
     });
     for (i, agent_endpoint) in agent_endpoints.iter().enumerate() {
+        let ros_args = if l.ros {
+            vec![s("--ros"), s("--ros-connect"), ros_endpoint.clone()]
+        } else {
+            vec![]
+        };
         let agent = spawn(
             format!("agent-{i}"),
-            vec![
-                s("agent"),
-                s("--id"),
-                i.to_string(),
-                s("--connect"),
-                endpoint.clone(),
-                s("--connect"),
-                sim_endpoint.clone(),
-                s("--listen"),
-                agent_endpoint.clone(),
-                s("--fleet"),
-                fleet.clone(),
-                s("--mpc-iterations"),
-                l.mpc.iterations.to_string(),
-                s("--mpc-time-cap-s"),
-                l.mpc.time_cap_s.to_string(),
-            ],
+            [
+                vec![
+                    s("agent"),
+                    s("--id"),
+                    i.to_string(),
+                    s("--connect"),
+                    endpoint.clone(),
+                    s("--connect"),
+                    sim_endpoint.clone(),
+                    s("--listen"),
+                    agent_endpoint.clone(),
+                    s("--fleet"),
+                    fleet.clone(),
+                    s("--mpc-iterations"),
+                    l.mpc.iterations.to_string(),
+                    s("--mpc-time-cap-s"),
+                    l.mpc.time_cap_s.to_string(),
+                ],
+                ros_args,
+            ]
+            .concat(),
             Stdio::null(),
         )?;
         children.push(format!("agent-{i}"), agent);
@@ -529,8 +544,11 @@ pub fn launch_recorded(
         l.seed.to_string(),
         s("--json"),
     ];
-    if l.realtime {
+    if l.realtime || l.ros {
         sim_args.push(s("--realtime"));
+    }
+    if l.ros {
+        sim_args.extend([s("--ros"), s("--ros-listen"), ros_endpoint.clone()]);
     }
     if recorder.is_some() {
         sim_args.extend([s("--watchers"), s("1")]);

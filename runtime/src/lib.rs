@@ -21,6 +21,7 @@ pub mod launch;
 pub mod lifelong;
 pub mod monitor;
 pub mod recorder;
+pub mod ros;
 pub mod sim;
 pub mod task_client;
 #[cfg(test)]

@@ -16,7 +16,9 @@ use claimnav_protocol::msg::{
 use claimnav_sim::{Pose2, SimParams, World};
 use serde::{Deserialize, Serialize};
 
+use crate::ros::RosGraph;
 use crate::transport::{Bus, Liveness, Transport, cpu_time_s, decode_sample};
+use claimnav_protocol::ros;
 
 #[derive(Debug, Clone)]
 pub struct SimConfig {
@@ -30,6 +32,20 @@ pub struct SimConfig {
     /// Recorders to wait for before the first step (`claimnav run --record`): each declares
     /// its liveliness token once it hears every agent, so it misses none of the run.
     pub watchers: usize,
+    /// Every robot a ROS 2 base on this ROS graph (always at wall-clock pace).
+    pub ros: Option<RosSim>,
+}
+
+/// The sim's robots as ROS 2 bases over rmw_zenoh: robot `i` is node `base` in namespace
+/// `/robot_<i>` ([`claimnav_protocol::ros::robot_namespace`]); it publishes `odom`
+/// (`nav_msgs/msg/Odometry`, frame `odom`, which is the map's frame, child `base_link`) once per
+/// control period and drives by the newest `cmd_vel` (`geometry_msgs/msg/Twist`) it has heard,
+/// braking to a stop when none came for the base's watchdog time (0.5 s).
+#[derive(Debug, Clone)]
+pub struct RosSim {
+    /// The ROS graph's endpoints (the agents connect to where the sim listens).
+    pub transport: Transport,
+    pub domain: u32,
 }
 
 /// Waits until `n` recorders' liveliness tokens are there (a recorder declares its token once it
@@ -103,6 +119,8 @@ pub struct SimOutcome {
     pub revived_agents: Vec<u32>,
     /// Commands the sim ignored (undecodable, for an unknown robot, not finite).
     pub sim_rejected_messages: u64,
+    /// A run of ROS 2 bases (`--ros`): the odometry messages the sim's bases published.
+    pub ros_odometry_sent: Option<u64>,
 }
 
 /// The robots whose command for this step has not come although their agent is alive.
@@ -218,134 +236,151 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
     let mut latency_ms = crate::transport::Samples::default();
     let mut late = 0u64;
     let mut step = 0u64;
+    let mut ros_odometry_sent = None;
     let period = Duration::from_secs_f64(setup.dt_control_s);
     let mut next_period = tokio::time::Instant::now() + period;
-    loop {
-        let t = world.time_s();
-        let mut poses = Vec::with_capacity(n);
-        for i in 0..n {
-            let (obs, v) = (world.observe(i)?, world.velocity(i)?.0);
-            poses.push(Pose {
-                step,
-                t_s: t,
-                robot: i as u32,
-                x_m: obs.x_m,
-                y_m: obs.y_m,
-                heading_rad: obs.heading_rad,
-                v_mps: v,
-            });
-        }
-        let published = Instant::now();
-        for p in &poses {
-            bus.put(&keys.robot(p.robot, RobotTopic::Pose), p).await?;
-        }
-        let mut got: Vec<Option<Command>> = vec![None; n];
-        let mut give_up = crate::transport::Patience::new(cfg.patience);
-        let mut resend = tokio::time::Instant::now() + RESEND;
-        while awaited(&got, &liveness.dead).next().is_some() {
-            // At wall-clock pace too, a pose whose command has not come is sent again within
-            // the period: a lost pose (or progress, grant, command) then costs 30 ms, not the
-            // whole period for the whole fleet.
-            let wake = if cfg.realtime {
-                next_period.min(resend)
-            } else {
-                resend
-            };
-            tokio::select! {
-                change = liveness.next(&keys) => match change {
-                    Some(Liveness::Gone(id)) => tracing::info!(robot = id, sim_s = t, "agent {id} is gone: its robot gets no more commands (the watchdog brakes it)"),
-                    Some(Liveness::Back(id)) => tracing::info!(robot = id, sim_s = t, "agent {id} is back: its commands are waited for again"),
-                    None => {}
-                },
-                s = cmd_sub.recv_async() => {
-                    let Ok(s) = s else { return Err(Error::zenoh("receiving commands", "the session closed")) };
-                    // Checked before it can take a step's slot: a forged or broken command
-                    // must not crowd out the real one.
-                    match decode_sample::<Command>(&s) {
-                        Ok(c) if (c.robot as usize) < n && c.validate().is_ok() && c.step == step => {
-                            let i = c.robot as usize;
+    if let Some(ros) = &cfg.ros {
+        ros_odometry_sent = Some(ros_loop(
+            ros,
+            cfg.sim.dt_s,
+            &bus,
+            &setup,
+            &mut world,
+            &goals,
+            &mut liveness,
+            &mut rejected,
+            &cmd_sub,
+            Tally {
+                arrival: &mut arrival,
+                trajectories: &mut trajectories,
+                latency_ms: &mut latency_ms,
+                late: &mut late,
+                step: &mut step,
+            },
+        )
+        .await?);
+    } else {
+        loop {
+            let t = world.time_s();
+            let mut poses = Vec::with_capacity(n);
+            for i in 0..n {
+                let (obs, v) = (world.observe(i)?, world.velocity(i)?.0);
+                poses.push(Pose {
+                    step,
+                    t_s: t,
+                    robot: i as u32,
+                    x_m: obs.x_m,
+                    y_m: obs.y_m,
+                    heading_rad: obs.heading_rad,
+                    v_mps: v,
+                });
+            }
+            let published = Instant::now();
+            for p in &poses {
+                bus.put(&keys.robot(p.robot, RobotTopic::Pose), p).await?;
+            }
+            let mut got: Vec<Option<Command>> = vec![None; n];
+            let mut give_up = crate::transport::Patience::new(cfg.patience);
+            let mut resend = tokio::time::Instant::now() + RESEND;
+            while awaited(&got, &liveness.dead).next().is_some() {
+                // At wall-clock pace too, a pose whose command has not come is sent again within
+                // the period: a lost pose (or progress, grant, command) then costs 30 ms, not the
+                // whole period for the whole fleet.
+                let wake = if cfg.realtime {
+                    next_period.min(resend)
+                } else {
+                    resend
+                };
+                tokio::select! {
+                    change = liveness.next(&keys) => match change {
+                        Some(Liveness::Gone(id)) => tracing::info!(robot = id, sim_s = t, "agent {id} is gone: its robot gets no more commands (the watchdog brakes it)"),
+                        Some(Liveness::Back(id)) => tracing::info!(robot = id, sim_s = t, "agent {id} is back: its commands are waited for again"),
+                        None => {}
+                    },
+                    s = cmd_sub.recv_async() => {
+                        let Ok(s) = s else { return Err(Error::zenoh("receiving commands", "the session closed")) };
+                        // Checked before it can take a step's slot: a forged or broken command
+                        // must not crowd out the real one.
+                        match decode_sample::<Command>(&s) {
+                            Ok(c) if (c.robot as usize) < n && c.validate().is_ok() && c.step == step => {
+                                let i = c.robot as usize;
+                                if got[i].is_none() {
+                                    latency_ms.push(published.elapsed().as_secs_f64() * 1e3);
+                                    got[i] = Some(c);
+                                }
+                            }
+                            Ok(c) if (c.robot as usize) >= n || !(c.v_mps.is_finite() && c.omega_radps.is_finite()) => {
+                                rejected.note("sim", format_args!("command for robot {} (v {}, ω {})", c.robot, c.v_mps, c.omega_radps));
+                            }
+                            Ok(_) => {} // a repeat for an earlier step
+                            Err(e) => rejected.note("sim", format_args!("{e:#}")),
+                        }
+                    }
+                    _ = tokio::time::sleep_until(wake) => {
+                        if cfg.realtime && tokio::time::Instant::now() >= next_period {
+                            late += awaited(&got, &liveness.dead).count() as u64;
+                            break;
+                        }
+                        if !cfg.realtime && give_up.expired() {
+                            let silent: Vec<usize> = awaited(&got, &liveness.dead).collect();
+                            return Err(Error::Timeout { what: format!("step {step}: no command from agents {silent:?}"), after: cfg.patience, hint: String::new() });
+                        }
+                        for (i, p) in poses.iter().enumerate() {
                             if got[i].is_none() {
-                                latency_ms.push(published.elapsed().as_secs_f64() * 1e3);
-                                got[i] = Some(c);
+                                bus.put(&keys.robot(p.robot, RobotTopic::Pose), p).await?;
                             }
                         }
-                        Ok(c) if (c.robot as usize) >= n || !(c.v_mps.is_finite() && c.omega_radps.is_finite()) => {
-                            rejected.note("sim", format_args!("command for robot {} (v {}, ω {})", c.robot, c.v_mps, c.omega_radps));
-                        }
-                        Ok(_) => {} // a repeat for an earlier step
-                        Err(e) => rejected.note("sim", format_args!("{e:#}")),
+                        resend = tokio::time::Instant::now() + RESEND;
                     }
-                }
-                _ = tokio::time::sleep_until(wake) => {
-                    if cfg.realtime && tokio::time::Instant::now() >= next_period {
-                        late += awaited(&got, &liveness.dead).count() as u64;
-                        break;
-                    }
-                    if !cfg.realtime && give_up.expired() {
-                        let silent: Vec<usize> = awaited(&got, &liveness.dead).collect();
-                        return Err(Error::Timeout { what: format!("step {step}: no command from agents {silent:?}"), after: cfg.patience, hint: String::new() });
-                    }
-                    for (i, p) in poses.iter().enumerate() {
-                        if got[i].is_none() {
-                            bus.put(&keys.robot(p.robot, RobotTopic::Pose), p).await?;
-                        }
-                    }
-                    resend = tokio::time::Instant::now() + RESEND;
                 }
             }
-        }
-        for (i, c) in got.iter().enumerate() {
-            let Some(c) = c else { continue };
-            let _ = world.command(
-                i,
-                claimnav_sim::Command {
-                    v_mps: c.v_mps,
-                    omega_radps: c.omega_radps,
-                    stamp_s: t,
-                },
-            );
-            debug_assert!(c.outcome != SolveOutcome::Parked || c.arrived);
-        }
-        // Everyone whose agent is alive has arrived. A gone agent may come back (a paused
-        // process resumed, a partition healed), so its robot is waited for a while, at
-        // wall-clock pace so that its absence lasts as long in sim time as it does for real.
-        // A lifelong run goes on to its time limit: its robots take task after task.
-        let live_done = !setup.lifelong
-            && (0..n).all(|i| arrival[i].is_some() || liveness.dead.contains(&(i as u32)));
-        let gone_waiting =
-            (0..n).any(|i| arrival[i].is_none() && liveness.dead.contains(&(i as u32)));
-        let grace_over = liveness
-            .last_gone
-            .is_none_or(|g| g.elapsed() >= REVIVE_GRACE);
-        if (live_done && (!gone_waiting || grace_over)) || t >= setup.max_time_s {
-            break;
-        }
-        for _ in 0..ticks {
-            world.step();
-            mark_arrivals(&world, &goals, &mut arrival);
-        }
-        // Not kept in a lifelong run: its memory must not grow with its length.
-        for (i, traj) in trajectories
-            .iter_mut()
-            .enumerate()
-            .filter(|_| !setup.lifelong)
-        {
-            if let Ok(p) = world.pose(i) {
-                traj.push([p.x_m, p.y_m]);
+            for (i, c) in got.iter().enumerate() {
+                let Some(c) = c else { continue };
+                let _ = world.command(
+                    i,
+                    claimnav_sim::Command {
+                        v_mps: c.v_mps,
+                        omega_radps: c.omega_radps,
+                        stamp_s: t,
+                    },
+                );
+                debug_assert!(c.outcome != SolveOutcome::Parked || c.arrived);
             }
-        }
-        step += 1;
-        if cfg.realtime {
-            tokio::time::sleep_until(next_period).await;
-            next_period += period;
-        } else if live_done {
-            tokio::select! {
-                change = liveness.next(&keys) => {
-                    if let Some(Liveness::Back(id)) = change {
-                        tracing::info!(robot = id, sim_s = t, "agent {id} is back: its commands are waited for again");
-                    }
+            // Everyone whose agent is alive has arrived. A gone agent may come back (a paused
+            // process resumed, a partition healed), so its robot is waited for a while, at
+            // wall-clock pace so that its absence lasts as long in sim time as it does for real.
+            // A lifelong run goes on to its time limit: its robots take task after task.
+            let (over, live_done) = run_over(&setup, &arrival, &liveness, t);
+            if over {
+                break;
+            }
+            for _ in 0..ticks {
+                world.step();
+                mark_arrivals(&world, &goals, &mut arrival);
+            }
+            // Not kept in a lifelong run: its memory must not grow with its length.
+            for (i, traj) in trajectories
+                .iter_mut()
+                .enumerate()
+                .filter(|_| !setup.lifelong)
+            {
+                if let Ok(p) = world.pose(i) {
+                    traj.push([p.x_m, p.y_m]);
                 }
-                () = tokio::time::sleep(period) => {}
+            }
+            step += 1;
+            if cfg.realtime {
+                tokio::time::sleep_until(next_period).await;
+                next_period += period;
+            } else if live_done {
+                tokio::select! {
+                    change = liveness.next(&keys) => {
+                        if let Some(Liveness::Back(id)) = change {
+                            tracing::info!(robot = id, sim_s = t, "agent {id} is back: its commands are waited for again");
+                        }
+                    }
+                    () = tokio::time::sleep(period) => {}
+                }
             }
         }
     }
@@ -420,9 +455,188 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
             .filter(|i| !liveness.dead.contains(i))
             .collect(),
         sim_rejected_messages: rejected.count,
+        ros_odometry_sent,
     };
     bus.close().await;
     Ok(outcome)
+}
+
+/// What a run's loop counts as it goes.
+struct Tally<'a> {
+    arrival: &'a mut [Option<f64>],
+    trajectories: &'a mut [Vec<[f64; 2]>],
+    latency_ms: &'a mut crate::transport::Samples,
+    late: &'a mut u64,
+    step: &'a mut u64,
+}
+
+/// Whether the run is over: every robot whose agent is alive has arrived (a gone agent's
+/// robot waited for a while: it may come back), or the time limit.
+fn run_over(
+    setup: &claimnav_protocol::msg::Setup,
+    arrival: &[Option<f64>],
+    liveness: &crate::transport::AgentLiveness,
+    t_s: f64,
+) -> (bool, bool) {
+    let n = arrival.len();
+    let live_done = !setup.lifelong
+        && (0..n).all(|i| arrival[i].is_some() || liveness.dead.contains(&(i as u32)));
+    let gone_waiting = (0..n).any(|i| arrival[i].is_none() && liveness.dead.contains(&(i as u32)));
+    let grace_over = liveness
+        .last_gone
+        .is_none_or(|g| g.elapsed() >= REVIVE_GRACE);
+    (
+        (live_done && (!gone_waiting || grace_over)) || t_s >= setup.max_time_s,
+        live_done,
+    )
+}
+
+/// The robot's odometry: its true pose and speeds (the sim's odometry frame is the map's).
+fn odometry(world: &mut World<'_>, i: usize) -> Result<ros::Odometry> {
+    let (obs, (v, w)) = (world.observe(i)?, world.velocity(i)?);
+    Ok(ros::Odometry {
+        header: ros::Header {
+            stamp: ros::Time::from_s(world.time_s()),
+            frame_id: "odom".into(),
+        },
+        child_frame_id: "base_link".into(),
+        pose: ros::PoseWithCovariance {
+            pose: ros::RosPose {
+                position: ros::Point {
+                    x: obs.x_m,
+                    y: obs.y_m,
+                    z: 0.0,
+                },
+                orientation: ros::Quaternion::from_yaw(obs.heading_rad),
+            },
+            covariance: ros::Covariance::default(),
+        },
+        twist: ros::TwistWithCovariance {
+            twist: ros::Twist::planar(v, w),
+            covariance: ros::Covariance::default(),
+        },
+    })
+}
+
+/// The run with every robot a ROS 2 base ([`RosSim`]), at wall-clock pace: the world
+/// integrates on its own 50 Hz clock, each robot publishes its odometry at the start of every
+/// control period and drives by the newest `cmd_vel` it heard. A period in which a robot under
+/// way heard no `cmd_vel` is a late command; pose→command latency is from a robot's odometry
+/// to the first `cmd_vel` after it.
+#[allow(clippy::too_many_arguments)]
+async fn ros_loop(
+    cfg: &RosSim,
+    dt_s: f64,
+    bus: &Bus,
+    setup: &claimnav_protocol::msg::Setup,
+    world: &mut World<'_>,
+    goals: &[claimnav_map::Vec2],
+    liveness: &mut crate::transport::AgentLiveness,
+    rejected: &mut crate::transport::Rejections,
+    claimnav_cmds: &crate::transport::Subscription,
+    tally: Tally<'_>,
+) -> Result<u64> {
+    let n = goals.len();
+    let graph = RosGraph::open(&cfg.transport).await?;
+    let mut odom = Vec::with_capacity(n);
+    let mut tokens = Vec::with_capacity(n);
+    for i in 0..n {
+        let node = ros::RosNode::new(cfg.domain, &ros::robot_namespace(i), "base")
+            .map_err(|e| Error::Argument(e.to_string()))?;
+        let (mut pubs, t) = graph
+            .node(
+                &node,
+                &[("odom", ros::ODOMETRY)],
+                &[("cmd_vel", ros::TWIST)],
+            )
+            .await?;
+        odom.push(pubs.remove(0));
+        tokens.push(t);
+    }
+    let cmd_keys: Vec<String> = (0..n)
+        .map(|i| {
+            ros::data_key(
+                cfg.domain,
+                &format!("{}/cmd_vel", ros::robot_namespace(i)),
+                ros::TWIST,
+            )
+        })
+        .collect();
+    let cmd_sub = graph
+        .subscribe(&ros::data_key(cfg.domain, "*/cmd_vel", ros::TWIST))
+        .await?;
+    let ticks = (setup.dt_control_s / dt_s).round().max(1.0) as usize;
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(dt_s));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut odom_at: Vec<Option<Instant>> = vec![None; n];
+    let mut heard = vec![false; n];
+    let mut k = 0usize;
+    loop {
+        tokio::select! {
+            change = liveness.next(&bus.keys) => match change {
+                Some(Liveness::Gone(id)) => tracing::info!(robot = id, "agent {id} is gone: its base's watchdog brakes it"),
+                Some(Liveness::Back(id)) => tracing::info!(robot = id, "agent {id} is back"),
+                None => {}
+            },
+            s = cmd_sub.recv_async() => {
+                let Ok(s) = s else { return Err(Error::zenoh("receiving cmd_vel", "the session closed")) };
+                let Some(i) = cmd_keys.iter().position(|k| k == s.key_expr().as_str()) else {
+                    rejected.note("sim (ros)", format_args!("cmd_vel on {}", s.key_expr()));
+                    continue;
+                };
+                let twist = ros::decode::<ros::Twist>(&s.payload().to_bytes()).map_err(|e| e.to_string()).and_then(|t| t.validate().map(|()| t));
+                match twist {
+                    Ok(t) => {
+                        let c = claimnav_sim::Command { v_mps: t.linear.x, omega_radps: t.angular.z, stamp_s: world.time_s() };
+                        if world.command(i, c).is_ok() {
+                            heard[i] = true;
+                            if let Some(at) = odom_at[i].take() {
+                                tally.latency_ms.push(at.elapsed().as_secs_f64() * 1e3);
+                            }
+                        }
+                    }
+                    Err(why) => rejected.note("sim (ros)", format_args!("robot {i}: {why}")),
+                }
+            }
+            s = claimnav_cmds.recv_async() => {
+                if s.is_ok() {
+                    rejected.note("sim (ros)", "a claimnav command in a run of ROS bases");
+                }
+            }
+            _ = tick.tick() => {
+                if k % ticks == 0 {
+                    let t = world.time_s();
+                    if k > 0 {
+                        *tally.step += 1;
+                        for i in 0..n {
+                            let under_way = tally.arrival[i].is_none() && !liveness.dead.contains(&(i as u32));
+                            if under_way && !heard[i] {
+                                *tally.late += 1;
+                            }
+                            heard[i] = false;
+                            if !setup.lifelong && let Ok(p) = world.pose(i) {
+                                tally.trajectories[i].push([p.x_m, p.y_m]);
+                            }
+                        }
+                    }
+                    if run_over(setup, tally.arrival, liveness, t).0 {
+                        break;
+                    }
+                    for (i, p) in odom.iter().enumerate() {
+                        graph.publish(p, &odometry(world, i)?).await?;
+                        odom_at[i] = Some(Instant::now());
+                    }
+                }
+                world.step();
+                mark_arrivals(world, goals, tally.arrival);
+                k += 1;
+            }
+        }
+    }
+    drop(tokens);
+    let sent = graph.sent();
+    graph.close().await;
+    Ok(sent)
 }
 
 /// Arrival is the sim's to decide, by the rule the in-process runner applies (at the goal

@@ -99,8 +99,9 @@ fn secure(
 }
 
 /// Opens a peer-mode session of `fleet` (a secure fleet's access control is built from its
-/// name and checked against its certificates').
-async fn open(t: &Transport, fleet: &str) -> Result<Session> {
+/// name and checked against its certificates'), or, without a fleet, a plain session on other
+/// keys (a robot's ROS 2 graph, [`crate::ros`]), which cannot be a secure one.
+pub(crate) async fn open(t: &Transport, fleet: Option<&str>) -> Result<Session> {
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: &str| {
         c.insert_json5(k, v)
@@ -119,6 +120,11 @@ async fn open(t: &Transport, fleet: &str) -> Result<Session> {
     };
     set(&mut c, "listen/endpoints", &json_list(&listen))?;
     if let Some(tls) = &t.tls {
+        let Some(fleet) = fleet else {
+            return Err(Error::Argument(
+                "a session outside the fleet (the ROS 2 graph) has no certificates".into(),
+            ));
+        };
         let endpoints: Vec<&String> = listen.iter().chain(&t.connect).collect();
         secure(&mut c, tls, fleet, &endpoints)?;
     }
@@ -163,7 +169,7 @@ impl Bus {
     pub async fn open(t: &Transport, fleet: &str) -> Result<Self> {
         let keys = Keys::new(fleet)?;
         Ok(Self {
-            session: open(t, fleet).await?,
+            session: open(t, Some(fleet)).await?,
             keys,
             sent_messages: AtomicU64::new(0),
             sent_bytes: AtomicU64::new(0),

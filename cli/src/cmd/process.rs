@@ -74,7 +74,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         method: a.method.into(),
         max_time_s: fleet.max_time_s,
         mpc: fleet.mpc,
-        realtime: a.realtime,
+        realtime: a.realtime || a.ros,
         faults: a.faults.clone(),
         events,
         hostile_hz: a.hostile,
@@ -86,6 +86,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         fleet: a.fleet_name.clone(),
         secure: a.secure,
         impostor: a.impostor,
+        ros: a.ros,
     };
     let children = std::sync::Arc::new(launch::Children::default());
     let on_signal = children.clone();
@@ -241,14 +242,70 @@ pub fn agent(a: AgentArgs) -> Result<ExitCode> {
             a.patience_s
         );
     }
+    let ros = a.ros.ros.then(|| ros_agent(a.id, &a.ros)).transpose()?;
     let cfg = claimnav_runtime::agent::AgentConfig {
         transport: a.net.transport(Identity::Agent(a.id))?,
         fleet: a.net.fleet.clone(),
         robot: a.id,
         mpc,
         patience: std::time::Duration::from_secs_f64(a.patience_s.max(0.1)),
+        ros,
     };
     let rt = claimnav_runtime::transport::runtime(1)?;
     rt.block_on(claimnav_runtime::agent::run(cfg))?;
     Ok(ExitCode::SUCCESS)
+}
+
+/// What `--ros` and its flags ask of an agent, checked.
+fn ros_agent(id: u32, r: &crate::args::AgentRosArgs) -> Result<claimnav_runtime::agent::RosAgent> {
+    use claimnav_runtime::agent::PoseMsg;
+    if !(r.pose_timeout_s.is_finite() && r.pose_timeout_s > 0.0) {
+        bail!(
+            "--pose-timeout-s must be a positive number of seconds, not {}",
+            r.pose_timeout_s
+        );
+    }
+    let namespace = r
+        .ros_namespace
+        .clone()
+        .unwrap_or_else(|| claimnav_protocol::ros::robot_namespace(id as usize));
+    let node = claimnav_protocol::ros::RosNode::new(r.ros_domain, &namespace, "claimnav_agent")
+        .map_err(|e| anyhow::anyhow!("--ros-namespace / --ros-domain: {e}"))?;
+    for (flag, topic) in [
+        ("--pose-topic", &r.pose_topic),
+        ("--cmd-topic", &r.cmd_topic),
+    ] {
+        node.topic(topic)
+            .map_err(|e| anyhow::anyhow!("{flag}: {e}"))?;
+    }
+    let pose_msg = match r.pose_msg {
+        Some(crate::args::PoseMsgArg::Odometry) => PoseMsg::Odometry,
+        Some(crate::args::PoseMsgArg::Pose) => PoseMsg::PoseWithCovarianceStamped,
+        None if r.pose_topic.rsplit('/').next() == Some("amcl_pose") => {
+            PoseMsg::PoseWithCovarianceStamped
+        }
+        None => PoseMsg::Odometry,
+    };
+    let frame_id = r.ros_frame_id.clone().unwrap_or_else(|| {
+        match pose_msg {
+            PoseMsg::Odometry => "odom",
+            PoseMsg::PoseWithCovarianceStamped => "map",
+        }
+        .to_owned()
+    });
+    Ok(claimnav_runtime::agent::RosAgent {
+        transport: claimnav_runtime::Transport {
+            listen: vec![],
+            connect: r.ros_connect.clone(),
+            faults: None,
+            tls: None,
+        },
+        node,
+        pose_topic: r.pose_topic.clone(),
+        pose_msg,
+        cmd_topic: r.cmd_topic.clone(),
+        frame_id,
+        map_frame: r.ros_map_frame,
+        pose_timeout: std::time::Duration::from_secs_f64(r.pose_timeout_s),
+    })
 }

@@ -22,6 +22,9 @@ pub fn run(a: SimArgs) -> Result<ExitCode> {
     if a.faults.is_some() {
         ignored.push("--faults");
     }
+    if a.ros || !a.ros_listen.is_empty() {
+        ignored.push("--ros");
+    }
     if a.watchers > 0 {
         ignored.push("--watchers");
     }
@@ -112,9 +115,18 @@ fn process(a: SimArgs) -> Result<ExitCode> {
             seed: a.fleet.seed.unwrap_or(1),
             ..claimnav_sim::SimParams::default()
         },
-        realtime: a.realtime,
+        realtime: a.realtime || a.ros,
         patience: std::time::Duration::from_secs(60),
         watchers: a.watchers,
+        ros: a.ros.then(|| claimnav_runtime::sim::RosSim {
+            transport: claimnav_runtime::Transport {
+                listen: a.ros_listen.clone(),
+                connect: vec![],
+                faults: None,
+                tls: None,
+            },
+            domain: a.ros_domain,
+        }),
     };
     let rt = claimnav_runtime::transport::runtime(2)?;
     let outcome = rt.block_on(claimnav_runtime::sim::run(cfg))?;
