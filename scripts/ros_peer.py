@@ -14,11 +14,14 @@ and `claimnav agent --ros`, listens as a ROS peer, and checks:
 - its commands arrive on the data key built from its publisher's token, decode with rclpy, and
   carry rmw_zenoh's 33-byte attachment (Zenoh's serialisation of sequence number, timestamp,
   16-byte GID: read with zenoh.ext.z_deserialize), sequence numbers counting up by one;
-- a unicycle integrating those commands, publishing its odometry at 20 Hz, reaches the goal
-  (where the in-process run of the same instance ends), also though junk is published on its
-  odometry topic all along (bad CDR, a NaN, another frame, a pose 50 m off the map);
-- when the odometry stops for 1.5 s mid-way, the agent sends zero velocity within a second, and
-  only zero until odometry comes back.
+- a unicycle integrating those commands, publishing its pose at 20 Hz, reaches the goal (where
+  the in-process run of the same instance ends), also though junk is published on its pose
+  topic all along (bad CDR, a NaN, another frame, a pose 50 m off the map);
+- when the pose stops for 1.5 s mid-way, the agent sends zero velocity within a second, and
+  only zero until poses come back.
+Twice: with odometry on `odom` in the map's frame, and with a localiser's
+PoseWithCovarianceStamped on `amcl_pose` in a frame rotated and shifted off the map's (the
+agent told where it is with --ros-map-frame).
 Exits non-zero on any failure, and when it checked nothing.
 """
 
@@ -32,7 +35,7 @@ import time
 
 import zenoh
 from zenoh.ext import Int64, z_deserialize, z_serialize
-from geometry_msgs.msg import Twist
+from geometry_msgs.msg import PoseWithCovarianceStamped, Twist
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message, serialize_message
 
@@ -86,10 +89,45 @@ def odometry(x, y, th, v, w, stamp_s, frame="odom"):
     return serialize_message(o)
 
 
+def amcl_pose(x, y, th, stamp_s, frame="map"):
+    p = PoseWithCovarianceStamped()
+    p.header.frame_id = frame
+    p.header.stamp.sec = int(stamp_s)
+    p.header.stamp.nanosec = int((stamp_s - int(stamp_s)) * 1e9)
+    p.pose.pose.position.x, p.pose.pose.position.y = x, y
+    p.pose.pose.orientation.z, p.pose.pose.orientation.w = math.sin(th / 2), math.cos(th / 2)
+    return serialize_message(p)
+
+
+# The localiser's map frame of the second drive, in claimnav's map: X, Y, YAW.
+FRAME = (1.0, -0.5, 0.3)
+
+
+def to_frame(x, y, th):
+    """A claimnav map pose in FRAME (the inverse of what --ros-map-frame FRAME does)."""
+    fx, fy, fyaw = FRAME
+    dx, dy = x - fx, y - fy
+    c, s = math.cos(-fyaw), math.sin(-fyaw)
+    return c * dx - s * dy, s * dx + c * dy, th - fyaw
+
+
 def main():
     if len(sys.argv) != 2:
         raise SystemExit(__doc__)
-    claimnav = sys.argv[1]
+    checks = 0
+    for pose_topic in ["odom", "amcl_pose"]:
+        checks += drive(sys.argv[1], pose_topic)
+    if checks == 0:
+        raise SystemExit("nothing checked")
+    print(f"ros_peer: {checks} checks passed")
+
+
+def drive(claimnav, pose_topic):
+    """One drive to the goal, the pose on `pose_topic`: odom (Odometry in the map's frame) or
+    amcl_pose (PoseWithCovarianceStamped in a frame FRAME off the map's, told to the agent);
+    the number of checks passed."""
+    amcl = pose_topic == "amcl_pose"
+    pose_type = "geometry_msgs/msg/PoseWithCovarianceStamped" if amcl else "nav_msgs/msg/Odometry"
     # The instance, and where its robot ends in process: the goal to reach.
     local = json.loads(subprocess.run(
         [claimnav, "sim", "--scenario", "s1", "--seed", "1", "--robots", "1", "--json"],
@@ -108,16 +146,17 @@ def main():
     conf.insert_json5("scouting/multicast/enabled", "false")
     try:
         with zenoh.open(conf) as session:
+            extra = ["--pose-topic", "amcl_pose", "--ros-map-frame", ",".join(map(str, FRAME))] if amcl else []
             procs.append(subprocess.Popen(
                 [claimnav, "agent", "--id", "0", "--connect", coord, "--fleet", fleet,
-                 "--ros", "--ros-connect", ros], stdout=logs, stderr=logs))
+                 "--ros", "--ros-connect", ros] + extra, stdout=logs, stderr=logs))
             # The agent in the graph, as `ros2 node list` / `ros2 topic list` would find it.
             deadline = time.monotonic() + 60
             while True:
                 tokens = graph(session, domain)
                 node = find(tokens, "NN", "claimnav_agent", ns)
                 pub = find(tokens, "MP", "claimnav_agent", ns, f"{ns}/cmd_vel")
-                sub = find(tokens, "MS", "claimnav_agent", ns, f"{ns}/odom")
+                sub = find(tokens, "MS", "claimnav_agent", ns, f"{ns}/{pose_topic}")
                 if node and pub and sub:
                     break
                 if time.monotonic() > deadline:
@@ -125,8 +164,8 @@ def main():
                 time.sleep(0.3)
             assert pub[10] == dds_name("geometry_msgs/msg/Twist"), pub
             assert pub[11] == type_hash("geometry_msgs/msg/Twist"), pub
-            assert sub[10] == dds_name("nav_msgs/msg/Odometry"), sub
-            assert sub[11] == type_hash("nav_msgs/msg/Odometry"), sub
+            assert sub[10] == dds_name(pose_type), sub
+            assert sub[11] == type_hash(pose_type), sub
             checks += 1
             # Data keys as rmw_zenoh builds them: <domain>/<topic>/<type>/<hash>.
             cmd_key = f"{domain}/{pub[9].replace('%', '/').strip('/')}/{pub[10]}/{pub[11]}"
@@ -178,13 +217,24 @@ def main():
                     pause_at = now
                 paused = pause_at is not None and 0 <= now - pause_at < 1.5
                 if k % 3 == 0 and not paused:
-                    publish(odometry(x, y, th, v, w, now - t0))
+                    stamp = now - t0
+                    if amcl:
+                        fx, fy, fth = to_frame(x, y, th)
+                        publish(amcl_pose(fx, fy, fth, stamp))
+                    else:
+                        publish(odometry(x, y, th, v, w, stamp))
                     if k % 21 == 0:
-                        # Junk on the same topic, all refused by the agent.
+                        # Junk on the same topic, all refused by the agent: bad CDR, a NaN,
+                        # another frame, a pose 50 m off the map.
                         publish(b"\x00\x01\x00\x00" + os.urandom(40))
-                        publish(odometry(float("nan"), y, th, v, w, now - t0))
-                        publish(odometry(x, y, th, v, w, now - t0, frame="map"))
-                        publish(odometry(x + 50.0, y, th, v, w, now - t0))
+                        if amcl:
+                            publish(amcl_pose(float("nan"), fy, fth, stamp))
+                            publish(amcl_pose(fx, fy, fth, stamp, frame="odom"))
+                            publish(amcl_pose(fx + 50.0, fy, fth, stamp))
+                        else:
+                            publish(odometry(float("nan"), y, th, v, w, stamp))
+                            publish(odometry(x, y, th, v, w, stamp, frame="map"))
+                            publish(odometry(x + 50.0, y, th, v, w, stamp))
                 if math.hypot(x - gx, y - gy) < 0.15 and abs(v) < 0.05 and pause_at and now - pause_at > 3:
                     arrived = now - t0
                     break
@@ -201,17 +251,15 @@ def main():
             assert arrived is not None, \
                 f"not at the goal ({gx:.2f}, {gy:.2f}) in 120 s: at ({x:.2f}, {y:.2f})"
             checks += 1
-            print(f"ros_peer: the agent found in the graph; {twists} commands (rclpy-decoded, "
+            print(f"ros_peer ({pose_topic}): the agent found in the graph; {twists} commands (rclpy-decoded, "
                   f"33-byte attachments, sequence 1..{last_seq}); zero velocity {first_stop_after:.2f} s "
-                  f"after the odometry stopped; at the goal after {arrived:.1f} s, junk on odom all along")
+                  f"after the poses stopped; at the goal after {arrived:.1f} s, junk on {pose_topic} all along")
     finally:
         for p in procs:
             p.kill()
             p.wait()
         logs.close()
-    if checks == 0:
-        raise SystemExit("nothing checked")
-    print(f"ros_peer: {checks} checks passed")
+    return checks
 
 
 if __name__ == "__main__":

@@ -19,11 +19,21 @@ fn a_fleet_of_ros_bases_does_s1_end_to_end() {
         assert_eq!(v["starts"], plain["starts"], "{at}");
         assert_eq!(v["goals"], plain["goals"], "{at}");
         let ros = &v["transport"]["ros"];
-        let n = |k: &str| ros[k].as_u64().unwrap_or_else(|| panic!("{at}: {k} in {ros}"));
+        let n = |k: &str| {
+            ros[k]
+                .as_u64()
+                .unwrap_or_else(|| panic!("{at}: {k} in {ros}"))
+        };
         // Each robot's base publishes its odometry every control period; the agents hear it.
         let steps = v["transport"]["sim_time_s"].as_f64().unwrap() / 0.2;
-        assert!(n("odometry_sent") as f64 >= 3.0 * (steps - 2.0), "{at}: {ros}");
-        assert!(n("poses_received") > 0 && n("poses_received") <= n("odometry_sent"), "{at}: {ros}");
+        assert!(
+            n("odometry_sent") as f64 >= 3.0 * (steps - 2.0),
+            "{at}: {ros}"
+        );
+        assert!(
+            n("poses_received") > 0 && n("poses_received") <= n("odometry_sent"),
+            "{at}: {ros}"
+        );
         assert_eq!(n("poses_refused"), 0, "{at}: {ros}");
         assert_eq!(n("pose_timeouts"), 0, "{at}: {ros}");
         // A command per step a robot acted on, sent on cmd_vel; the robots were driven by
@@ -32,5 +42,9 @@ fn a_fleet_of_ros_bases_does_s1_end_to_end() {
         assert!(plain.get("transport").is_none() || plain["transport"]["ros"].is_null());
     }
     let plain = run_json(&["run", "--scenario", "s1", "--seed", "1"]);
-    assert!(plain["transport"]["ros"].is_null(), "a plain run: {}", plain["transport"]);
+    assert!(
+        plain["transport"]["ros"].is_null(),
+        "a plain run: {}",
+        plain["transport"]
+    );
 }

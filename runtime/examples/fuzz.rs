@@ -15,6 +15,7 @@
 use claimnav_map::SemanticMap;
 use claimnav_protocol::codec::{decode, encode};
 use claimnav_protocol::msg::*;
+use claimnav_protocol::ros;
 
 fn samples() -> Vec<Vec<u8>> {
     let grant = Grant {
@@ -89,6 +90,30 @@ fn samples() -> Vec<Vec<u8>> {
             v_mps: 0.2,
             predicted: vec![[1.6, -2.0], [1.7, -2.0]],
         }),
+        // ROS 2 payloads (`--ros`): CDR after its encapsulation header.
+        ros::encode(&ros::Twist::planar(0.4, -0.2)),
+        ros::encode(&ros::Odometry {
+            header: ros::Header {
+                stamp: ros::Time::from_s(3.5),
+                frame_id: "odom".into(),
+            },
+            child_frame_id: "base_link".into(),
+            ..Default::default()
+        }),
+        ros::encode(&ros::PoseWithCovarianceStamped {
+            header: ros::Header {
+                stamp: ros::Time::from_s(3.5),
+                frame_id: "map".into(),
+            },
+            ..Default::default()
+        }),
+        ros::Attachment {
+            sequence_number: 3,
+            source_timestamp_ns: 1,
+            source_gid: [7; 16],
+        }
+        .to_bytes()
+        .to_vec(),
     ]
 }
 
@@ -107,6 +132,15 @@ fn decode_all(bytes: &[u8]) -> usize {
         decode::<Setup>(bytes).is_ok(),
         decode::<AgentReport>(bytes).is_ok(),
         decode::<CoordinatorReport>(bytes).is_ok(),
+        ros::decode::<ros::Twist>(bytes).is_ok_and(|t| t.validate().is_ok()),
+        ros::decode::<ros::Odometry>(bytes)
+            .is_ok_and(|o| ros::MapFrame::default().odometry(&o, "odom").is_ok()),
+        ros::decode::<ros::PoseWithCovarianceStamped>(bytes).is_ok_and(|p| {
+            ros::MapFrame::default()
+                .planar(&p.header, &p.pose.pose, "map")
+                .is_ok()
+        }),
+        ros::Attachment::from_bytes(bytes).is_ok(),
     ]
     .iter()
     .filter(|ok| **ok)

@@ -240,25 +240,27 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
     let period = Duration::from_secs_f64(setup.dt_control_s);
     let mut next_period = tokio::time::Instant::now() + period;
     if let Some(ros) = &cfg.ros {
-        ros_odometry_sent = Some(ros_loop(
-            ros,
-            cfg.sim.dt_s,
-            &bus,
-            &setup,
-            &mut world,
-            &goals,
-            &mut liveness,
-            &mut rejected,
-            &cmd_sub,
-            Tally {
-                arrival: &mut arrival,
-                trajectories: &mut trajectories,
-                latency_ms: &mut latency_ms,
-                late: &mut late,
-                step: &mut step,
-            },
-        )
-        .await?);
+        ros_odometry_sent = Some(
+            ros_loop(
+                ros,
+                cfg.sim.dt_s,
+                &bus,
+                &setup,
+                &mut world,
+                &goals,
+                &mut liveness,
+                &mut rejected,
+                &cmd_sub,
+                Tally {
+                    arrival: &mut arrival,
+                    trajectories: &mut trajectories,
+                    latency_ms: &mut latency_ms,
+                    late: &mut late,
+                    step: &mut step,
+                },
+            )
+            .await?,
+        );
     } else {
         loop {
             let t = world.time_s();
