@@ -40,6 +40,11 @@ fn a_fleet_of_ros_bases_does_s1_end_to_end() {
         // nothing else (a plain run has no `ros`).
         assert!(n("twists_sent") > 3 * 20, "{at}: {ros}");
         assert!(plain.get("transport").is_none() || plain["transport"]["ros"].is_null());
+        // The monitor saw the run: every step's grants and the robots' true poses (the sim
+        // puts them on the fleet's keys for observers too).
+        let m = &v["transport"]["monitor"];
+        assert!(m["grant_steps_checked"].as_u64().unwrap() > 20, "{at}: {m}");
+        assert!(m["pose_steps_checked"].as_u64().unwrap() > 20, "{at}: {m}");
     }
     let plain = run_json(&["run", "--scenario", "s1", "--seed", "1"]);
     assert!(

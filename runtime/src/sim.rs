@@ -264,19 +264,7 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
     } else {
         loop {
             let t = world.time_s();
-            let mut poses = Vec::with_capacity(n);
-            for i in 0..n {
-                let (obs, v) = (world.observe(i)?, world.velocity(i)?.0);
-                poses.push(Pose {
-                    step,
-                    t_s: t,
-                    robot: i as u32,
-                    x_m: obs.x_m,
-                    y_m: obs.y_m,
-                    heading_rad: obs.heading_rad,
-                    v_mps: v,
-                });
-            }
+            let poses = poses_at(&mut world, step)?;
             let published = Instant::now();
             for p in &poses {
                 bus.put(&keys.robot(p.robot, RobotTopic::Pose), p).await?;
@@ -493,12 +481,31 @@ fn run_over(
     )
 }
 
+/// Every robot's observed pose at control step `step`.
+fn poses_at(world: &mut World<'_>, step: u64) -> Result<Vec<Pose>> {
+    let t = world.time_s();
+    (0..world.n_robots())
+        .map(|i| {
+            let (obs, v) = (world.observe(i)?, world.velocity(i)?.0);
+            Ok(Pose {
+                step,
+                t_s: t,
+                robot: i as u32,
+                x_m: obs.x_m,
+                y_m: obs.y_m,
+                heading_rad: obs.heading_rad,
+                v_mps: v,
+            })
+        })
+        .collect()
+}
+
 /// The robot's odometry: its true pose and speeds (the sim's odometry frame is the map's).
-fn odometry(world: &mut World<'_>, i: usize) -> Result<ros::Odometry> {
-    let (obs, (v, w)) = (world.observe(i)?, world.velocity(i)?);
-    Ok(ros::Odometry {
+fn odometry(obs: &Pose, omega_radps: f64) -> ros::Odometry {
+    let (v, w) = (obs.v_mps, omega_radps);
+    ros::Odometry {
         header: ros::Header {
-            stamp: ros::Time::from_s(world.time_s()),
+            stamp: ros::Time::from_s(obs.t_s),
             frame_id: "odom".into(),
         },
         child_frame_id: "base_link".into(),
@@ -517,7 +524,7 @@ fn odometry(world: &mut World<'_>, i: usize) -> Result<ros::Odometry> {
             twist: ros::Twist::planar(v, w),
             covariance: ros::Covariance::default(),
         },
-    })
+    }
 }
 
 /// The run with every robot a ROS 2 base ([`RosSim`]), at wall-clock pace: the world
@@ -624,9 +631,15 @@ async fn ros_loop(
                     if run_over(setup, tally.arrival, liveness, t).0 {
                         break;
                     }
-                    for (i, p) in odom.iter().enumerate() {
-                        graph.publish(p, &odometry(world, i)?).await?;
+                    let poses = poses_at(world, *tally.step)?;
+                    for (i, (publisher, p)) in odom.iter().zip(&poses).enumerate() {
+                        graph.publish(publisher, &odometry(p, world.velocity(i)?.1)).await?;
                         odom_at[i] = Some(Instant::now());
+                    }
+                    // The same poses on the fleet's keys, for whoever watches the run (the
+                    // safety monitor, a recorder): the agents drive by their odometry.
+                    for p in &poses {
+                        bus.put(&bus.keys.robot(p.robot, RobotTopic::Pose), p).await?;
                     }
                 }
                 world.step();
