@@ -530,7 +530,7 @@ fn odometry(obs: &Pose, omega_radps: f64) -> ros::Odometry {
 /// The run with every robot a ROS 2 base ([`RosSim`]), at wall-clock pace: the world
 /// integrates on its own 50 Hz clock, each robot publishes its odometry at the start of every
 /// control period and drives by the newest `cmd_vel` it heard. A period in which a robot under
-/// way heard no `cmd_vel` is a late command; pose→command latency is from a robot's odometry
+/// way (commanded before, not arrived) heard no `cmd_vel` is a late command; pose→command latency is from a robot's odometry
 /// to the first `cmd_vel` after it.
 #[allow(clippy::too_many_arguments)]
 async fn ros_loop(
@@ -579,6 +579,7 @@ async fn ros_loop(
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut odom_at: Vec<Option<Instant>> = vec![None; n];
     let mut heard = vec![false; n];
+    let mut commanded = vec![false; n];
     let mut k = 0usize;
     loop {
         tokio::select! {
@@ -599,6 +600,7 @@ async fn ros_loop(
                         let c = claimnav_sim::Command { v_mps: t.linear.x, omega_radps: t.angular.z, stamp_s: world.time_s() };
                         if world.command(i, c).is_ok() {
                             heard[i] = true;
+                            commanded[i] = true;
                             if let Some(at) = odom_at[i].take() {
                                 tally.latency_ms.push(at.elapsed().as_secs_f64() * 1e3);
                             }
@@ -618,7 +620,9 @@ async fn ros_loop(
                     if k > 0 {
                         *tally.step += 1;
                         for i in 0..n {
-                            let under_way = tally.arrival[i].is_none() && !liveness.dead.contains(&(i as u32));
+                            // Before its first command a base is not being driven yet (its agent
+                            // waits for its first pose and grant).
+                            let under_way = commanded[i] && tally.arrival[i].is_none() && !liveness.dead.contains(&(i as u32));
                             if under_way && !heard[i] {
                                 *tally.late += 1;
                             }
