@@ -615,7 +615,7 @@ async fn ros_loop(
                 }
             }
             _ = tick.tick() => {
-                if k % ticks == 0 {
+                if k.is_multiple_of(ticks) {
                     let t = world.time_s();
                     if k > 0 {
                         *tally.step += 1;
