@@ -10,7 +10,7 @@
 //!   left its area, and a command for its next step; for every robot a pose for its next step
 //!   5 cm off; and it answers setup queries with a setup of another seed.
 //! - `replay`: a peer with the observer's certificate (a watcher gone rogue) records real
-//!   grants, routes, progress, poses and commands for its first 2 s, then replays them.
+//!   grants, routes, progress, poses and commands for its first 0.5 s, then replays them.
 //!
 //! What got through is measured where the fleet's own traffic shows it: a forged grant was
 //! taken when its robot's progress reports holding what only the forgery gave; a forged
@@ -485,7 +485,8 @@ async fn replay(
     fleet: &str,
     stop: impl std::future::Future<Output = ()>,
 ) -> Result<Vec<ImpostorLine>> {
-    const RECORD: Duration = Duration::from_secs(2);
+    // Short: a lockstep S2 run can be over within 2 s of the impostor's start.
+    const RECORD: Duration = Duration::from_millis(500);
     const KEPT: usize = 20_000;
     let bus = Bus::open(&t, fleet).await?;
     let keys = bus.keys.clone();
@@ -503,6 +504,9 @@ async fn replay(
     let mut recorded: Vec<(String, Vec<u8>)> = Vec::new();
     let until = tokio::time::Instant::now() + RECORD;
     tokio::pin!(stop);
+    // A future that has completed must not be polled again: a run that ends while the
+    // impostor still records ends its replay before it starts.
+    let mut stopped = false;
     while tokio::time::Instant::now() < until {
         for sub in &subs {
             while let Ok(Some(s)) = sub.try_recv() {
@@ -512,14 +516,17 @@ async fn replay(
             }
         }
         tokio::select! {
-            () = &mut stop => break,
+            () = &mut stop => {
+                stopped = true;
+                break;
+            }
             () = tokio::time::sleep(Duration::from_millis(5)) => {}
         }
     }
     drop(subs);
     let mut sent = 0u64;
     let mut i = 0usize;
-    if !recorded.is_empty() {
+    if !recorded.is_empty() && !stopped {
         let mut tick = tokio::time::interval(Duration::from_millis(2));
         loop {
             tokio::select! {

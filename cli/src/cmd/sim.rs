@@ -97,6 +97,11 @@ fn process(a: SimArgs) -> Result<ExitCode> {
     if a.view.html.is_some() {
         refused.push("--html");
     }
+    if a.ros && a.ros_listen.is_empty() {
+        bail!(
+            "--ros needs --ros-listen ENDPOINT: where the agents' --ros-connect reaches the bases' ROS graph"
+        );
+    }
     if !refused.is_empty() {
         bail!(
             "the sim process takes the map, the robots and the method from the coordinator: {} would be ignored (draw or record a distributed run with `claimnav run --svg`, `--record`, `--html`)",
