@@ -145,19 +145,12 @@ impl RosGraph {
 
     /// Subscribes to a data key, keeping only the newest `capacity` samples.
     pub async fn subscribe_newest(&self, key: &str, capacity: usize) -> Result<NewestSubscription> {
-        self.session
-            .declare_subscriber(key.to_owned())
-            .with(zenoh::handlers::RingChannel::new(capacity))
-            .await
-            .map_err(|e| Error::zenoh(format!("subscribing to {key}"), e))
+        crate::transport::subscribe_newest(&self.session, key, capacity).await
     }
 
     /// Subscribes to a data key (a FIFO: read it all the time).
     pub async fn subscribe(&self, key: &str) -> Result<Subscription> {
-        self.session
-            .declare_subscriber(key.to_owned())
-            .await
-            .map_err(|e| Error::zenoh(format!("subscribing to {key}"), e))
+        crate::transport::subscribe(&self.session, key).await
     }
 
     pub async fn close(self) {

@@ -155,6 +155,28 @@ pub type Subscription =
 pub type NewestSubscription =
     zenoh::pubsub::Subscriber<zenoh::handlers::RingChannelHandler<zenoh::sample::Sample>>;
 
+/// Subscribes on `session` to `key`, keeping only the newest `capacity` samples
+/// ([`Bus::subscribe_newest`]).
+pub(crate) async fn subscribe_newest(
+    session: &Session,
+    key: &str,
+    capacity: usize,
+) -> Result<NewestSubscription> {
+    session
+        .declare_subscriber(key.to_owned())
+        .with(zenoh::handlers::RingChannel::new(capacity))
+        .await
+        .map_err(|e| Error::zenoh(format!("subscribing to {key}"), e))
+}
+
+/// Subscribes on `session` to `key`, a FIFO ([`Bus::subscribe`]).
+pub(crate) async fn subscribe(session: &Session, key: &str) -> Result<Subscription> {
+    session
+        .declare_subscriber(key.to_owned())
+        .await
+        .map_err(|e| Error::zenoh(format!("subscribing to {key}"), e))
+}
+
 /// A session with the fleet's keys and counters of what this process sent.
 #[derive(Debug)]
 pub struct Bus {
@@ -240,20 +262,13 @@ impl Bus {
     /// latest of matters (poses): a FIFO that is not read blocks Zenoh's reception on the link
     /// once full (256 samples), and with it the sender's puts; a ring drops the oldest instead.
     pub async fn subscribe_newest(&self, key: &str, capacity: usize) -> Result<NewestSubscription> {
-        self.session
-            .declare_subscriber(key.to_owned())
-            .with(zenoh::handlers::RingChannel::new(capacity))
-            .await
-            .map_err(|e| Error::zenoh(format!("subscribing to {key}"), e))
+        subscribe_newest(&self.session, key, capacity).await
     }
 
     /// Subscribes to `key` (a FIFO of samples: read it all the time, see
     /// [`Bus::subscribe_newest`]).
     pub async fn subscribe(&self, key: &str) -> Result<Subscription> {
-        self.session
-            .declare_subscriber(key.to_owned())
-            .await
-            .map_err(|e| Error::zenoh(format!("subscribing to {key}"), e))
+        subscribe(&self.session, key).await
     }
 
     /// Follows the liveliness tokens under `key`, those already there first.
