@@ -508,9 +508,9 @@ pub struct RosBaseReport {
     /// Control periods without a fresh valid pose (the pose timeout passed): the agent sent
     /// zero velocity instead of a step.
     pub pose_timeouts: u64,
-    /// `cmd_vel` messages sent, and of those the zero-velocity ones sent for want of a pose or
-    /// of a grant in time.
+    /// `cmd_vel` messages sent.
     pub twists_sent: u64,
+    /// Of those, zero velocity sent for want of a pose or of a grant in time, and at the end.
     pub stops_sent: u64,
 }
 

@@ -65,9 +65,6 @@ pub struct RosAgent {
     pub pose_timeout: Duration,
 }
 
-/// The default pose timeout: two and a half control periods at 5 Hz.
-pub const POSE_TIMEOUT: Duration = Duration::from_millis(500);
-
 /// A ROS 2 base as the agent drives it: the newest valid pose, a control clock of its own
 /// (a base publishes odometry at its own rate), and `cmd_vel`.
 struct RosBase {
