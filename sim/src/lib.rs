@@ -9,7 +9,11 @@
 //! depend on `agent` or `coordinator` — nobody but the sim sees the simulated world, and a robot's
 //! controller learns its pose only through [`World::observe`].
 
+mod broad;
+
 use std::collections::{BTreeSet, VecDeque};
+
+use broad::{Aabb, Bins, Grid};
 
 use claimnav_map::geometry::disc_in_union;
 use claimnav_map::{BoundaryShape, SemanticMap, Vec2};
@@ -160,6 +164,52 @@ impl WallShape {
     }
 }
 
+/// Where to look for contacts: walls and areas binned once, robots every tick ([`broad`]).
+#[derive(Debug, Clone)]
+struct BroadPhase {
+    walls: Grid,
+    areas: Grid,
+    robots: Bins,
+    scratch: Vec<u32>,
+}
+
+impl BroadPhase {
+    fn new(map: &SemanticMap, radius_m: f64) -> Self {
+        let wall_boxes: Vec<Aabb> = map
+            .boundaries
+            .iter()
+            .map(|b| match &b.shape {
+                BoundaryShape::Segment(s) => Aabb::of_points(s.iter().copied()),
+                BoundaryShape::Polygon(p) => Aabb::of_points(p.iter().copied()),
+            })
+            .map(|b| b.unwrap_or(Aabb::around(Vec2::new(0.0, 0.0), 0.0)))
+            .collect();
+        let area_boxes: Vec<Aabb> = map
+            .areas
+            .iter()
+            .map(|a| {
+                Aabb::of_points(a.polygon.iter().copied()).unwrap_or(Aabb::around(a.centroid, 0.0))
+            })
+            .collect();
+        let bounds = Aabb::of_points(
+            wall_boxes
+                .iter()
+                .chain(&area_boxes)
+                .flat_map(|b| [b.min, b.max]),
+        )
+        .unwrap_or(Aabb::around(Vec2::new(0.0, 0.0), 1.0));
+        // Robots closer than the pair test's reach (two radii and 5 cm) lie in neighbouring
+        // cells; the same cells bin walls and areas.
+        let cell_m = (2.0 * radius_m + 0.05).max(0.5);
+        Self {
+            walls: Grid::new(bounds, cell_m, &wall_boxes),
+            areas: Grid::new(bounds, cell_m, &area_boxes),
+            robots: Bins::default(),
+            scratch: Vec::new(),
+        }
+    }
+}
+
 /// Per-run contact figures.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct Metrics {
@@ -181,6 +231,7 @@ pub struct World<'m> {
     /// Contacts in progress, to count each only when it begins.
     touching: BTreeSet<(usize, ContactKind)>,
     contacts: Vec<Contact>,
+    broad: BroadPhase,
 }
 
 impl std::fmt::Debug for World<'_> {
@@ -234,6 +285,7 @@ impl<'m> World<'m> {
             rng: fastrand::Rng::with_seed(params.seed),
             touching: BTreeSet::new(),
             contacts: Vec::new(),
+            broad: BroadPhase::new(map, params.base.radius_m),
         }
     }
 
@@ -340,41 +392,7 @@ impl<'m> World<'m> {
     }
 
     fn detect_contacts(&mut self) -> Vec<Contact> {
-        let ball = Ball::new(self.params.base.radius_m);
-        let poses: Vec<Pose> = self
-            .robots
-            .iter()
-            .map(|r| Pose::translation(r.pose.x_m, r.pose.y_m))
-            .collect();
-        let mut now_touching: BTreeSet<(usize, ContactKind)> = BTreeSet::new();
-        let r2 = 2.0 * self.params.base.radius_m;
-        for i in 0..poses.len() {
-            for j in i + 1..poses.len() {
-                // Cheap reject before asking parry.
-                let (pi, pj) = (
-                    self.robots[i].pose.position(),
-                    self.robots[j].pose.position(),
-                );
-                if pi.distance(pj) > r2 + 0.05 {
-                    continue;
-                }
-                if query::distance(&poses[i], &ball, &poses[j], &ball)
-                    .is_ok_and(|d| d.distance <= 0.0)
-                {
-                    now_touching.insert((i, ContactKind::Robot { other: j }));
-                }
-            }
-            for (w, wall) in self.walls.iter().enumerate() {
-                if query::distance(&poses[i], &ball, &Pose::identity(), wall.shape())
-                    .is_ok_and(|d| d.distance <= 0.0)
-                {
-                    now_touching.insert((i, ContactKind::Boundary { boundary: w }));
-                }
-            }
-            if !self.disc_on_map(self.robots[i].pose.position()) {
-                now_touching.insert((i, ContactKind::OffMap));
-            }
-        }
+        let now_touching = self.touching_now();
         let began: Vec<Contact> = now_touching
             .difference(&self.touching)
             .map(|&(robot, kind)| Contact {
@@ -388,13 +406,57 @@ impl<'m> World<'m> {
         began
     }
 
-    /// Whether the robot's disc lies in the union of areas.
-    fn disc_on_map(&self, c: Vec2) -> bool {
-        disc_in_union(
-            self.map.areas.iter().map(|a| a.polygon.as_slice()),
-            c,
-            self.params.base.radius_m,
-        )
+    /// Every contact in the current poses: robot pairs in neighbouring cells, walls and areas
+    /// binned near each robot ([`broad`]), each candidate decided exactly (parry, the on-map
+    /// rule). The same set as testing everything against everything.
+    fn touching_now(&mut self) -> BTreeSet<(usize, ContactKind)> {
+        let radius_m = self.params.base.radius_m;
+        let ball = Ball::new(radius_m);
+        let b = &mut self.broad;
+        b.robots
+            .fill(&b.walls, self.robots.iter().map(|r| r.pose.position()));
+        let mut now = BTreeSet::new();
+        let r2 = 2.0 * radius_m;
+        for (i, ri) in self.robots.iter().enumerate() {
+            let pi = ri.pose.position();
+            let at_i = Pose::translation(pi.x, pi.y);
+            for cell in b.walls.neighbourhood(b.walls.cell_of(pi)) {
+                for j in b.robots.in_cell(cell).filter(|&j| j > i) {
+                    let pj = self.robots[j].pose.position();
+                    // Cheap reject before asking parry.
+                    if pi.distance(pj) > r2 + 0.05 {
+                        continue;
+                    }
+                    if query::distance(&at_i, &ball, &Pose::translation(pj.x, pj.y), &ball)
+                        .is_ok_and(|d| d.distance <= 0.0)
+                    {
+                        now.insert((i, ContactKind::Robot { other: j }));
+                    }
+                }
+            }
+            let reach = Aabb::around(pi, radius_m + 1e-9);
+            b.walls.query(reach, &mut b.scratch);
+            for &w in &b.scratch {
+                let w = w as usize;
+                if query::distance(&at_i, &ball, &Pose::identity(), self.walls[w].shape())
+                    .is_ok_and(|d| d.distance <= 0.0)
+                {
+                    now.insert((i, ContactKind::Boundary { boundary: w }));
+                }
+            }
+            // Only areas whose boxes meet the disc's can hold any of the points the on-map rule
+            // tests (all lie in the disc).
+            b.areas.query(reach, &mut b.scratch);
+            let areas = &self.map.areas;
+            let candidates = b
+                .scratch
+                .iter()
+                .map(|&a| areas[a as usize].polygon.as_slice());
+            if !disc_in_union(candidates, pi, radius_m) {
+                now.insert((i, ContactKind::OffMap));
+            }
+        }
+        now
     }
 
     /// Every contact that began so far, in time order.
@@ -431,4 +493,82 @@ fn gaussian(rng: &mut fastrand::Rng) -> f64 {
     let u1 = rng.f64().max(f64::MIN_POSITIVE);
     let u2 = rng.f64();
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed setup should panic
+
+    use super::*;
+
+    /// The contacts as the sim found them before the broad phase: every robot pair, every wall,
+    /// every area.
+    fn touching_everything(w: &World<'_>) -> BTreeSet<(usize, ContactKind)> {
+        let r = w.params.base.radius_m;
+        let ball = Ball::new(r);
+        let at = |p: Pose2| Pose::translation(p.x_m, p.y_m);
+        let mut now = BTreeSet::new();
+        for (i, ri) in w.robots.iter().enumerate() {
+            for (j, rj) in w.robots.iter().enumerate().skip(i + 1) {
+                if query::distance(&at(ri.pose), &ball, &at(rj.pose), &ball)
+                    .is_ok_and(|d| d.distance <= 0.0)
+                {
+                    now.insert((i, ContactKind::Robot { other: j }));
+                }
+            }
+            for (k, wall) in w.walls.iter().enumerate() {
+                if query::distance(&at(ri.pose), &ball, &Pose::identity(), wall.shape())
+                    .is_ok_and(|d| d.distance <= 0.0)
+                {
+                    now.insert((i, ContactKind::Boundary { boundary: k }));
+                }
+            }
+            let all = w.map.areas.iter().map(|a| a.polygon.as_slice());
+            if !disc_in_union(all, ri.pose.position(), r) {
+                now.insert((i, ContactKind::OffMap));
+            }
+        }
+        now
+    }
+
+    #[test]
+    fn the_broad_phase_finds_exactly_the_contacts_of_testing_everything() {
+        let map =
+            SemanticMap::from_toml_str(include_str!("../../scenarios/s4.toml"), "s4.toml").unwrap();
+        let mut rng = fastrand::Rng::with_seed(16);
+        let (mut robot, mut wall, mut off) = (0, 0, 0);
+        for round in 0..200 {
+            // Robots anywhere in and a little beyond the map, half of them in clumps so that
+            // pairs touch.
+            let n = 1 + rng.usize(..120);
+            let mut starts: Vec<Pose2> = Vec::new();
+            while starts.len() < n {
+                let p = if starts.len() % 2 == 1 && rng.bool() {
+                    let q = starts[rng.usize(..starts.len())];
+                    Pose2::new(
+                        q.x_m + rng.f64() * 0.7 - 0.35,
+                        q.y_m + rng.f64() * 0.7 - 0.35,
+                        0.0,
+                    )
+                } else {
+                    Pose2::new(rng.f64() * 18.0 - 1.5, rng.f64() * 13.0 - 2.5, 0.0)
+                };
+                starts.push(p);
+            }
+            let mut w = World::new(&map, &starts, SimParams::default());
+            let expected = touching_everything(&w);
+            assert_eq!(w.touching_now(), expected, "round {round}: {n} robots");
+            for (_, k) in &expected {
+                match k {
+                    ContactKind::Robot { .. } => robot += 1,
+                    ContactKind::Boundary { .. } => wall += 1,
+                    ContactKind::OffMap => off += 1,
+                }
+            }
+        }
+        assert!(
+            robot > 100 && wall > 100 && off > 100,
+            "every kind of contact must be exercised: {robot} robot, {wall} wall, {off} off-map"
+        );
+    }
 }
