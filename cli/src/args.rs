@@ -724,9 +724,9 @@ pub struct BenchArgs {
     /// Print JSON (per scenario and method) instead of the Markdown tables.
     #[arg(long)]
     pub json: bool,
-    /// Also write the Markdown tables to this file.
     #[command(flatten)]
     pub lifelong: LifelongArgs,
+    /// Also write the Markdown tables to this file.
     #[arg(long, value_name = "FILE")]
     pub markdown: Option<PathBuf>,
 }
@@ -754,6 +754,33 @@ pub enum MapCommand {
         file: PathBuf,
         from: String,
         to: String,
+    },
+    /// Write a map of any size (checked by the same loader as `map check` before it is written).
+    #[command(subcommand)]
+    Generate(GenerateCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum GenerateCommand {
+    /// Parallel north–south aisles between two two-lane cross corridors, docks at both ends of
+    /// every aisle (`docs/map-format.md`, "Generated maps").
+    Warehouse {
+        /// Aisles, west to east.
+        #[arg(long, default_value_t = 6)]
+        aisles: usize,
+        /// Length of each aisle between its two junctions, m.
+        #[arg(long, default_value_t = 4.8, value_name = "M")]
+        aisle_length_m: f64,
+        /// Docks (stations) side by side at each end of each aisle.
+        #[arg(long, default_value_t = 2, value_name = "S")]
+        stations_per_aisle_end: usize,
+        /// Aisles of two one-way lanes (robots pass each other) instead of one lane with a
+        /// pocket halfway.
+        #[arg(long)]
+        two_lane: bool,
+        /// Output file (default: standard output).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
     },
 }
 

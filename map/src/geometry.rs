@@ -181,6 +181,17 @@ pub fn convex_distance(poly: &[Vec2], other: &[Vec2]) -> f64 {
     from(poly, &eo).min(from(other, &ep))
 }
 
+/// Distance between the closed segments `p1`–`p2` and `q1`–`q2`, metres; 0 when they touch.
+pub fn segment_distance(p1: Vec2, p2: Vec2, q1: Vec2, q2: Vec2) -> f64 {
+    if segments_cross(p1, p2, q1, q2) {
+        return 0.0;
+    }
+    distance_to_segment(p1, q1, q2)
+        .min(distance_to_segment(p2, q1, q2))
+        .min(distance_to_segment(q1, p1, p2))
+        .min(distance_to_segment(q2, p1, p2))
+}
+
 /// Distance from `p` to the closed segment `a`–`b`, metres.
 pub fn distance_to_segment(p: Vec2, a: Vec2, b: Vec2) -> f64 {
     let d = b - a;

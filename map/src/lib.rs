@@ -8,6 +8,7 @@
 
 mod area_set;
 pub mod follow;
+pub mod generate;
 pub mod geometry;
 mod load;
 pub mod robot;

@@ -1,11 +1,11 @@
-//! `claimnav map check | info | render | route`.
+//! `claimnav map check | info | render | route | generate`.
 
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use claimnav_map::SemanticMap;
 
-use crate::args::MapCommand;
+use crate::args::{GenerateCommand, MapCommand};
 use crate::{emit, emit_json};
 
 fn load(path: &std::path::Path) -> Result<SemanticMap> {
@@ -105,6 +105,40 @@ pub fn run(cmd: MapCommand) -> Result<ExitCode> {
             let r = m.route(id(&from)?, id(&to)?)?;
             let names: Vec<&str> = r.areas.iter().map(|a| m.area(*a).name.as_str()).collect();
             emit(&format!("{} ({:.2} m)", names.join(" → "), r.length_m))?;
+        }
+        MapCommand::Generate(GenerateCommand::Warehouse {
+            aisles,
+            aisle_length_m,
+            stations_per_aisle_end,
+            two_lane,
+            output,
+        }) => {
+            let w = claimnav_map::generate::Warehouse {
+                aisles,
+                aisle_length_m,
+                stations_per_aisle_end,
+                two_lane,
+            };
+            let text = w.toml()?;
+            // The generator's own output must pass the loader: a failure here is our bug, said
+            // before anything is written.
+            let m = SemanticMap::from_toml_str(&text, "generated map")?;
+            match output {
+                Some(path) => {
+                    std::fs::write(&path, &text)
+                        .with_context(|| format!("writing {}", path.display()))?;
+                    emit(&format!(
+                        "wrote {}: map \"{}\", {} areas, {} stations, {} interfaces, {} boundaries",
+                        path.display(),
+                        m.name,
+                        m.areas.len(),
+                        m.stations().len(),
+                        m.interfaces.len(),
+                        m.boundaries.len()
+                    ))?;
+                }
+                None => emit(text.trim_end())?,
+            }
         }
     }
     Ok(ExitCode::SUCCESS)
