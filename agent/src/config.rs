@@ -149,31 +149,105 @@ pub fn configure(
         .rev()
         .find(|&j| convex_contains(&map.area(route[j]).polygon, position))
         .unwrap_or(k);
-    let mut path = vec![position];
-    path.extend(
-        interfaces[from..held_to.min(interfaces.len())]
-            .iter()
-            .map(|i| map.interface(*i).midpoint()),
-    );
+    // The path's points: the robot, each active interface ahead (with the area it leads into),
+    // the end.
+    let mut points: Vec<(Vec2, Option<(InterfaceId, AreaId, AreaId)>)> = vec![(position, None)];
+    let ahead_to = held_to.min(interfaces.len());
+    points.extend((from..ahead_to).map(|j| {
+        let i = interfaces[j];
+        (
+            map.interface(i).midpoint(),
+            Some((i, route[j], route[j + 1])),
+        )
+    }));
     let ends_at_goal = held_to == last;
     if ends_at_goal {
-        path.push(goal_m);
+        points.push((goal_m, None));
     } else if let Some(exit) = interfaces.get(held_to).map(|i| map.interface(*i)) {
         // Short of the exit: back from its midpoint towards the held area's centroid.
         let m = exit.midpoint();
         let inward = map.area(route[held_to]).centroid - m;
         let n = inward.norm();
-        path.push(if n > 1e-9 {
-            m + inward.scale(clearance_m.min(0.5 * n) / n)
-        } else {
-            m
-        });
+        points.push((
+            if n > 1e-9 {
+                m + inward.scale(clearance_m.min(0.5 * n) / n)
+            } else {
+                m
+            },
+            None,
+        ));
     }
+    let path = clear_of_walls(map, &points, &walls);
     ControllerConfig {
         walls,
         path,
         ends_at_goal,
     }
+}
+
+/// How far a leg of the path must keep from every wall, m: a robot's radius and 2 cm.
+const LEG_CLEARANCE_M: f64 = claimnav_map::robot::RADIUS_M + 0.02;
+/// How far into an area the path goes straight across an interface when a straight leg would
+/// graze a wall, m.
+const CROSS_DEPTH_M: f64 = 0.35;
+
+/// The reference path through `points`. A leg from or to an interface's midpoint that would
+/// run along a wall (from one dock to the one beside it through the junction they share, the
+/// leg from midpoint to midpoint lies on the junction's edge and through the end of the wall
+/// between the docks) is replaced by one that crosses the interface straight: a point
+/// [`CROSS_DEPTH_M`] into the area on its far (or near) side, where that point lies in the area
+/// (not before the first interface: the leg from the robot starts where the robot is). Elsewhere the path is the points themselves (the straight legs the MPC has always tracked).
+fn clear_of_walls(
+    map: &SemanticMap,
+    points: &[(Vec2, Option<(InterfaceId, AreaId, AreaId)>)],
+    walls: &[Wall],
+) -> Vec<Vec2> {
+    let grazes = |a: Vec2, b: Vec2| {
+        walls.iter().any(|w| match w {
+            Wall::Segment([c, d]) => {
+                claimnav_map::geometry::segment_distance(a, b, *c, *d) < LEG_CLEARANCE_M
+            }
+            Wall::Polygon(p) => {
+                claimnav_map::geometry::convex_distance(p, &[a, b]) < LEG_CLEARANCE_M
+            }
+        })
+    };
+    // The point `depth` straight across interface `i` into `area`, if it lies in that area.
+    let across = |i: InterfaceId, area: AreaId| -> Option<Vec2> {
+        let f = map.interface(i);
+        let [a, b] = f.segment;
+        let t = b - a;
+        let len = t.norm();
+        if len < 1e-9 {
+            return None;
+        }
+        let m = f.midpoint();
+        let mut n = Vec2::new(-t.y / len, t.x / len);
+        if n.dot(map.area(area).centroid - m) < 0.0 {
+            n = n.scale(-1.0);
+        }
+        let p = m + n.scale(CROSS_DEPTH_M);
+        convex_contains(&map.area(area).polygon, p).then_some(p)
+    };
+    let mut path = Vec::with_capacity(points.len() + 4);
+    for (j, &(p, via)) in points.iter().enumerate() {
+        path.push(p);
+        let Some(&(q, next_via)) = points.get(j + 1) else {
+            break;
+        };
+        if !grazes(p, q) {
+            continue;
+        }
+        if let Some((i, _, into)) = via {
+            path.extend(across(i, into));
+        }
+        // Not on the first leg: the robot is where it is, and a point behind it would turn it
+        // back.
+        if let Some((i, out_of, _)) = next_via.filter(|_| j > 0) {
+            path.extend(across(i, out_of));
+        }
+    }
+    path
 }
 
 /// How close to the exit of its last held area a robot must be to count as waiting there, m:
@@ -295,6 +369,62 @@ segment = [[2, 0], [2, 0.8]]
                 Vec2::new(2.5, 0.4)
             ]
         );
+    }
+
+    /// Two docks side by side on one junction: the straight leg between the two interfaces'
+    /// midpoints runs along the junction's edge and through the end of the wall between the
+    /// docks. The path crosses each interface straight instead, and no leg of it comes within a
+    /// robot's radius of a wall.
+    #[test]
+    fn from_dock_to_the_next_dock_the_path_keeps_off_the_wall_between_them() {
+        let text = claimnav_map::generate::Warehouse {
+            aisles: 2,
+            aisle_length_m: 1.6,
+            stations_per_aisle_end: 2,
+            two_lane: false,
+        }
+        .toml()
+        .unwrap();
+        let m = SemanticMap::from_toml_str(&text, "generated").unwrap();
+        let id = |n: &str| m.area_by_name(n).unwrap();
+        let r = m.route(id("N0_0"), id("N0_1")).unwrap();
+        let start = m.area(id("N0_0")).centroid;
+        let goal = m.area(id("N0_1")).centroid;
+        let holding = Holding {
+            route: &r.areas,
+            interfaces: &r.interfaces,
+            k: 0,
+            held_to: r.areas.len() - 1,
+        };
+        let c = configure(&m, holding, start, goal, 0.1);
+        assert!(
+            c.path.len() > 4,
+            "waypoints straight across both interfaces: {:?}",
+            c.path
+        );
+        let radius = claimnav_map::robot::RADIUS_M;
+        for leg in c.path.windows(2) {
+            for w in &c.walls {
+                if let Wall::Segment([a, b]) = w {
+                    let d = claimnav_map::geometry::segment_distance(leg[0], leg[1], *a, *b);
+                    assert!(
+                        d > radius,
+                        "leg {leg:?} passes {d:.3} m from wall {a:?}–{b:?}"
+                    );
+                }
+            }
+        }
+        // A straight corridor keeps its straight path: no extra points.
+        let m3 = SemanticMap::from_toml_str(THREE, "three.toml").unwrap();
+        let r3 = m3.route(AreaId(0), AreaId(2)).unwrap();
+        let holding = Holding {
+            route: &r3.areas,
+            interfaces: &r3.interfaces,
+            k: 0,
+            held_to: 2,
+        };
+        let c3 = configure(&m3, holding, Vec2::new(0.5, 0.4), Vec2::new(2.5, 0.4), 0.1);
+        assert_eq!(c3.path.len(), 4, "{:?}", c3.path);
     }
 }
 

@@ -153,7 +153,15 @@ impl SemanticMap {
                     best = Some((total, node));
                 }
             }
+            // Never back out through the interface just entered by: such a detour (into a
+            // dead end and out again) is never shorter, a route without it exists and is as
+            // legal (two legs along a one-way direction make one), and on a tie it would send
+            // a robot into a dock and back, holding both for nothing.
+            let entered_by = (node > 0).then(|| InterfaceId(((node - 1) / 2) as u32));
             for &iface in &self.area(area).interfaces {
+                if Some(iface) == entered_by {
+                    continue;
+                }
                 let itf = self.interface(iface);
                 let exit = itf.midpoint();
                 if !self.leg_allowed(area, here, exit) {
@@ -256,5 +264,33 @@ segment = [[3, 1], [3, 2]]
         assert!(m.route(n("L0"), n("W")).unwrap().areas.contains(&n("L1")));
         assert!(m.vp(n("C")).contains(n("L0")) && m.barvp(n("L1")).contains(n("C")));
         assert!(m.conflicts(n("C"), n("L1")) && !m.conflicts(n("L0"), n("L1")));
+    }
+
+    /// Three docks on one junction, in a row: from the first dock to the third, the detour into
+    /// the middle dock and out again (as long, its legs on one line) is never taken, and no
+    /// route enters an area twice.
+    #[test]
+    fn a_route_never_backs_out_of_a_dead_end_it_entered() {
+        let text = crate::generate::Warehouse {
+            aisles: 2,
+            aisle_length_m: 1.6,
+            stations_per_aisle_end: 3,
+            two_lane: true,
+        }
+        .toml()
+        .unwrap();
+        let m = SemanticMap::from_toml_str(&text, "generated").unwrap();
+        let n = |s| m.area_by_name(s).unwrap();
+        let r = m.route(n("S0_0"), n("S0_2")).unwrap();
+        assert_eq!(r.areas, vec![n("S0_0"), n("K0"), n("S0_2")]);
+        for a in m.stations() {
+            for b in m.stations() {
+                let r = m.route(a, b).unwrap();
+                let mut seen = r.areas.clone();
+                seen.sort();
+                seen.dedup();
+                assert_eq!(seen.len(), r.areas.len(), "{r:?} enters an area twice");
+            }
+        }
     }
 }
