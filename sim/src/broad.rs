@@ -145,31 +145,53 @@ impl Grid {
     }
 }
 
-/// Robots binned by cell for one tick: indices sorted by (cell, robot).
-#[derive(Debug, Clone, Default)]
+/// Robots binned by cell for one tick: a list per cell, linked through the robots, so that
+/// binning costs one step per robot and clearing only the cells robots were in (not the grid).
+#[derive(Debug, Clone)]
 pub(crate) struct Bins {
-    /// (cell index, robot), ascending.
-    sorted: Vec<(usize, usize)>,
+    /// Per cell: the last robot put in it, or `NONE`.
+    head: Vec<u32>,
+    /// Per robot: the robot put in the same cell before it, or `NONE`.
+    next: Vec<u32>,
+    /// Per robot: its cell.
+    cells: Vec<usize>,
 }
 
+const NONE: u32 = u32::MAX;
+
 impl Bins {
-    pub fn fill(&mut self, grid: &Grid, centres: impl Iterator<Item = Vec2>) {
-        self.sorted.clear();
-        self.sorted.extend(
-            centres
-                .enumerate()
-                .map(|(i, p)| (grid.index(grid.cell_of(p)), i)),
-        );
-        self.sorted.sort_unstable();
+    pub fn new(grid: &Grid) -> Self {
+        Self {
+            head: vec![NONE; grid.cols * grid.rows],
+            next: Vec::new(),
+            cells: Vec::new(),
+        }
     }
 
-    /// The robots whose centres lie in cell `cell`.
+    pub fn fill(&mut self, grid: &Grid, centres: impl Iterator<Item = Vec2>) {
+        for &c in &self.cells {
+            self.head[c] = NONE;
+        }
+        self.cells.clear();
+        self.next.clear();
+        for (i, p) in centres.enumerate() {
+            let c = grid.index(grid.cell_of(p));
+            self.cells.push(c);
+            self.next.push(self.head[c]);
+            self.head[c] = i as u32;
+        }
+    }
+
+    /// The robots whose centres lie in cell `cell` (latest first).
     pub fn in_cell(&self, cell: usize) -> impl Iterator<Item = usize> + '_ {
-        let lo = self.sorted.partition_point(|&(c, _)| c < cell);
-        self.sorted[lo..]
-            .iter()
-            .take_while(move |&&(c, _)| c == cell)
-            .map(|&(_, i)| i)
+        let mut at = self.head.get(cell).copied().unwrap_or(NONE);
+        std::iter::from_fn(move || {
+            (at != NONE).then(|| {
+                let i = at as usize;
+                at = self.next[i];
+                i
+            })
+        })
     }
 }
 
@@ -206,7 +228,7 @@ mod tests {
     #[test]
     fn robots_in_a_cell_are_found_by_cell() {
         let g = Grid::new(b(0.0, 0.0, 4.0, 4.0), 1.0, &[]);
-        let mut bins = Bins::default();
+        let mut bins = Bins::new(&g);
         let pts = [
             Vec2::new(0.5, 0.5),
             Vec2::new(3.5, 3.5),
@@ -215,7 +237,12 @@ mod tests {
         ];
         bins.fill(&g, pts.iter().copied());
         let cell = g.index(g.cell_of(Vec2::new(0.5, 0.5)));
-        assert_eq!(bins.in_cell(cell).collect::<Vec<_>>(), vec![0, 2, 3]);
+        assert_eq!(bins.in_cell(cell).collect::<Vec<_>>(), vec![3, 2, 0]);
+        // Filled again, a cell keeps only this tick's robots.
+        bins.fill(&g, pts[1..2].iter().copied());
+        assert_eq!(bins.in_cell(cell).count(), 0);
+        let far = g.index(g.cell_of(Vec2::new(3.5, 3.5)));
+        assert_eq!(bins.in_cell(far).collect::<Vec<_>>(), vec![0]);
         let n: Vec<usize> = g.neighbourhood(g.cell_of(Vec2::new(9.0, 9.0))).collect();
         assert_eq!(
             n.len(),

@@ -201,10 +201,11 @@ impl BroadPhase {
         // Robots closer than the pair test's reach (two radii and 5 cm) lie in neighbouring
         // cells; the same cells bin walls and areas.
         let cell_m = (2.0 * radius_m + 0.05).max(0.5);
+        let walls = Grid::new(bounds, cell_m, &wall_boxes);
         Self {
-            walls: Grid::new(bounds, cell_m, &wall_boxes),
+            robots: Bins::new(&walls),
             areas: Grid::new(bounds, cell_m, &area_boxes),
-            robots: Bins::default(),
+            walls,
             scratch: Vec::new(),
         }
     }
