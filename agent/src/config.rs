@@ -151,7 +151,7 @@ pub fn configure(
         .unwrap_or(k);
     // The path's points: the robot, each active interface ahead (with the area it leads into),
     // the end.
-    let mut points: Vec<(Vec2, Option<(InterfaceId, AreaId, AreaId)>)> = vec![(position, None)];
+    let mut points: Vec<PathPoint> = vec![(position, None)];
     let ahead_to = held_to.min(interfaces.len());
     points.extend((from..ahead_to).map(|j| {
         let i = interfaces[j];
@@ -185,6 +185,10 @@ pub fn configure(
     }
 }
 
+/// A point of the path, and when it is an interface's midpoint: the interface, the area it
+/// leads out of and the one it leads into.
+type PathPoint = (Vec2, Option<(InterfaceId, AreaId, AreaId)>);
+
 /// How far a leg of the path must keep from every wall, m: a robot's radius and 2 cm.
 const LEG_CLEARANCE_M: f64 = claimnav_map::robot::RADIUS_M + 0.02;
 /// How far into an area the path goes straight across an interface when a straight leg would
@@ -197,11 +201,7 @@ const CROSS_DEPTH_M: f64 = 0.35;
 /// between the docks) is replaced by one that crosses the interface straight: a point
 /// [`CROSS_DEPTH_M`] into the area on its far (or near) side, where that point lies in the area
 /// (not before the first interface: the leg from the robot starts where the robot is). Elsewhere the path is the points themselves (the straight legs the MPC has always tracked).
-fn clear_of_walls(
-    map: &SemanticMap,
-    points: &[(Vec2, Option<(InterfaceId, AreaId, AreaId)>)],
-    walls: &[Wall],
-) -> Vec<Vec2> {
+fn clear_of_walls(map: &SemanticMap, points: &[PathPoint], walls: &[Wall]) -> Vec<Vec2> {
     let grazes = |a: Vec2, b: Vec2| {
         walls.iter().any(|w| match w {
             Wall::Segment([c, d]) => {
