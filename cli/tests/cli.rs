@@ -633,3 +633,80 @@ fn the_task_client_says_what_is_wrong() {
     let out = claimnav(&["task", "submit", "--connect", &endpoint]);
     assert!(!out.status.success());
 }
+
+/// `map generate warehouse` writes a map `map check` accepts, with the stations it says; a
+/// fleet drives on it to every goal without a collision, also from a dock to the dock beside it
+/// (these seeds stalled there before the path crossed interfaces straight); bad sizes are
+/// refused with the flag named.
+#[test]
+fn generated_warehouses_are_valid_and_drivable() {
+    let dir = std::env::temp_dir().join(format!("claimnav-gen-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (flags, seed, stations) in [
+        (
+            &[
+                "--aisles",
+                "3",
+                "--aisle-length-m",
+                "4.8",
+                "--stations-per-aisle-end",
+                "2",
+            ][..],
+            "4",
+            15,
+        ),
+        (
+            &[
+                "--aisles",
+                "3",
+                "--aisle-length-m",
+                "3.2",
+                "--stations-per-aisle-end",
+                "3",
+                "--two-lane",
+            ][..],
+            "1",
+            18,
+        ),
+    ] {
+        let file = dir.join(format!("w{seed}.toml"));
+        let mut args = vec!["map", "generate", "warehouse"];
+        args.extend_from_slice(flags);
+        args.extend_from_slice(&["-o", file.to_str().unwrap()]);
+        let out = claimnav(&args);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        let out = claimnav(&["map", "check", file.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", text(&out.stderr));
+        assert!(
+            text(&out.stdout).contains(&format!("{stations} stations")),
+            "{}",
+            text(&out.stdout)
+        );
+        let out = claimnav(&[
+            "sim",
+            "--map",
+            file.to_str().unwrap(),
+            "--robots",
+            "8",
+            "--seed",
+            seed,
+            "--json",
+        ]);
+        let v = json(&out);
+        assert_eq!(
+            v["robots_done"], 8,
+            "{flags:?} seed {seed}: {}",
+            v["unfinished"]
+        );
+        assert_eq!(v["collisions"], 0);
+        assert_eq!(v["wall_contacts"], 0);
+    }
+    let out = claimnav(&["map", "generate", "warehouse", "--aisles", "0"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        text(&out.stderr).contains("--aisles must be 1 to 500"),
+        "{}",
+        text(&out.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
