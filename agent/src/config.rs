@@ -7,7 +7,7 @@
 //! otherwise just short of the exit of the last held area, where the robot waits for its next
 //! claim.
 
-use claimnav_map::geometry::convex_contains;
+use claimnav_map::geometry::{convex_contains, uncovered};
 use claimnav_map::{AreaId, BoundaryShape, InterfaceId, SemanticMap, Vec2};
 
 use crate::mpc::Wall;
@@ -57,38 +57,6 @@ pub struct ControllerConfig {
     pub ends_at_goal: bool,
 }
 
-/// Pieces of the edge `a`–`b` not covered by any of `cuts` (segments lying on it).
-fn subtract(a: Vec2, b: Vec2, cuts: &[[Vec2; 2]]) -> Vec<[Vec2; 2]> {
-    let d = b - a;
-    let len2 = d.dot(d);
-    if len2 < 1e-18 {
-        return vec![];
-    }
-    let on_edge = |p: Vec2| d.cross(p - a).abs() / len2.sqrt() < 1e-6;
-    let mut intervals: Vec<(f64, f64)> = cuts
-        .iter()
-        .filter(|c| on_edge(c[0]) && on_edge(c[1]))
-        .map(|c| {
-            let (t0, t1) = ((c[0] - a).dot(d) / len2, (c[1] - a).dot(d) / len2);
-            (t0.min(t1).max(0.0), t0.max(t1).min(1.0))
-        })
-        .filter(|(lo, hi)| hi > lo)
-        .collect();
-    intervals.sort_by(|x, y| x.0.total_cmp(&y.0));
-    let mut out = Vec::new();
-    let mut t = 0.0;
-    for (lo, hi) in intervals {
-        if lo > t + 1e-9 {
-            out.push([a + d.scale(t), a + d.scale(lo)]);
-        }
-        t = t.max(hi);
-    }
-    if t < 1.0 - 1e-9 {
-        out.push([a + d.scale(t), b]);
-    }
-    out
-}
-
 /// What a robot holds: `route[k..=held_to]`, where `interfaces[t]` joins `route[t]` and
 /// `route[t + 1]`.
 #[derive(Debug, Clone, Copy)]
@@ -127,7 +95,7 @@ pub fn configure(
     for &a in held {
         let poly = &map.area(a).polygon;
         for e in 0..poly.len() {
-            for piece in subtract(poly[e], poly[(e + 1) % poly.len()], &active) {
+            for piece in uncovered(poly[e], poly[(e + 1) % poly.len()], &active) {
                 walls.push(Wall::Segment(piece));
             }
         }

@@ -12,6 +12,7 @@
 use std::fmt::Write as _;
 
 use crate::Vec2;
+use crate::geometry::uncovered;
 
 /// Width of one lane, m.
 pub const LANE_M: f64 = 0.8;
@@ -300,61 +301,31 @@ impl Layout {
 
     /// The parts of top-level areas' edges that no interface covers, each once.
     fn walls(&self, interfaces: &[(&str, &str, (Vec2, Vec2))]) -> Vec<(&str, (Vec2, Vec2))> {
+        let cuts: Vec<[Vec2; 2]> = interfaces.iter().map(|(_, _, (s, t))| [*s, *t]).collect();
         let mut out: Vec<(&str, (Vec2, Vec2))> = Vec::new();
+        let mut seen = std::collections::HashSet::new();
         for (id, [x0, y0, x1, y1], p) in &self.areas {
             if p.parent.is_some() {
                 continue;
             }
-            // (horizontal, the fixed coordinate, from, to)
-            let edges = [
-                (true, *y0, *x0, *x1),
-                (false, *x1, *y0, *y1),
-                (true, *y1, *x0, *x1),
-                (false, *x0, *y0, *y1),
+            let corners = [
+                Vec2::new(*x0, *y0),
+                Vec2::new(*x1, *y0),
+                Vec2::new(*x1, *y1),
+                Vec2::new(*x0, *y1),
             ];
-            for (horizontal, c, lo, hi) in edges {
-                let mut pieces = vec![(lo, hi)];
-                for (_, _, (s, t)) in interfaces {
-                    let (on, a, b) = if horizontal {
-                        (
-                            (s.y - c).abs() < EPS && (t.y - c).abs() < EPS,
-                            s.x.min(t.x),
-                            s.x.max(t.x),
-                        )
+            for e in 0..4 {
+                for [s, t] in uncovered(corners[e], corners[(e + 1) % 4], &cuts) {
+                    // An edge between two unlinked neighbours is one wall, named once (ends
+                    // in micrometres, in either order).
+                    let um = |p: Vec2| ((p.x * 1e6).round() as i64, (p.y * 1e6).round() as i64);
+                    let key = if um(s) <= um(t) {
+                        (um(s), um(t))
                     } else {
-                        (
-                            (s.x - c).abs() < EPS && (t.x - c).abs() < EPS,
-                            s.y.min(t.y),
-                            s.y.max(t.y),
-                        )
+                        (um(t), um(s))
                     };
-                    if !on {
-                        continue;
-                    }
-                    pieces = pieces
-                        .into_iter()
-                        .flat_map(|(u, w)| {
-                            if b <= u + EPS || a >= w - EPS {
-                                return vec![(u, w)];
-                            }
-                            [(u, a), (b, w)]
-                                .into_iter()
-                                .filter(|(p, q)| q - p > EPS)
-                                .collect()
-                        })
-                        .collect();
-                }
-                for (u, w) in pieces.into_iter().filter(|(u, w)| w - u > 1e-6) {
-                    let seg = if horizontal {
-                        (Vec2::new(u, c), Vec2::new(w, c))
-                    } else {
-                        (Vec2::new(c, u), Vec2::new(c, w))
-                    };
-                    // An edge between two unlinked neighbours is one wall, named once.
-                    let same =
-                        |(a, b): (Vec2, Vec2)| a.distance(seg.0) < EPS && b.distance(seg.1) < EPS;
-                    if !out.iter().any(|(_, s)| same(*s)) {
-                        out.push((id.as_str(), seg));
+                    if seen.insert(key) {
+                        out.push((id.as_str(), (s, t)));
                     }
                 }
             }

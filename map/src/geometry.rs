@@ -181,6 +181,38 @@ pub fn convex_distance(poly: &[Vec2], other: &[Vec2]) -> f64 {
     from(poly, &eo).min(from(other, &ep))
 }
 
+/// Pieces of the edge `a`–`b` not covered by any of `cuts` (segments lying on it).
+pub fn uncovered(a: Vec2, b: Vec2, cuts: &[[Vec2; 2]]) -> Vec<[Vec2; 2]> {
+    let d = b - a;
+    let len2 = d.dot(d);
+    if len2 < 1e-18 {
+        return vec![];
+    }
+    let on_edge = |p: Vec2| d.cross(p - a).abs() / len2.sqrt() < 1e-6;
+    let mut intervals: Vec<(f64, f64)> = cuts
+        .iter()
+        .filter(|c| on_edge(c[0]) && on_edge(c[1]))
+        .map(|c| {
+            let (t0, t1) = ((c[0] - a).dot(d) / len2, (c[1] - a).dot(d) / len2);
+            (t0.min(t1).max(0.0), t0.max(t1).min(1.0))
+        })
+        .filter(|(lo, hi)| hi > lo)
+        .collect();
+    intervals.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let mut out = Vec::new();
+    let mut t = 0.0;
+    for (lo, hi) in intervals {
+        if lo > t + 1e-9 {
+            out.push([a + d.scale(t), a + d.scale(lo)]);
+        }
+        t = t.max(hi);
+    }
+    if t < 1.0 - 1e-9 {
+        out.push([a + d.scale(t), b]);
+    }
+    out
+}
+
 /// Distance between the closed segments `p1`–`p2` and `q1`–`q2`, metres; 0 when they touch.
 pub fn segment_distance(p1: Vec2, p2: Vec2, q1: Vec2, q2: Vec2) -> f64 {
     if segments_cross(p1, p2, q1, q2) {
