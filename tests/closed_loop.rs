@@ -303,3 +303,25 @@ fn robots_patrolling_opposite_loops_keep_swapping_places() {
         );
     }
 }
+
+/// The robots' solves spread over threads change nothing but the wall time: the same arrivals
+/// to the tick, the same end poses to the bit, the same waits and solo times.
+#[test]
+fn threads_do_not_change_the_run() {
+    let map = scenario("s4");
+    let one = run(&map, &RunConfig::new(12, 3)).unwrap();
+    let three = run(
+        &map,
+        &RunConfig {
+            threads: 3,
+            ..RunConfig::new(12, 3)
+        },
+    )
+    .unwrap();
+    assert!(one.success);
+    assert_eq!(one.arrival_s, three.arrival_s);
+    assert_eq!(one.end_m, three.end_m);
+    assert_eq!(one.wait_s, three.wait_s);
+    assert_eq!(one.t_solo_s, three.t_solo_s);
+    assert_eq!(one.infeasible_solves, three.infeasible_solves);
+}

@@ -646,6 +646,10 @@ pub struct SimArgs {
     /// Draw every robot's trajectory (start square, goal ring, collisions as red crosses).
     #[arg(long, value_name = "FILE")]
     pub svg: Option<PathBuf>,
+    /// Threads for the robots' MPC solves and the solo runs (the result is the same for any
+    /// count) [default: the machine's cores].
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
     #[command(flatten)]
     pub view: ViewArgs,
     #[command(flatten)]

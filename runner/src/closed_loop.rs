@@ -41,6 +41,11 @@ pub struct RunConfig {
     pub solo: bool,
     /// Keep a [`Recording`] of the run ([`RunResult::recording`]).
     pub record: bool,
+    /// Threads for the robots' MPCs at each control step and for the solo runs (1: all on the
+    /// calling thread). The result is the same for any count: every robot is observed and
+    /// configured, and its command applied, in the same order; only the solves, which share
+    /// nothing, run side by side. The benchmark runs whole runs in parallel instead and keeps 1.
+    pub threads: usize,
 }
 
 impl RunConfig {
@@ -58,6 +63,7 @@ impl RunConfig {
             claims: ClaimParams::default(),
             solo: true,
             record: false,
+            threads: 1,
         }
     }
 }
@@ -184,21 +190,103 @@ fn solo_times(
         record: false,
         ..*cfg
     };
-    (0..drawn.routes.len())
-        .map(|i| {
-            let one = instance::Drawn {
-                instance: instance::Instance {
-                    starts: vec![drawn.instance.starts[i]],
-                    goals: vec![drawn.instance.goals[i]],
-                    routes: vec![drawn.instance.routes[i].clone()],
-                },
-                routes: vec![drawn.routes[i].clone()],
-                start_poses: vec![drawn.start_poses[i]],
-                goal_points: vec![drawn.goal_points[i]],
-            };
-            Ok(run_drawn(map, &one, &alone)?.arrival_s[0])
-        })
-        .collect()
+    let alone_time = |i: usize| -> Result<Option<f64>, RunError> {
+        let one = instance::Drawn {
+            instance: instance::Instance {
+                starts: vec![drawn.instance.starts[i]],
+                goals: vec![drawn.instance.goals[i]],
+                routes: vec![drawn.instance.routes[i].clone()],
+            },
+            routes: vec![drawn.routes[i].clone()],
+            start_poses: vec![drawn.start_poses[i]],
+            goal_points: vec![drawn.goal_points[i]],
+        };
+        Ok(run_drawn(
+            map,
+            &one,
+            &RunConfig {
+                threads: 1,
+                ..alone
+            },
+        )?
+        .arrival_s[0])
+    };
+    let robots: Vec<usize> = (0..drawn.routes.len()).collect();
+    let per_thread = robots.len().div_ceil(cfg.threads.max(1)).max(1);
+    let chunks: Vec<Result<Vec<Option<f64>>, RunError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = robots
+            .chunks(per_thread)
+            .map(|chunk| s.spawn(|| chunk.iter().map(|&i| alone_time(i)).collect()))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(RunError::Unsupported("a solo run panicked".into())))
+            })
+            .collect()
+    });
+    let mut out = Vec::with_capacity(robots.len());
+    for c in chunks {
+        out.extend(c?);
+    }
+    Ok(out)
+}
+
+/// Each prepared robot's MPC step and its wall-clock time (ms), in `prepared`'s order, solved
+/// on up to `threads` threads. `prepared` names each robot at most once.
+fn solve_each(
+    mpcs: &mut [Mpc],
+    prepared: &[(usize, Prepared)],
+    threads: usize,
+) -> Result<Vec<(MpcOutput, f64)>, RunError> {
+    let mut slots: Vec<Option<&mut Mpc>> = mpcs.iter_mut().map(Some).collect();
+    let mut work: Vec<(&mut Mpc, &Prepared)> = Vec::with_capacity(prepared.len());
+    for (i, p) in prepared {
+        let Some(m) = slots.get_mut(*i).and_then(Option::take) else {
+            return Err(RunError::Unsupported(format!(
+                "robot {i} prepared twice in one control step"
+            )));
+        };
+        work.push((m, p));
+    }
+    let solve = |(m, p): &mut (&mut Mpc, &Prepared)| {
+        let started = Instant::now();
+        let out = m.step(&p.input());
+        out.map(|o| (o, started.elapsed().as_secs_f64() * 1e3))
+    };
+    // A thread costs tens of microseconds: worth it only for a few solves each.
+    let threads = threads.clamp(1, (work.len() / 4).max(1));
+    if threads == 1 {
+        return Ok(work.iter_mut().map(solve).collect::<Result<_, _>>()?);
+    }
+    let per_thread = work.len().div_ceil(threads);
+    let parts: Vec<Result<Vec<(MpcOutput, f64)>, RunError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = work
+            .chunks_mut(per_thread)
+            .map(|chunk| {
+                s.spawn(move || {
+                    chunk
+                        .iter_mut()
+                        .map(solve)
+                        .collect::<Result<Vec<_>, _>>()
+                        .map_err(RunError::from)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(RunError::Unsupported("an MPC step panicked".into())))
+            })
+            .collect()
+    });
+    let mut out = Vec::with_capacity(prepared.len());
+    for p in parts {
+        out.extend(p?);
+    }
+    Ok(out)
 }
 
 /// `100 × (mean T_1 / mean t_solo − 1)` over the robots that arrived both in the run and alone.
@@ -414,7 +502,13 @@ fn run_drawn(
                     );
                 }
             }
-            for group in &groups {
+            // Robots with an MPC each are one batch (their solves can run side by side);
+            // `joint` solves each group in one QP.
+            let batches: Vec<Vec<usize>> = match cfg.method {
+                Method::Joint => groups.clone(),
+                _ => vec![groups.iter().flatten().copied().collect()],
+            };
+            for group in &batches {
                 let started = Instant::now();
                 let movers: Vec<usize> = group
                     .iter()
@@ -474,10 +568,8 @@ fn run_drawn(
                 } else {
                     let mut outs = Vec::with_capacity(prepared.len());
                     let mut per_qp = Vec::with_capacity(prepared.len());
-                    for (i, p) in &prepared {
-                        let mpc_started = Instant::now();
-                        let out = mpcs[*i].step(&p.input())?;
-                        let ms = mpc_started.elapsed().as_secs_f64() * 1e3;
+                    let solved = solve_each(&mut mpcs, &prepared, cfg.threads)?;
+                    for ((_, p), (out, ms)) in prepared.iter().zip(solved) {
                         if !p.step.leaders.is_empty() && out.subproblems > 0 {
                             t_mpc_follower.push(ms);
                         }

@@ -66,6 +66,11 @@ pub fn run(a: SimArgs) -> Result<ExitCode> {
     cfg.mpc = fleet.mpc;
     cfg.claims = fleet.claims;
     cfg.record = a.view.any();
+    cfg.threads = match a.threads {
+        Some(0) => bail!("--threads must be at least 1"),
+        Some(t) => t,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
     let mut result = claimnav_runner::run(&src.map, &cfg).with_context(|| src.label.clone())?;
     if let Some(mut rec) = result.recording.take() {
         rec.meta.map_source = src.label.clone();
@@ -87,6 +92,9 @@ fn process(a: SimArgs) -> Result<ExitCode> {
     }
     if a.method.is_some() {
         refused.push("--method");
+    }
+    if a.threads.is_some() {
+        refused.push("--threads");
     }
     if a.svg.is_some() {
         refused.push("--svg");
