@@ -101,6 +101,10 @@ fn verify_json_reports_the_documented_fields() {
     assert_eq!(v["instances"], 300);
     assert_eq!(v["safety_violations"], 0);
     assert_eq!(v["deadlocks"], 0);
+    assert_eq!(
+        v["undecided"], 0,
+        "no full-budget schedule search may run out on S2"
+    );
     assert_eq!(v["seed"], 3);
     assert!(v["states_explored"].as_u64().unwrap() > 300 * 6);
     assert!(v["rejected"].is_u64());

@@ -56,6 +56,9 @@ pub struct RunOutcome {
     pub states: usize,
     /// States explored in which some area was held by two robots (one following the other).
     pub shared_states: usize,
+    /// The policy's full-budget schedule searches that ran out of budget, over every update of
+    /// the exploration ([`policy::UpdateReport::undecided_checks`]).
+    pub undecided: usize,
     pub violation: Option<(ViolationKind, String, Vec<usize>)>,
 }
 
@@ -110,11 +113,12 @@ fn check_state(ctx: &Ctx<'_>, c: &Claims) -> Option<(ViolationKind, String)> {
 /// shortest trace to the first violation found.
 pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
     let mut init = Claims::new(ctx);
-    policy::update(ctx, &mut init);
+    let mut undecided = policy::update(ctx, &mut init).undecided_checks;
     if let Some((k, d)) = check_state(ctx, &init) {
         return RunOutcome {
             states: 1,
             shared_states: usize::from(init.shared_areas() > 0),
+            undecided,
             violation: Some((k, d, vec![])),
         };
     }
@@ -134,7 +138,7 @@ pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
             if next.cross(ctx, i).is_err() {
                 continue;
             }
-            policy::update(ctx, &mut next);
+            undecided += policy::update(ctx, &mut next).undecided_checks;
             let key = next.key();
             if index.contains_key(&key) {
                 continue;
@@ -154,6 +158,7 @@ pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
                 return RunOutcome {
                     states: states.len() + 1,
                     shared_states,
+                    undecided,
                     violation: Some((k, d, moves)),
                 };
             }
@@ -164,6 +169,7 @@ pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
     RunOutcome {
         states: states.len(),
         shared_states,
+        undecided,
         violation: None,
     }
 }
@@ -171,7 +177,7 @@ pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
 /// Follows one interleaving, the next robot to move drawn from those that can.
 pub fn random_run(ctx: &Ctx<'_>, rng: &mut fastrand::Rng) -> RunOutcome {
     let mut c = Claims::new(ctx);
-    policy::update(ctx, &mut c);
+    let mut undecided = policy::update(ctx, &mut c).undecided_checks;
     let mut moves = Vec::new();
     let mut states = 1;
     let mut shared_states = 0;
@@ -181,6 +187,7 @@ pub fn random_run(ctx: &Ctx<'_>, rng: &mut fastrand::Rng) -> RunOutcome {
             return RunOutcome {
                 states,
                 shared_states,
+                undecided,
                 violation: Some((k, d, moves)),
             };
         }
@@ -188,6 +195,7 @@ pub fn random_run(ctx: &Ctx<'_>, rng: &mut fastrand::Rng) -> RunOutcome {
             return RunOutcome {
                 states,
                 shared_states,
+                undecided,
                 violation: None,
             };
         }
@@ -198,6 +206,7 @@ pub fn random_run(ctx: &Ctx<'_>, rng: &mut fastrand::Rng) -> RunOutcome {
             return RunOutcome {
                 states,
                 shared_states,
+                undecided,
                 violation: Some((
                     ViolationKind::Deadlock,
                     format!("robot {i} could not cross"),
@@ -206,7 +215,7 @@ pub fn random_run(ctx: &Ctx<'_>, rng: &mut fastrand::Rng) -> RunOutcome {
             };
         }
         moves.push(i);
-        policy::update(ctx, &mut c);
+        undecided += policy::update(ctx, &mut c).undecided_checks;
         states += 1;
     }
 }
@@ -269,6 +278,10 @@ pub struct VerifyReport {
     /// Of those, states in which some area was held by two robots at once (one following the
     /// other): how much of the sharing rule the verification exercised.
     pub shared_states: u64,
+    /// The policy's full-budget schedule searches that ran out of budget (a step not shown
+    /// safe in time, so not granted), summed over every update verified; `null` in the
+    /// lifelong modes, which do not count them yet.
+    pub undecided: Option<u64>,
     pub seed: u64,
     pub elapsed_s: f64,
     /// Whether every planned instance was covered (`false`: stopped early, by
@@ -333,6 +346,9 @@ impl VerifyReport {
         self.deadlocks += o.deadlocks;
         self.states_explored += o.states_explored;
         self.shared_states += o.shared_states;
+        if let Some(u) = o.undecided {
+            *self.undecided.get_or_insert(0) += u;
+        }
         if let Some(t) = o.tasks_done {
             *self.tasks_done.get_or_insert(0) += t;
         }
@@ -377,6 +393,7 @@ impl VerifyReport {
     }
 
     fn record(&mut self, map: &SemanticMap, inst: &Instance, params: ClaimParams, out: RunOutcome) {
+        *self.undecided.get_or_insert(0) += out.undecided as u64;
         let kind = out.violation.as_ref().map(|v| v.0);
         if self.tally(out.states, out.shared_states, kind)
             && let Some((kind, detail, moves)) = out.violation

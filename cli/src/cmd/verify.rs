@@ -154,7 +154,7 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
             .map(|(why, n)| format!("{n} {why}"))
             .collect();
         emit(&format!(
-            "{label} ({} mode, {} policy, {} robots{}{}): {}{} instances verified, {} rejected{}, {} states explored ({} with an area shared) in {:.1} s — {} safety violations, {} deadlocks",
+            "{label} ({} mode, {} policy, {} robots{}{}): {}{} instances verified, {} rejected{}, {} states explored ({} with an area shared) in {:.1} s — {} safety violations, {} deadlocks, {} undecided schedule searches",
             report.mode,
             if a.sharing.is_on() {
                 report.policy.clone()
@@ -191,7 +191,10 @@ pub fn run(a: VerifyArgs) -> Result<ExitCode> {
             report.shared_states,
             report.elapsed_s,
             report.safety_violations,
-            report.deadlocks
+            report.deadlocks,
+            report
+                .undecided
+                .map_or("uncounted".to_owned(), |u| u.to_string())
         ))?;
         if let Some(c) = &report.counterexample {
             emit(&format!(

@@ -102,7 +102,11 @@ impl Eval<'_, '_> {
         report.schedule_checks += 1;
         let mut proj = c.held_to.clone();
         proj[i] = kappa;
-        feasibility::schedule_exists(self.ctx.map, &self.ctx.table, &proj, budget_states)
-            == Feasibility::Feasible
+        let answer =
+            feasibility::schedule_exists(self.ctx.map, &self.ctx.table, &proj, budget_states);
+        if answer == Feasibility::Unknown && budget_states >= self.ctx.params.budget_states {
+            report.undecided_checks += 1;
+        }
+        answer == Feasibility::Feasible
     }
 }

@@ -236,6 +236,11 @@ pub struct UpdateReport {
     pub schedule_checks: usize,
     /// Whether the progress fallback granted a step.
     pub fallback_used: bool,
+    /// Schedule searches with the full budget ([`ClaimParams::budget_states`]: the fallback's
+    /// and a long-waiting robot's) that ran out of it: a step the policy could not show safe in
+    /// time and so did not grant. Progress then rests on another robot's step; a state where
+    /// none is left is a deadlock, which the verifier finds and reports as one.
+    pub undecided_checks: usize,
 }
 
 impl UpdateReport {

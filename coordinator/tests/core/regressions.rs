@@ -165,3 +165,37 @@ fn only_same_direction_following_may_share_a_cell() {
     let head_on = ctx(vec![east, west], true);
     assert!(Claims::restore(&head_on, &[3, 1], &[4, 2]).is_err());
 }
+
+/// Progress on S3 does not rest on the schedule search's budget: with a budget of one state
+/// (every search that needs a second state gives up) the policy still completes every
+/// interleaving drawn, and no search of the policy's comes back undecided, as with the default
+/// budget. (On these maps the free-move closure decides every search at its first step.)
+#[test]
+fn progress_on_s3_does_not_rest_on_the_search_budget() {
+    let map = load("scenarios/s3.toml");
+    let stations = map.stations();
+    let mut verified = 0;
+    for seed in 1..60u64 {
+        let mut rng = fastrand::Rng::with_seed(seed);
+        let Some((s, g)) = instance::draw(&stations, 9, &mut rng) else {
+            continue;
+        };
+        let Ok(inst) = instance::check(&map, &s, &g, 20_000) else {
+            continue;
+        };
+        for budget in [1, ClaimParams::default().budget_states] {
+            let params = ClaimParams {
+                budget_states: budget,
+                partial_budget_states: budget.min(64),
+                ..Default::default()
+            };
+            let ctx = Ctx::new(&map, inst.routes.clone(), params);
+            let out =
+                claimnav_coordinator::verify::random_run(&ctx, &mut fastrand::Rng::with_seed(seed));
+            assert_eq!(out.violation, None, "seed {seed}, budget {budget}");
+            assert_eq!(out.undecided, 0, "seed {seed}, budget {budget}");
+        }
+        verified += 1;
+    }
+    assert!(verified >= 20, "only {verified} feasible instances");
+}
