@@ -305,19 +305,16 @@ fn robots_patrolling_opposite_loops_keep_swapping_places() {
 }
 
 /// The robots' solves spread over threads change nothing but the wall time: the same arrivals
-/// to the tick, the same end poses to the bit, the same waits and solo times.
+/// to the tick, the same end poses to the bit, the same waits and solo times. (The solver's
+/// time cap is wall-clock, so a loaded machine could cut a solve short in one run and not the
+/// other: the cap is lifted here, as the comparison is of the threads alone.)
 #[test]
 fn threads_do_not_change_the_run() {
     let map = scenario("s4");
-    let one = run(&map, &RunConfig::new(12, 3)).unwrap();
-    let three = run(
-        &map,
-        &RunConfig {
-            threads: 3,
-            ..RunConfig::new(12, 3)
-        },
-    )
-    .unwrap();
+    let mut cfg = RunConfig::new(12, 3);
+    cfg.mpc.time_cap_s = 1e6;
+    let one = run(&map, &cfg).unwrap();
+    let three = run(&map, &RunConfig { threads: 3, ..cfg }).unwrap();
     assert!(one.success);
     assert_eq!(one.arrival_s, three.arrival_s);
     assert_eq!(one.end_m, three.end_m);

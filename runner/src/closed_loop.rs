@@ -44,7 +44,9 @@ pub struct RunConfig {
     /// Threads for the robots' MPCs at each control step and for the solo runs (1: all on the
     /// calling thread). The result is the same for any count: every robot is observed and
     /// configured, and its command applied, in the same order; only the solves, which share
-    /// nothing, run side by side. The benchmark runs whole runs in parallel instead and keeps 1.
+    /// nothing, run side by side (as ever, a solve cut short by the wall-clock time cap on a
+    /// loaded machine can change a run). The benchmark runs whole runs in parallel instead and
+    /// keeps 1.
     pub threads: usize,
 }
 
@@ -211,24 +213,39 @@ fn solo_times(
         )?
         .arrival_s[0])
     };
-    let robots: Vec<usize> = (0..drawn.routes.len()).collect();
-    let per_thread = robots.len().div_ceil(cfg.threads.max(1)).max(1);
-    let chunks: Vec<Result<Vec<Option<f64>>, RunError>> = std::thread::scope(|s| {
-        let handles: Vec<_> = robots
-            .chunks(per_thread)
-            .map(|chunk| s.spawn(|| chunk.iter().map(|&i| alone_time(i)).collect()))
+    let mut robots: Vec<usize> = (0..drawn.routes.len()).collect();
+    on_threads(&mut robots, cfg.threads, "a solo run", |i| alone_time(*i))
+}
+
+/// `f` of every item, in order, with the items split into up to `threads` runs of neighbours,
+/// each on its own thread (`what` names the work if a thread panics).
+fn on_threads<T: Send, R: Send>(
+    items: &mut [T],
+    threads: usize,
+    what: &str,
+    f: impl Fn(&mut T) -> Result<R, RunError> + Sync,
+) -> Result<Vec<R>, RunError> {
+    if threads <= 1 || items.len() <= 1 {
+        return items.iter_mut().map(f).collect();
+    }
+    let per_thread = items.len().div_ceil(threads);
+    let f = &f;
+    let parts: Vec<Result<Vec<R>, RunError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = items
+            .chunks_mut(per_thread)
+            .map(|chunk| s.spawn(move || chunk.iter_mut().map(f).collect()))
             .collect();
         handles
             .into_iter()
             .map(|h| {
                 h.join()
-                    .unwrap_or_else(|_| Err(RunError::Unsupported("a solo run panicked".into())))
+                    .unwrap_or_else(|_| Err(RunError::Unsupported(format!("{what} panicked"))))
             })
             .collect()
     });
-    let mut out = Vec::with_capacity(robots.len());
-    for c in chunks {
-        out.extend(c?);
+    let mut out = Vec::with_capacity(items.len());
+    for p in parts {
+        out.extend(p?);
     }
     Ok(out)
 }
@@ -250,43 +267,13 @@ fn solve_each(
         };
         work.push((m, p));
     }
-    let solve = |(m, p): &mut (&mut Mpc, &Prepared)| {
-        let started = Instant::now();
-        let out = m.step(&p.input());
-        out.map(|o| (o, started.elapsed().as_secs_f64() * 1e3))
-    };
     // A thread costs tens of microseconds: worth it only for a few solves each.
     let threads = threads.clamp(1, (work.len() / 4).max(1));
-    if threads == 1 {
-        return Ok(work.iter_mut().map(solve).collect::<Result<_, _>>()?);
-    }
-    let per_thread = work.len().div_ceil(threads);
-    let parts: Vec<Result<Vec<(MpcOutput, f64)>, RunError>> = std::thread::scope(|s| {
-        let handles: Vec<_> = work
-            .chunks_mut(per_thread)
-            .map(|chunk| {
-                s.spawn(move || {
-                    chunk
-                        .iter_mut()
-                        .map(solve)
-                        .collect::<Result<Vec<_>, _>>()
-                        .map_err(RunError::from)
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err(RunError::Unsupported("an MPC step panicked".into())))
-            })
-            .collect()
-    });
-    let mut out = Vec::with_capacity(prepared.len());
-    for p in parts {
-        out.extend(p?);
-    }
-    Ok(out)
+    on_threads(&mut work, threads, "an MPC step", |(m, p)| {
+        let started = Instant::now();
+        let out = m.step(&p.input())?;
+        Ok((out, started.elapsed().as_secs_f64() * 1e3))
+    })
 }
 
 /// `100 × (mean T_1 / mean t_solo − 1)` over the robots that arrived both in the run and alone.
