@@ -168,7 +168,8 @@ const CROSS_DEPTH_M: f64 = 0.35;
 /// leg from midpoint to midpoint lies on the junction's edge and through the end of the wall
 /// between the docks) is replaced by one that crosses the interface straight: a point
 /// [`CROSS_DEPTH_M`] into the area on its far (or near) side, where that point lies in the area
-/// (not before the first interface: the leg from the robot starts where the robot is). Elsewhere the path is the points themselves (the straight legs the MPC has always tracked).
+/// (not before the first interface: the leg from the robot starts where the robot is).
+/// Elsewhere the path is the points themselves (the straight legs the MPC has always tracked).
 fn clear_of_walls(map: &SemanticMap, points: &[PathPoint], walls: &[Wall]) -> Vec<Vec2> {
     let grazes = |a: Vec2, b: Vec2| {
         walls.iter().any(|w| match w {
