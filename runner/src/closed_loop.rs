@@ -492,8 +492,8 @@ fn run_drawn(
             // Robots with an MPC each are one batch (their solves can run side by side);
             // `joint` solves each group in one QP.
             let batches: Vec<Vec<usize>> = match cfg.method {
-                Method::Joint => groups.clone(),
-                _ => vec![groups.iter().flatten().copied().collect()],
+                Method::Joint => groups,
+                _ => vec![groups.into_iter().flatten().collect()],
             };
             for group in &batches {
                 let started = Instant::now();

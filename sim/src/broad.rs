@@ -63,7 +63,8 @@ impl Grid {
         };
         let span = |lo: f64, hi: f64| (((hi - lo) / cell_m).floor() as usize).saturating_add(1);
         // A map is at most a few hundred metres across; the cap keeps a corrupt extent from
-        // asking for memory we do not have (items then share larger cells, still exact).
+        // asking for memory we do not have (what lies beyond it is clamped into the border
+        // cells, which keeps every query exact, only slower there).
         let (cols, rows) = (
             span(bounds.min.x, bounds.max.x).min(4096),
             span(bounds.min.y, bounds.max.y).min(4096),
