@@ -18,6 +18,9 @@ version: "3.7"
 services:
   coordinator:
     image: claimnav:local
+    environment:
+      # true: decide each robot's report as it comes (the sim's pace, below).
+      - CLAIMNAV_REALTIME=${CLAIMNAV_REALTIME:-false}
     command: ["coordinator", "--scenario", "s1", "--robots", "3", "--seed", "1",
               "--listen", "tls/0.0.0.0:7447", "--fleet", "compose", "--tls", "/certs"]
     volumes:

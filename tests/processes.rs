@@ -449,6 +449,50 @@ fn an_agent_back_after_its_lease_expired_rejoins_the_run() {
     assert_success(&out, "back after its lease");
 }
 
+/// At wall-clock pace no robot's grants wait for another robot's report: agent 1 paused for
+/// 6 s (under its 10 s lease, so the coordinator still counts it live) delays its own robot by
+/// about the pause and no other robot (on S2 seed 2 none needs an area robot 1 holds then).
+/// With a step decided only once every live robot reported it, each of them arrived 5.2–5.8 s
+/// later.
+#[test]
+fn a_paused_agent_delays_no_other_robots_grants() {
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "run",
+            "--scenario",
+            "s2",
+            "--seed",
+            "2",
+            "--realtime",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        json(&claimnav(&args))
+    };
+    let clean = run(&[]);
+    let paused = run(&["--pause-agent", "1@8:6"]);
+    for (v, at) in [(&clean, "clean"), (&paused, "paused")] {
+        assert_success(v, at);
+        assert!(
+            v["transport"]["monitor"]["grant_steps_checked"]
+                .as_u64()
+                .unwrap()
+                > 300,
+            "{at}: every answered report is a decision of its own: {v}"
+        );
+    }
+    let arrival = |v: &serde_json::Value, i: usize| v["arrival_s"][i].as_f64().unwrap();
+    let delay = |i| arrival(&paused, i) - arrival(&clean, i);
+    assert!(delay(1) > 3.0, "the paused robot is late: {}", delay(1));
+    for i in [0, 2, 3, 4, 5] {
+        assert!(
+            delay(i).abs() < 1.5,
+            "robot {i} arrives {:.2} s later than in the clean run",
+            delay(i)
+        );
+    }
+}
+
 /// A hostile peer floods every key with junk and wrong messages during a run: every process
 /// ignores and counts them, no grant changes, the run is the clean run.
 #[test]

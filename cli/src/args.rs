@@ -556,6 +556,10 @@ pub struct CoordinatorArgs {
     pub net: NetArgs,
     #[command(flatten)]
     pub lifelong: LifelongArgs,
+    /// For a sim at wall-clock pace (its --realtime): decide each robot's report as it comes,
+    /// so that no robot's grant waits for another robot's report (lockstep otherwise).
+    #[arg(long, env = "CLAIMNAV_REALTIME")]
+    pub realtime: bool,
 }
 
 #[derive(Debug, Args)]

@@ -63,6 +63,7 @@ mod tests {
                 heard: Some((39, [2.5, -1.0])),
             }),
             route_version: 2,
+            decision: 1,
         };
         assert_eq!(decode::<Grant>(&encode(&g)).unwrap(), g);
         let bytes = encode(&g);

@@ -369,6 +369,12 @@ pub struct Grant {
     pub leader: Option<Leader>,
     /// The version of the route `k` and `held_to` index ([`Route`]; 0: the setup's).
     pub route_version: u32,
+    /// The coordinator's state this grant reads: the one after its `decision`-th change in
+    /// the epoch (it counts up from 1; every grant of a lockstep step shares one, at wall-clock
+    /// pace each answered report is one). A robot's grant of decision d stands for it until
+    /// its next grant, so the safety monitor can say what every robot was told at any
+    /// decision and compare them.
+    pub decision: u64,
 }
 
 /// The robot a grant's holder follows, and where that robot was measured in the newest of its
@@ -382,9 +388,15 @@ pub struct Leader {
 }
 
 impl Grant {
-    /// Refused: a holding that ends before the area the robot is in, a leader position that
+    /// Refused: decision 0, a holding that ends before the area the robot is in, a leader position that
     /// is not finite, or a leader that is the robot itself.
     pub fn validate(&self) -> Result<(), String> {
+        if self.decision == 0 {
+            return Err(format!(
+                "grant of robot {} of decision 0 (decisions count from 1)",
+                self.robot
+            ));
+        }
         if self.held_to < self.k {
             return Err(format!(
                 "grant of robot {} held to {} before its area {}",
@@ -749,6 +761,7 @@ mod tests {
             progress_seen: 0,
             leader: None,
             route_version: 0,
+            decision: 1,
         };
         assert!(g.validate().unwrap_err().contains("before its area"));
     }

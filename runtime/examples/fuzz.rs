@@ -31,6 +31,7 @@ fn samples() -> Vec<Vec<u8>> {
             heard: Some((10, [1.0, 2.0])),
         }),
         route_version: 1,
+        decision: 1,
     };
     vec![
         encode(&grant),
@@ -302,6 +303,7 @@ impl Fields {
             dt_control_s: 0.2,
             claims: claimnav_coordinator::ClaimParams::default(),
             lifelong: None,
+            realtime: false,
         };
         let epoch = Epoch { run: 7, restart: 0 };
         let (map, setup) = match claimnav_runtime::coordinator::build_setup(&cfg, epoch) {
@@ -381,6 +383,7 @@ impl Fields {
                     progress_seen: p.step(now),
                     leader,
                     route_version: p.u(2),
+                    decision: p.step(now),
                 });
                 let before = format!("{:?}", self.agent);
                 let invalid = g.validate().is_err();
@@ -570,6 +573,7 @@ impl Fields {
                 progress_seen: p.seq,
                 leader: None,
                 route_version: p.route_version,
+                decision: 1,
             };
             let _ = self.agent.receive_grant(g);
         }

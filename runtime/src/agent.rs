@@ -1024,6 +1024,7 @@ mod tests {
             progress_seen: 0,
             leader: None,
             route_version: 0,
+            decision: 1,
         }
     }
 

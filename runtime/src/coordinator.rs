@@ -1,6 +1,10 @@
 //! The coordinator process: serves the run's setup (map, tasks), collects every agent's
 //! progress for a control step, applies the step's crossings in robot order through the claim
-//! policy ([`claimnav_coordinator::policy::update`]) and answers each robot with a grant.
+//! policy ([`claimnav_coordinator::policy::update`]) and answers each robot with a grant. At
+//! wall-clock pace ([`CoordinatorConfig::realtime`]) it does not wait for the step's other
+//! reports: each report is decided as it comes, so no robot's grant waits for another robot.
+//! Either way each decision applies whole crossings through the same policy, one after the
+//! other, so every state it reaches is one the claim policy (and its verifier) reaches.
 //!
 //! Safety over the network: a grant is never revoked, so whatever a robot holds stays held
 //! until the robot itself reports it has left; a report of an area beyond the robot's grant is
@@ -39,6 +43,10 @@ pub struct CoordinatorConfig {
     pub claims: ClaimParams,
     /// A lifelong run: its tasks and starts (`max_time_s` is then its duration).
     pub lifelong: Option<crate::lifelong::LifelongPlan>,
+    /// At wall-clock pace (the sim's `--realtime`): each robot's report is decided as it comes,
+    /// so no robot waits for another's report. Off (lockstep): a step is decided once every
+    /// live robot has reported it, its crossings in robot order, the same run every time.
+    pub realtime: bool,
 }
 
 /// Keeps the newest measured position of each robot's plans; a plan that does not decode,
@@ -243,6 +251,8 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     let mut reported: Vec<Option<u64>> = vec![None; n];
     let mut decided_step: Vec<Option<u64>> = vec![None; n];
     let mut next_step = 0u64;
+    // The coordinator's changes of state this epoch (each grant names the one it reads).
+    let mut decision = 0u64;
     // The mean of the largest group over steps (a sum and a count: bounded however long the
     // run), and the newest steps' times.
     let (mut group_sum, mut group_steps) = (0.0_f64, 0u64);
@@ -259,6 +269,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
 
     let method = setup.method;
     let grant_now = |route_version: u32,
+                     decision: u64,
                      ctx: &Ctx<'_>,
                      heard: &[Option<(u64, [f64; 2])>],
                      claims: &Claims,
@@ -289,6 +300,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             progress_seen: p.seq,
             leader,
             route_version,
+            decision,
         }
     };
     loop {
@@ -438,16 +450,25 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     latest[i] = Some(p);
                 }
                 let Some(claims) = claims.as_mut() else { continue };
-                if p.step < next_step {
-                    let g = match last_grant[i].filter(|g| g.step == p.step) {
-                        // The agent did not get our answer: send it again.
+                // Answered already: at wall-clock pace, any report up to the robot's last
+                // decided one; in lockstep, a report of a step decided.
+                let answered = match cfg.realtime {
+                    true => decided_step[i].is_some_and(|d| p.step <= d),
+                    false => p.step < next_step,
+                };
+                if answered {
+                    let g = match last_grant[i].filter(|g| g.step >= p.step) {
+                        // The agent did not get our answer, or this is an older report come
+                        // late: the last answer again (a new grant for a report come late
+                        // would leave the one the agent waits for unsent for good, a gap in
+                        // the sequence the safety monitor replays).
                         Some(g) => g,
                         // An agent back after its lease expired asks about a step decided
                         // without it: tell it what it holds now.
                         None if !liveness.dead.contains(&p.robot) => {
                             grant_seq[i] += 1;
                             let (v, cx, cl) = deciding(life.as_ref(), &ctx, claims, i);
-                            let g = grant_now(v, cx, &heard, cl, &k_never, &last, grant_seq[i], p.step, &p);
+                            let g = grant_now(v, decision.max(1), cx, &heard, cl, &k_never, &last, grant_seq[i], p.step, &p);
                             last_grant[i] = Some(g);
                             g
                         }
@@ -591,21 +612,48 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 hear_plan(&keys, &s, &mut heard, &mut rejected);
             }
         }
-        while pending.range(next_step..).next().is_some()
-            && complete(next_step, &reported, &liveness.dead)
-        {
-            let reports = pending.remove(&next_step).unwrap_or_default();
+        // What to decide now, in order: (step, its reports).
+        let mut batches: Vec<(u64, BTreeMap<u32, Progress>)> = Vec::new();
+        if cfg.realtime {
+            // Each robot's newest report, as it came: nobody waits for anybody.
+            let mut newest: BTreeMap<u32, Progress> = BTreeMap::new();
+            for (_, row) in std::mem::take(&mut pending) {
+                for (robot, p) in row {
+                    newest.insert(robot, p);
+                }
+            }
+            let mut reports: Vec<Progress> = newest.into_values().collect();
+            reports.sort_by_key(|p| (p.step, p.robot));
+            batches.extend(
+                reports
+                    .into_iter()
+                    .map(|p| (p.step, BTreeMap::from([(p.robot, p)]))),
+            );
+        } else {
+            let mut step = next_step;
+            while pending.range(step..).next().is_some()
+                && complete(step, &reported, &liveness.dead)
+            {
+                batches.push((step, pending.remove(&step).unwrap_or_default()));
+                step += 1;
+            }
+        }
+        for (step, reports) in batches {
             if reports.is_empty() {
-                next_step += 1;
+                next_step = next_step.max(step + 1);
                 continue;
             }
             let started = Instant::now();
-            let now_s = next_step as f64 * setup.dt_control_s;
+            let now_s = step as f64 * setup.dt_control_s;
+            // A new step (at wall-clock pace, the first report of it): the lifelong fleet's
+            // duties move on once per step.
+            let new_step = step >= next_step;
+            decision += 1;
             for (&robot, p) in &reports {
                 let i = robot as usize;
                 let target = (p.k as usize).min(last[i]);
-                let periods = decided_step[i].map_or(1, |d| next_step.saturating_sub(d).max(1));
-                decided_step[i] = Some(next_step);
+                let periods = decided_step[i].map_or(1, |d| step.saturating_sub(d).max(1));
+                decided_step[i] = Some(step);
                 if let Some(l) = life.as_mut() {
                     if !l.current(p) {
                         continue;
@@ -653,7 +701,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     Method::Never => k_never[i] = k_never[i].max(target),
                 }
             }
-            if let Some(l) = life.as_mut() {
+            if let Some(l) = life.as_mut().filter(|_| new_step) {
                 for j in l.after_step(now_s, 1.0) {
                     last[j] = l.last(j);
                     bus.put(&keys.robot(j as u32, RobotTopic::Route), &l.route_msg(j))
@@ -675,13 +723,14 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 let (v, cx, cl) = deciding(life.as_ref(), &ctx, claims, i);
                 let g = grant_now(
                     v,
+                    decision,
                     cx,
                     &heard,
                     cl,
                     &k_never,
                     &last,
                     grant_seq[i],
-                    next_step,
+                    step,
                     p,
                 );
                 last_grant[i] = Some(g);
@@ -695,7 +744,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 );
                 bus.put(&keys.robot(robot, RobotTopic::Grant), &g).await?;
             }
-            next_step += 1;
+            next_step = next_step.max(step + 1);
         }
     }
     let gone: Vec<usize> = liveness.dead.iter().map(|&i| i as usize).collect();

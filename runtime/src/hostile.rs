@@ -64,6 +64,7 @@ pub async fn run(
                     progress_seen: 0,
                     leader: None,
                     route_version: 0,
+                    decision: 1,
                 };
                 bus.put(&keys.robot(r, RobotTopic::Grant), &g).await
             }
@@ -81,6 +82,7 @@ pub async fn run(
                     progress_seen: 0,
                     leader: None,
                     route_version: 0,
+                    decision: 1,
                 };
                 bus.put(&keys.robot(r, RobotTopic::Grant), &g).await
             }

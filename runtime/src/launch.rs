@@ -378,6 +378,9 @@ pub fn launch_recorded(
         s(if l.claim_near { "near" } else { "far" }),
     ]);
     coordinator_args.extend(l.lifelong.iter().cloned());
+    if l.realtime || l.ros {
+        coordinator_args.push(s("--realtime"));
+    }
     if !l.lifelong.is_empty() {
         tracing::info!(endpoint = %endpoint, fleet = %fleet, "task API");
         let tls = certs

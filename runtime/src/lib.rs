@@ -5,7 +5,8 @@
 //! A run is lockstep on the sim clock: at each control step the sim publishes every robot's
 //! pose; each agent reports its progress (the area it is in, whether it has arrived) to the
 //! coordinator; the coordinator applies the step's crossings in robot order, runs the claim
-//! update and answers every robot with a grant; each agent configures its MPC from its grant,
+//! update and answers every robot with a grant (at wall-clock pace it answers each report as
+//! it comes instead); each agent configures its MPC from its grant,
 //! solves and sends its command; the sim integrates one control period. Every message is
 //! resent until it is answered (a lost pose, progress or grant delays the step, never breaks
 //! it), and stale or duplicated messages are recognised by their step and sequence numbers.

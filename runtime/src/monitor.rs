@@ -1,19 +1,23 @@
 //! An independent safety monitor: its own Zenoh session, not part of the coordinator. It hears
 //! every grant and every pose on the wire and records
-//! - each **double grant**: at a control step, two live robots (their agent process still
-//!   there) whose newest grants for that step hold overlapping areas (an area's exclusive set: itself, its sub- and super-areas, its
-//!   single-robot zone) — unless one follows the other through that one area, as the run's
-//!   sharing rule allows ([`claimnav_map::follow::leads`]: the area allows it, the leader is
-//!   in it and holds past it, both pass it the same way) and no third robot holds it; such
-//!   steps are counted as **shared holds** — and
+//! - each **double grant**: two live robots (their agent process still there) told overlapping
+//!   areas at once (an area's exclusive set: itself, its sub- and super-areas, its single-robot
+//!   zone) — unless one follows the other through that one area, as the run's sharing rule
+//!   allows ([`claimnav_map::follow::leads`]: the area allows it, the leader is in it and holds
+//!   past it, both pass it the same way) and no third robot holds it; such decisions are
+//!   counted as **shared holds** — and
 //! - each **physical overlap**: at a control step, two robots' discs overlapping.
 //!
-//! Grants of one step are compared once every robot's grant for that step has been seen, or a
-//! grant of a later step has (a step's grants are one snapshot of the coordinator's state, all
-//! sent before any of the next step's), so a grant still in flight never looks like a double
-//! grant, and a robot whose agent is gone (it gets no grant) does not stop the checking. In a
-//! lifelong run each grant is read with the route of its version ([`Route`]); a grant whose
-//! route never came is counted as unverified, never passed.
+//! "At once" is the coordinator's own order: every grant names the decision of the
+//! coordinator's state it reads ([`Grant::decision`]), and a robot's grant stands for it until
+//! its next one. The monitor replays the decisions in order ([`Replay`]): a decision is
+//! replayed once every live robot's next grant in its sequence (`seq` counts one up per new
+//! grant) is in, so that a grant late on the wire (a resend after a loss, a reorder) is never
+//! compared with a state it does not belong to, and a robot whose agent is gone (it gets no
+//! grant) does not stop the checking. This holds for both paces: in lockstep all grants of a
+//! step read one decision, at wall-clock pace each answered report is one. In a lifelong run
+//! each grant is read with the route of its version ([`Route`]); a grant whose route never came
+//! is counted as unverified, never passed.
 
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -31,11 +35,12 @@ use crate::transport::{Bus, Transport, decode_sample};
 pub struct MonitorReport {
     pub grants_seen: u64,
     pub poses_seen: u64,
-    /// Steps whose grants from every robot were compared.
+    /// The coordinator's decisions replayed and checked (in lockstep, one a control step).
     pub grant_steps_checked: u64,
+    /// Robot pairs found told overlapping areas, at the decision where one of them was told.
     pub double_grants: u64,
-    /// Checked steps in which some area was held by two robots, one following the other as
-    /// the sharing rule allows.
+    /// Checked decisions at which some area was held by two robots, one following the other
+    /// as the sharing rule allows.
     pub shared_hold_steps: u64,
     /// Steps whose poses from every robot were compared.
     pub pose_steps_checked: u64,
@@ -49,6 +54,12 @@ pub struct MonitorReport {
     /// Grants whose route the monitor never heard (it cannot say what they hold): must be 0
     /// for the run to count as checked.
     pub unverified_grants: u64,
+    /// Grants outside their robot's sequence, never replayed: a forgery with a made-up `seq`,
+    /// or a grant of a sequence the monitor joined late.
+    pub unchained_grants: u64,
+    /// Decisions replayed before every live robot's next grant was in, because the grants
+    /// waiting passed [`WAITING_MAX`] (a robot the monitor takes for alive that gets none).
+    pub early_replays: u64,
 }
 
 /// Route versions kept per robot: a step's grants are of the newest few.
@@ -85,8 +96,7 @@ pub async fn run(
         let _ = ready.send(());
     }
     let mut r = MonitorReport::default();
-    let mut grants: BTreeMap<u64, Vec<Option<Grant>>> = BTreeMap::new();
-    let mut checked_through: Option<u64> = None;
+    let mut replay = Replay::new(n, map.areas.len());
     let mut poses: BTreeMap<u64, Vec<Option<Pose>>> = BTreeMap::new();
     tokio::pin!(stop);
     loop {
@@ -107,42 +117,12 @@ pub async fn run(
                     _ => { r.malformed += 1; continue; }
                 };
                 r.grants_seen += 1;
-                // A grant for a step already checked (an answer repeated to an agent that
-                // was away) says what the robot holds now; the next step's row checks that.
-                if checked_through.is_some_and(|c| g.step <= c) {
-                    continue;
-                }
-                // The coordinator sends every grant of a step (resent ones too: a step is
-                // decided only once every live robot has its answer to the one before) before
-                // any grant of a later step, on one session: rows before this grant's step are
-                // final. The monitor cannot always see which agents are alive (their tokens
-                // may not reach it), so it does not wait for a gone robot's grant.
                 // Routes sent before this grant came on another subscription: read them first.
                 while let Ok(Some(s)) = route_sub.try_recv() {
                     hear_route(&keys, &s, &map, setup.epoch, &mut routes, &mut r);
                 }
-                let done: Vec<u64> = grants.range(..g.step).map(|(s, _)| *s).collect();
-                for step in done {
-                    if let Some(row) = grants.remove(&step) {
-                        check_row(&map, &routes, &row, &liveness, setup.sharing, &mut r);
-                        checked_through = Some(step);
-                    }
-                }
-                let row = grants.entry(g.step).or_insert_with(|| vec![None; n]);
-                let slot = &mut row[g.robot as usize];
-                if slot.is_none_or(|old| g.newer_than(&old)) {
-                    *slot = Some(g);
-                }
-                // Complete: checked now, unless a route of it has not come yet (sent again
-                // until its robot has it, always before the next step's grants).
-                let known = |g: &Grant| routes[g.robot as usize].contains_key(&g.route_version);
-                if row.iter().all(|g| g.as_ref().is_some_and(known)) {
-                    let step = g.step;
-                    if let Some(row) = grants.remove(&step) {
-                        check_row(&map, &routes, &row, &liveness, setup.sharing, &mut r);
-                    }
-                    checked_through = Some(step);
-                }
+                replay.hear(g);
+                replay.run(&map, &routes, &liveness.dead, setup.sharing, false, &mut r);
             }
             s = pose_sub.recv_async() => {
                 let Ok(s) = s else { break };
@@ -159,15 +139,10 @@ pub async fn run(
                 if row.iter().all(Option::is_some) {
                     r.pose_steps_checked += 1;
                     let at: Vec<Pose> = row.iter().flatten().copied().collect();
-                    for a in 0..n {
-                        for b in a + 1..n {
-                            let d = (at[a].x_m - at[b].x_m).hypot(at[a].y_m - at[b].y_m);
-                            if d < 2.0 * claimnav_map::robot::RADIUS_M {
-                                r.physical_overlaps += 1;
-                                if r.examples.len() < 5 {
-                                    r.examples.push(format!("step {}: robots {a} and {b} {d:.3} m apart", at[a].step));
-                                }
-                            }
+                    for (a, b, d) in overlapping_discs(&at, 2.0 * claimnav_map::robot::RADIUS_M) {
+                        r.physical_overlaps += 1;
+                        if r.examples.len() < 5 {
+                            r.examples.push(format!("step {}: robots {a} and {b} {d:.3} m apart", at[a].step));
                         }
                     }
                     let step = p.step;
@@ -182,8 +157,251 @@ pub async fn run(
             () = &mut stop => break,
         }
     }
+    // The run is over: no grant is still to come, so what waits is replayed as it is.
+    while let Ok(Some(s)) = route_sub.try_recv() {
+        hear_route(&keys, &s, &map, setup.epoch, &mut routes, &mut r);
+    }
+    replay.run(&map, &routes, &liveness.dead, setup.sharing, true, &mut r);
     bus.close().await;
     Ok(r)
+}
+
+/// The pairs of discs closer than `min_m` (centre to centre), with their distance: sorted by
+/// `x` and swept, so a step's check costs O(n log n) for a spread-out fleet.
+fn overlapping_discs(at: &[Pose], min_m: f64) -> Vec<(usize, usize, f64)> {
+    let mut order: Vec<usize> = (0..at.len()).collect();
+    order.sort_by(|&a, &b| at[a].x_m.total_cmp(&at[b].x_m));
+    let mut out = Vec::new();
+    for (i, &a) in order.iter().enumerate() {
+        for &b in &order[i + 1..] {
+            if at[b].x_m - at[a].x_m >= min_m {
+                break;
+            }
+            let d = (at[a].x_m - at[b].x_m).hypot(at[a].y_m - at[b].y_m);
+            if d < min_m {
+                out.push((a.min(b), a.max(b), d));
+            }
+        }
+    }
+    out.sort_by_key(|&(a, b, _)| (a, b));
+    out
+}
+
+/// Most grants kept waiting for their turn before decisions are replayed without waiting
+/// for every live robot (memory stays bounded if a robot the monitor takes for alive gets
+/// no grant for a long time).
+pub const WAITING_MAX: usize = 65_536;
+
+/// The coordinator's decisions replayed in order from the grants heard (any order, with
+/// repeats): which areas every robot is told it holds after each decision, checked as each
+/// decision is replayed. The sequence key of a grant is `(restart, seq)`; its place in time is
+/// `(restart, decision)`.
+#[derive(Debug)]
+struct Replay {
+    /// Per robot: grants heard, not replayed yet, by sequence key.
+    waiting: Vec<BTreeMap<(u32, u64), Grant>>,
+    /// Per robot: its grant in the replayed state.
+    cur: Vec<Option<Grant>>,
+    /// Per robot: the areas it holds in the replayed state (exclusive sets), and in which
+    /// route `(route, k, held_to)` (empty when its agent is gone or its route is unknown).
+    sets: Vec<AreaSet>,
+    runs: Vec<Option<(Vec<AreaId>, usize, usize)>>,
+    /// Per robot: whether its agent was live when its holdings were last set.
+    live: Vec<bool>,
+    /// Per area: the robots whose set holds it.
+    holders: Vec<Vec<u32>>,
+    n_waiting: usize,
+}
+
+impl Replay {
+    fn new(n: usize, n_areas: usize) -> Self {
+        Self {
+            waiting: vec![BTreeMap::new(); n],
+            cur: vec![None; n],
+            sets: vec![AreaSet::with_capacity(n_areas); n],
+            runs: vec![None; n],
+            live: vec![true; n],
+            holders: vec![Vec::new(); n_areas],
+            n_waiting: 0,
+        }
+    }
+
+    /// A grant heard (a robot of the run, checked by the caller). One already replayed or
+    /// already waiting (a resend) changes nothing.
+    fn hear(&mut self, g: Grant) {
+        let i = g.robot as usize;
+        let key = (g.epoch.restart, g.seq);
+        if self.cur[i].is_some_and(|c| key <= (c.epoch.restart, c.seq)) {
+            return;
+        }
+        if self.waiting[i].insert(key, g).is_none() {
+            self.n_waiting += 1;
+        }
+    }
+
+    /// Robot `i`'s next grant in its sequence, if it is in: the one after its current grant
+    /// (the next `seq`, or the first of a later restart: a new coordinator counts from 1).
+    fn head(&self, i: usize) -> Option<&Grant> {
+        let (&(restart, seq), g) = self.waiting[i].first_key_value()?;
+        let next = match self.cur[i] {
+            None => seq == 1,
+            Some(c) if restart == c.epoch.restart => seq == c.seq + 1,
+            Some(c) => restart > c.epoch.restart && seq == 1,
+        };
+        // A coordinator's decisions only go forward.
+        let forward =
+            self.cur[i].is_none_or(|c| restart > c.epoch.restart || g.decision >= c.decision);
+        (next && forward).then_some(g)
+    }
+
+    /// Replays every decision that is complete: every live robot has its next grant in (or
+    /// `flush`: the run is over, nothing more will come, and what waits is replayed in order
+    /// of decisions however it chains). Each decision's changed robots are checked against
+    /// everyone's holdings.
+    fn run(
+        &mut self,
+        map: &SemanticMap,
+        routes: &[BTreeMap<u32, Vec<AreaId>>],
+        dead: &std::collections::BTreeSet<u32>,
+        sharing: bool,
+        flush: bool,
+        r: &mut MonitorReport,
+    ) {
+        let n = self.cur.len();
+        loop {
+            let heads: Vec<Option<(u32, u64)>> = (0..n)
+                .map(|i| self.head(i).map(|g| (g.epoch.restart, g.decision)))
+                .collect();
+            let Some(at) = heads.iter().flatten().min().copied() else {
+                break;
+            };
+            // A live robot with no next grant in could still be told something at `at`.
+            let blocked = (0..n).any(|i| heads[i].is_none() && !dead.contains(&(i as u32)));
+            let early = blocked && !flush && self.n_waiting > WAITING_MAX;
+            if blocked && !flush && !early {
+                break;
+            }
+            r.early_replays += u64::from(early);
+            let changed: Vec<usize> = (0..n).filter(|&i| heads[i] == Some(at)).collect();
+            for &i in &changed {
+                let key = self.waiting[i].first_key_value().map(|(k, _)| *k);
+                if let Some(g) = key.and_then(|k| self.waiting[i].remove(&k)) {
+                    self.n_waiting -= 1;
+                    self.set(i, Some(g), map, routes, dead, r);
+                }
+            }
+            r.grant_steps_checked += 1;
+            self.check(&changed, at.1, map, sharing, r);
+        }
+        // Robots whose agent went or came back: held as the replayed state says.
+        for i in 0..n {
+            if self.live[i] == dead.contains(&(i as u32)) {
+                let g = self.cur[i];
+                self.set(i, g, map, routes, dead, r);
+            }
+        }
+        if flush {
+            // What is left never chained: forged, or of a sequence joined late.
+            self.waiting.iter_mut().for_each(BTreeMap::clear);
+            r.unchained_grants += self.n_waiting as u64;
+            self.n_waiting = 0;
+        }
+    }
+
+    /// Robot `i` is told `g` (`None`: nothing yet): its holdings in the replayed state, none
+    /// while its agent is gone.
+    fn set(
+        &mut self,
+        i: usize,
+        g: Option<Grant>,
+        map: &SemanticMap,
+        routes: &[BTreeMap<u32, Vec<AreaId>>],
+        dead: &std::collections::BTreeSet<u32>,
+        r: &mut MonitorReport,
+    ) {
+        for a in self.sets[i].iter() {
+            self.holders[a.index()].retain(|&h| h as usize != i);
+        }
+        self.sets[i].clear();
+        self.runs[i] = None;
+        self.cur[i] = g;
+        self.live[i] = !dead.contains(&(i as u32));
+        let Some(g) = g.filter(|_| self.live[i]) else {
+            return;
+        };
+        let Some(route) = routes[i].get(&g.route_version) else {
+            r.unverified_grants += 1;
+            return;
+        };
+        let last = route.len().saturating_sub(1);
+        let h = (g.held_to as usize).min(last);
+        let k = (g.k as usize).min(h);
+        for a in &route[k..=h] {
+            self.sets[i].union_with(map.exclusive_set(*a));
+        }
+        for a in self.sets[i].iter() {
+            self.holders[a.index()].push(i as u32);
+        }
+        self.runs[i] = Some((route.clone(), k, h));
+    }
+
+    /// The robots told something at decision `at`, each against every robot it shares an area
+    /// with (each pair once).
+    fn check(
+        &self,
+        changed: &[usize],
+        at: u64,
+        map: &SemanticMap,
+        sharing: bool,
+        r: &mut MonitorReport,
+    ) {
+        // Whether robot `a` leads robot `b` through `area`, as the sharing rule allows.
+        let leads = |a: usize, b: usize, area: AreaId| {
+            let (Some((lead, k, h)), Some((follow, kb, hb))) = (&self.runs[a], &self.runs[b])
+            else {
+                return false;
+            };
+            (*kb..=*hb).any(|t| {
+                follow[t] == area && claimnav_map::follow::leads(map, lead, *k, *h, follow, t)
+            })
+        };
+        let mut shared = false;
+        for &a in changed {
+            let mut others: Vec<usize> = self.sets[a]
+                .iter()
+                .flat_map(|area| self.holders[area.index()].iter().map(|&h| h as usize))
+                .filter(|&b| b != a && !(b < a && changed.contains(&b)))
+                .collect();
+            others.sort_unstable();
+            others.dedup();
+            for b in others {
+                let common = self.sets[a].intersection(&self.sets[b]);
+                let mut areas = common.iter();
+                let first = areas.next();
+                let legal = sharing
+                    && first.is_some_and(|area| {
+                        areas.next().is_none()
+                            && self.holders[area.index()].len() == 2
+                            && (leads(a, b, area) || leads(b, a, area))
+                    });
+                if legal {
+                    shared = true;
+                } else if let Some(area) = first {
+                    r.double_grants += 1;
+                    if r.examples.len() < 5 {
+                        let step = |i: usize| self.cur[i].map_or(0, |g| g.step);
+                        r.examples.push(format!(
+                            "decision {at} (steps {} and {}): robots {a} and {b} both granted \"{}\"",
+                            step(a),
+                            step(b),
+                            map.area(area).name
+                        ));
+                    }
+                }
+            }
+        }
+        r.shared_hold_steps += u64::from(shared);
+    }
 }
 
 /// A lifelong run's route heard: kept by robot and version if it is the run's and fits the
@@ -215,101 +433,6 @@ fn hear_route(
     }
 }
 
-/// Checks one step's row of grants: live holders only (a gone agent's last grant is used by
-/// nobody; its robot's body is still checked through the poses), each with the route its
-/// indices are of.
-fn check_row(
-    map: &SemanticMap,
-    routes: &[BTreeMap<u32, Vec<AreaId>>],
-    row: &[Option<Grant>],
-    liveness: &crate::transport::AgentLiveness,
-    sharing: bool,
-    r: &mut MonitorReport,
-) {
-    r.grant_steps_checked += 1;
-    let mut held: Vec<(Grant, &[AreaId])> = Vec::with_capacity(row.len());
-    for g in row.iter().flatten() {
-        if liveness.dead.contains(&g.robot) {
-            continue;
-        }
-        match routes[g.robot as usize].get(&g.route_version) {
-            Some(route) => held.push((*g, route.as_slice())),
-            None => r.unverified_grants += 1,
-        }
-    }
-    check_grants(map, &held, sharing, r);
-}
-
-/// Compares a step's grants, each with the route its indices are of.
-fn check_grants(
-    map: &SemanticMap,
-    held: &[(Grant, &[AreaId])],
-    sharing: bool,
-    r: &mut MonitorReport,
-) {
-    // Each grant's (route, k, held_to), clamped to the route.
-    let runs: Vec<(&[AreaId], usize, usize)> = held
-        .iter()
-        .map(|&(g, route)| {
-            let last = route.len().saturating_sub(1);
-            let h = (g.held_to as usize).min(last);
-            (route, (g.k as usize).min(h), h)
-        })
-        .collect();
-    let sets: Vec<AreaSet> = runs
-        .iter()
-        .map(|&(route, k, h)| {
-            let mut s = AreaSet::with_capacity(map.areas.len());
-            for a in &route[k..=h] {
-                s.union_with(map.exclusive_set(*a));
-            }
-            s
-        })
-        .collect();
-    let mut holders = vec![0u32; map.areas.len()];
-    for s in &sets {
-        for a in s.iter() {
-            holders[a.index()] += 1;
-        }
-    }
-    // Whether robot `a` leads robot `b` through `area`, as the sharing rule allows.
-    let leads = |a: usize, b: usize, area: AreaId| {
-        let (lead, k, h) = runs[a];
-        let (follow, kb, hb) = runs[b];
-        (kb..=hb)
-            .any(|t| follow[t] == area && claimnav_map::follow::leads(map, lead, k, h, follow, t))
-    };
-    let mut shared = false;
-    for a in 0..sets.len() {
-        for b in a + 1..sets.len() {
-            let common = sets[a].intersection(&sets[b]);
-            let mut areas = common.iter();
-            let first = areas.next();
-            let legal = sharing
-                && first.is_some_and(|area| {
-                    areas.next().is_none()
-                        && holders[area.index()] == 2
-                        && (leads(a, b, area) || leads(b, a, area))
-                });
-            if legal {
-                shared = true;
-            } else if let Some(area) = first {
-                r.double_grants += 1;
-                if r.examples.len() < 5 {
-                    r.examples.push(format!(
-                        "step {}: robots {} and {} both granted \"{}\"",
-                        held[a].0.step,
-                        held[a].0.robot,
-                        held[b].0.robot,
-                        map.area(area).name
-                    ));
-                }
-            }
-        }
-    }
-    r.shared_hold_steps += u64::from(shared);
-}
-
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -317,44 +440,146 @@ mod tests {
     use super::*;
     use crate::test_maps::CORRIDOR;
 
-    fn grant(robot: u32, k: u32, held_to: u32) -> Grant {
+    fn grant(robot: u32, seq: u64, decision: u64, k: u32, held_to: u32) -> Grant {
         Grant {
             epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
-            seq: 1,
-            step: 5,
+            seq,
+            step: decision,
             robot,
             k,
             held_to,
             progress_seen: 0,
             leader: None,
             route_version: 0,
+            decision,
         }
+    }
+
+    /// Replays `grants` heard in this order for two robots on the corridor, robot 0 going
+    /// east and robot 1 east too or (`one_east` false) west; what the monitor found.
+    fn replay(grants: &[Grant], one_east: bool, sharing: bool, flush: bool) -> MonitorReport {
+        let map = SemanticMap::from_toml_str(CORRIDOR, "corridor.toml").unwrap();
+        let east: Vec<AreaId> = (0..4).map(AreaId).collect();
+        let west: Vec<AreaId> = east.iter().rev().copied().collect();
+        let routes = [
+            BTreeMap::from([(0, east.clone())]),
+            BTreeMap::from([(0, if one_east { east } else { west })]),
+        ];
+        let mut replay = Replay::new(2, map.areas.len());
+        let mut r = MonitorReport::default();
+        for &g in grants {
+            replay.hear(g);
+            replay.run(&map, &routes, &Default::default(), sharing, false, &mut r);
+        }
+        if flush {
+            replay.run(&map, &routes, &Default::default(), sharing, true, &mut r);
+        }
+        r
     }
 
     /// A robot following another through the corridor's middle cell is a shared hold; the same
     /// holdings with sharing off, or robots meeting head-on, are double grants.
     #[test]
     fn following_is_a_shared_hold_and_anything_else_a_double_grant() {
-        let map = SemanticMap::from_toml_str(CORRIDOR, "corridor.toml").unwrap();
-        let east: Vec<AreaId> = (0..4).map(AreaId).collect();
-        let west: Vec<AreaId> = east.iter().rev().copied().collect();
-        // Robot 0 in B holding C; robot 1 in A holding B behind it.
-        let follow = [(grant(0, 1, 2), &east[..]), (grant(1, 0, 1), &east[..])];
-        let mut r = MonitorReport::default();
-        check_grants(&map, &follow, true, &mut r);
+        // One lockstep step: robot 0 in B holding C; robot 1 in A holding B behind it.
+        let follow = [grant(0, 1, 1, 1, 2), grant(1, 1, 1, 0, 1)];
+        let r = replay(&follow, true, true, false);
         assert_eq!(
-            (r.double_grants, r.shared_hold_steps),
-            (0, 1),
+            (r.double_grants, r.shared_hold_steps, r.grant_steps_checked),
+            (0, 1, 1),
             "{:?}",
             r.examples
         );
-        let mut off = MonitorReport::default();
-        check_grants(&map, &follow, false, &mut off);
+        let off = replay(&follow, true, false, false);
         assert_eq!((off.double_grants, off.shared_hold_steps), (1, 0));
         // Robot 1 comes west, in C holding B, while robot 0 is in B holding C.
-        let mut head_on = MonitorReport::default();
-        let meet = [(grant(0, 1, 2), &east[..]), (grant(1, 1, 2), &west[..])];
-        check_grants(&map, &meet, true, &mut head_on);
-        assert_eq!(head_on.double_grants, 1);
+        let meet = [grant(0, 1, 1, 1, 2), grant(1, 1, 1, 1, 2)];
+        assert_eq!(replay(&meet, false, true, false).double_grants, 1);
+    }
+
+    /// At wall-clock pace each answer is a decision of its own. Robot 1, behind robot 0 on the
+    /// corridor, is told A..=C at decision 3, after robot 0 left C at decision 2; heard in any
+    /// order, that is no double grant, and nothing is checked before both robots' next grants
+    /// are in. Told C while robot 0 still held it (robot 0's next grant, of decision 4, keeps
+    /// C), it is one.
+    #[test]
+    fn decisions_are_compared_in_the_coordinators_order_not_the_wires() {
+        // Robot 0 in B holding C, then (decision 2) in D; robot 1 in A, then A..=C.
+        let first = [grant(0, 1, 1, 1, 2), grant(1, 1, 1, 0, 0)];
+        let left = grant(0, 2, 2, 3, 3);
+        let took = grant(1, 2, 3, 0, 2);
+        let on_time = replay(&[first[0], first[1], left, took], true, false, false);
+        let late = replay(&[first[0], first[1], took, left], true, false, false);
+        for r in [&on_time, &late] {
+            assert_eq!(r.double_grants, 0, "{:?}", r.examples);
+        }
+        // Decision 3 waits for robot 0's next grant (it could still be told something then).
+        assert_eq!(
+            (on_time.grant_steps_checked, late.grant_steps_checked),
+            (2, 2)
+        );
+        let flushed = replay(&[first[0], first[1], took, left], true, false, true);
+        assert_eq!((flushed.grant_steps_checked, flushed.double_grants), (3, 0));
+        // Robot 0's second grant comes after robot 1 was told C, still holding C: a double grant.
+        let stayed = grant(0, 2, 4, 2, 2);
+        let r = replay(&[first[0], first[1], took, stayed], true, false, true);
+        // Found at decision 3 and again at 4, where robot 0 is told C while robot 1 holds it.
+        assert_eq!(r.double_grants, 2, "{:?}", r.examples);
+        assert!(r.examples[0].contains("decision 3"), "{:?}", r.examples);
+    }
+
+    /// A grant outside its robot's sequence (a forgery with a made-up `seq`) is never
+    /// replayed: it is counted, and the real sequence is checked as if it were not there.
+    #[test]
+    fn a_grant_out_of_sequence_is_counted_not_replayed() {
+        let forged = Grant {
+            seq: 1_000,
+            ..grant(1, 1, 1, 0, 3)
+        };
+        let r = replay(
+            &[grant(0, 1, 1, 0, 3), forged, grant(1, 1, 1, 3, 3)],
+            true,
+            false,
+            true,
+        );
+        assert_eq!(
+            (r.unchained_grants, r.double_grants),
+            (1, 1),
+            "{:?}",
+            r.examples
+        );
+    }
+
+    /// The sweep finds exactly the pairs a comparison of every pair finds.
+    #[test]
+    fn the_disc_sweep_finds_every_overlapping_pair() {
+        let mut rng = fastrand::Rng::with_seed(7);
+        for _ in 0..200 {
+            let at: Vec<Pose> = (0..30)
+                .map(|i| Pose {
+                    robot: i,
+                    x_m: rng.f64() * 6.0,
+                    y_m: rng.f64() * 3.0,
+                    step: 0,
+                    t_s: 0.0,
+                    heading_rad: 0.0,
+                    v_mps: 0.0,
+                })
+                .collect();
+            let mut all = Vec::new();
+            for a in 0..at.len() {
+                for b in a + 1..at.len() {
+                    let d = (at[a].x_m - at[b].x_m).hypot(at[a].y_m - at[b].y_m);
+                    if d < 0.5 {
+                        all.push((a, b));
+                    }
+                }
+            }
+            let swept: Vec<(usize, usize)> = overlapping_discs(&at, 0.5)
+                .into_iter()
+                .map(|(a, b, _)| (a, b))
+                .collect();
+            assert_eq!(swept, all);
+        }
     }
 }

@@ -81,7 +81,7 @@ pub fn run_json(args: &[&str]) -> serde_json::Value {
 
 /// What every fleet run is held to, faults or not: no robot–robot collision, no robot outside
 /// the areas it holds and, over processes, no area granted to two live robots and no two
-/// robots' discs overlapping by the independent monitor.
+/// robots' discs overlapping by the independent monitor, which replayed every grant.
 pub fn assert_safe(v: &serde_json::Value, at: &str) {
     assert_eq!(v["collisions"], 0, "{at}: collisions in {v}");
     assert_eq!(
@@ -91,6 +91,13 @@ pub fn assert_safe(v: &serde_json::Value, at: &str) {
     if v.get("transport").is_some() {
         assert_eq!(v["double_grants"], 0, "{at}: double grants");
         assert_eq!(v["physical_overlaps"], 0, "{at}: physical overlaps");
+        // Every grant on the wire was one of the coordinator's, in its sequence: the monitor
+        // compared them all.
+        let m = &v["transport"]["monitor"];
+        assert_eq!(
+            m["unchained_grants"], 0,
+            "{at}: grants out of sequence: {m}"
+        );
     }
 }
 

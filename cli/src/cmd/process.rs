@@ -228,6 +228,7 @@ pub fn coordinator(a: CoordinatorArgs) -> Result<ExitCode> {
         dt_control_s: fleet.mpc.dt_s,
         claims: fleet.claims,
         lifelong,
+        realtime: a.realtime,
     };
     let rt = claimnav_runtime::transport::runtime(2)?;
     rt.block_on(claimnav_runtime::coordinator::run(cfg))?;
