@@ -310,6 +310,24 @@ fn robots_follow_each_other_over_processes_under_message_loss() {
     let off = run_json(&[&base[..], &["--sharing", "off"]].concat());
     assert_success(&off, "sharing off");
     assert_eq!(off["shared_holds"], 0);
+    // At wall-clock pace robots are told at decisions of their own: a follower is told the
+    // shared area only once its leader was told what makes the share allowed, so the monitor,
+    // which compares what was told, sees shares and no double grant, under loss too.
+    let wall = run_json(&[
+        "run",
+        "--scenario",
+        "s4",
+        "--seed",
+        "1",
+        "--realtime",
+        "--faults",
+        "drop=0.2",
+    ]);
+    assert_success(&wall, "wall clock, 20 % drop");
+    assert!(
+        wall["shared_holds"].as_u64().unwrap() > 0,
+        "nobody followed: {wall}"
+    );
 }
 
 /// The safety monitor sees what it must: nothing under the claim policy, and the overlapping

@@ -243,6 +243,7 @@ pub fn transport_json(o: &SimOutcome) -> serde_json::Value {
         + o.coordinator.as_ref().map_or(0, |c| c.bytes_sent)
         + agents.iter().map(|a| a.bytes_sent).sum::<u64>();
     let cpu: Vec<f64> = agents.iter().filter_map(|a| a.cpu_s).collect();
+    let rss: Vec<f64> = agents.iter().filter_map(|a| a.rss_max_mb).collect();
     let lat = Stats::of(&o.latency_ms);
     serde_json::json!({
         "processes": 2 + o.robots,
@@ -255,6 +256,13 @@ pub fn transport_json(o: &SimOutcome) -> serde_json::Value {
         "sim_cpu_s": o.sim_cpu_s,
         "reports_missing": o.agents.iter().filter(|a| a.is_none()).count() + usize::from(o.coordinator.is_none()),
         "late_commands": o.late_commands,
+        // Of the commands the sim waited for (one a live robot a step), those that missed
+        // their control period (none in lockstep, which waits for every one).
+        "late_steps_pct": (o.commands_awaited > 0)
+            .then(|| 100.0 * o.late_commands as f64 / o.commands_awaited as f64),
+        "agent_rss_max_mb": Stats::of(&rss),
+        "coordinator_rss_max_mb": o.coordinator.as_ref().and_then(|c| c.rss_max_mb),
+        "sim_rss_max_mb": o.sim_rss_max_mb,
         "dead_agents": o.dead_agents,
         "revived_agents": o.revived_agents,
         "rejected_messages": o.sim_rejected_messages

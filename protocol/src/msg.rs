@@ -497,6 +497,9 @@ pub struct AgentReport {
     pub left_held_steps: u32,
     /// CPU time the agent process used, s (`None` where the OS does not tell).
     pub cpu_s: Option<f64>,
+    /// The most resident memory the agent process had, MB (`None` where the OS does not
+    /// tell).
+    pub rss_max_mb: Option<f64>,
     /// Messages the agent sent, and their payload bytes.
     pub messages_sent: u64,
     pub bytes_sent: u64,
@@ -572,7 +575,11 @@ impl AgentReport {
                 self.robot
             ));
         }
-        if !(samples_ok(&self.t_mpc_ms) && samples_ok(&self.t_total_ms) && time_ok(self.cpu_s)) {
+        if !(samples_ok(&self.t_mpc_ms)
+            && samples_ok(&self.t_total_ms)
+            && time_ok(self.cpu_s)
+            && time_ok(self.rss_max_mb))
+        {
             return Err(format!(
                 "report of robot {} with times out of range or too many",
                 self.robot
@@ -588,6 +595,7 @@ impl CoordinatorReport {
     pub fn validate(&self, robots: usize, areas: usize) -> Result<(), String> {
         let why = if !(samples_ok(&self.step_ms)
             && time_ok(self.cpu_s)
+            && time_ok(self.rss_max_mb)
             && time_ok(self.largest_group_mean))
         {
             Some("times out of range or too many")
@@ -627,6 +635,8 @@ pub struct CoordinatorReport {
     /// Progress reports that claimed an area beyond the robot's grant (refused).
     pub refused_reports: u64,
     pub cpu_s: Option<f64>,
+    /// The most resident memory the coordinator process had, MB.
+    pub rss_max_mb: Option<f64>,
     pub messages_sent: u64,
     pub bytes_sent: u64,
     pub faults_dropped: u64,

@@ -412,6 +412,8 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
         // Wait for this step's grant, repeating the report while it does not come.
         let mut patience = crate::transport::Patience::new(cfg.patience);
         let mut stopped = false;
+        let mut backoff = crate::transport::Backoff::new(Duration::from_millis(20));
+        let mut repeat_at = tokio::time::Instant::now() + backoff.wait();
         while !core.granted(pose.step) {
             tokio::select! {
                 s = grant_sub.recv_async() => {
@@ -427,7 +429,8 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
                     let Ok(s) = s else { break 'run };
                     hear_route(&mut core, &s, &who, &mut rejected);
                 }
-                _ = tokio::time::sleep(Duration::from_millis(20)) => {
+                _ = tokio::time::sleep_until(repeat_at) => {
+                    repeat_at = tokio::time::Instant::now() + backoff.wait();
                     if patience.expired() {
                         return Err(Error::Timeout {
                             what: format!("agent {id}: no grant for step {}", pose.step),
@@ -472,6 +475,7 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
         report.ros = Some(b.report);
     }
     report.cpu_s = cpu_time_s();
+    report.rss_max_mb = crate::transport::rss_max_mb();
     let (m, b) = bus.sent();
     report.messages_sent = m + 1;
     report.bytes_sent = b;
@@ -631,6 +635,7 @@ impl AgentCore {
                 capped_solves: 0,
                 left_held_steps: 0,
                 cpu_s: None,
+                rss_max_mb: None,
                 messages_sent: 0,
                 bytes_sent: 0,
                 faults_dropped: 0,

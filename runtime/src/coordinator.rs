@@ -469,6 +469,10 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                             grant_seq[i] += 1;
                             let (v, cx, cl) = deciding(life.as_ref(), &ctx, claims, i);
                             let g = grant_now(v, decision.max(1), cx, &heard, cl, &k_never, &last, grant_seq[i], p.step, &p);
+                            let g = match cfg.realtime {
+                                true => told_share(&map, g, cx, &last_grant, |l| deciding(life.as_ref(), &ctx, claims, l).0),
+                                false => g,
+                            };
                             last_grant[i] = Some(g);
                             g
                         }
@@ -733,6 +737,12 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     step,
                     p,
                 );
+                let g = match cfg.realtime {
+                    true => told_share(&map, g, cx, &last_grant, |l| {
+                        deciding(life.as_ref(), &ctx, claims, l).0
+                    }),
+                    false => g,
+                };
                 last_grant[i] = Some(g);
                 tracing::debug!(
                     robot,
@@ -778,6 +788,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         step_ms: step_ms.into_vec(),
         refused_reports: refused,
         cpu_s: cpu_time_s(),
+        rss_max_mb: crate::transport::rss_max_mb(),
         messages_sent: messages_sent + 1,
         bytes_sent,
         faults_dropped: bus.injected().0,
@@ -834,6 +845,53 @@ fn deciding<'a, 'm>(
     match life {
         Some(l) => (l.version(i), l.fleet.ctx(), l.fleet.claims()),
         None => (0, ctx, claims),
+    }
+}
+
+/// At wall-clock pace each robot is told the state of its own decision, so a leader may not be
+/// told yet what makes a follower's share of its area one the sharing rule allows (that it
+/// holds past the area). A follower is told the area it would share only once its leader's
+/// newest grant — what the leader was told, on its current route — allows the share; until
+/// then it is told one area less, and an answer after the leader's tells it the rest. Its
+/// claims are unchanged (it is told less than it holds, never more), so what the robots have
+/// been told is at every decision a state the sharing rule allows: what the safety monitor
+/// checks. In lockstep every robot is told the same decision and this is not needed.
+fn told_share(
+    map: &SemanticMap,
+    g: Grant,
+    ctx: &Ctx<'_>,
+    told: &[Option<Grant>],
+    route_version: impl Fn(usize) -> u32,
+) -> Grant {
+    let Some(l) = g.leader.map(|l| l.robot as usize) else {
+        return g;
+    };
+    // Already in the shared area: it was told it at an earlier decision.
+    if g.held_to <= g.k {
+        return g;
+    }
+    let allowed = told
+        .get(l)
+        .copied()
+        .flatten()
+        .filter(|lt| lt.route_version == route_version(l))
+        .is_some_and(|lt| {
+            claimnav_map::follow::leads(
+                map,
+                ctx.table.route(l),
+                lt.k as usize,
+                lt.held_to as usize,
+                ctx.table.route(g.robot as usize),
+                g.held_to as usize,
+            )
+        });
+    match allowed {
+        true => g,
+        false => Grant {
+            held_to: g.held_to - 1,
+            leader: None,
+            ..g
+        },
     }
 }
 

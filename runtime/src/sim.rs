@@ -106,11 +106,15 @@ pub struct SimOutcome {
     pub latency_ms: Vec<f64>,
     /// Commands that missed their control period (`realtime` only).
     pub late_commands: u64,
+    /// Commands the sim waited for: one per live robot and control step.
+    pub commands_awaited: u64,
     pub agents: Vec<Option<AgentReport>>,
     pub coordinator: Option<CoordinatorReport>,
     pub sim_messages_sent: u64,
     pub sim_bytes_sent: u64,
     pub sim_cpu_s: Option<f64>,
+    /// The most resident memory the sim process had, MB.
+    pub sim_rss_max_mb: Option<f64>,
     /// Messages the sim's fault injector dropped.
     pub sim_faults_dropped: u64,
     /// Robots whose agent process went away during the run and did not come back.
@@ -235,6 +239,7 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
         starts.iter().map(|p| vec![[p.x_m, p.y_m]]).collect();
     let mut latency_ms = crate::transport::Samples::default();
     let mut late = 0u64;
+    let mut awaited_n = 0u64;
     let mut step = 0u64;
     let mut ros_odometry_sent = None;
     let period = Duration::from_secs_f64(setup.dt_control_s);
@@ -270,8 +275,10 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
                 bus.put(&keys.robot(p.robot, RobotTopic::Pose), p).await?;
             }
             let mut got: Vec<Option<Command>> = vec![None; n];
+            awaited_n += awaited(&got, &liveness.dead).count() as u64;
             let mut give_up = crate::transport::Patience::new(cfg.patience);
-            let mut resend = tokio::time::Instant::now() + RESEND;
+            let mut backoff = crate::transport::Backoff::new(RESEND);
+            let mut resend = tokio::time::Instant::now() + backoff.wait();
             while awaited(&got, &liveness.dead).next().is_some() {
                 // At wall-clock pace too, a pose whose command has not come is sent again within
                 // the period: a lost pose (or progress, grant, command) then costs 30 ms, not the
@@ -320,7 +327,7 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
                                 bus.put(&keys.robot(p.robot, RobotTopic::Pose), p).await?;
                             }
                         }
-                        resend = tokio::time::Instant::now() + RESEND;
+                        resend = tokio::time::Instant::now() + backoff.wait();
                     }
                 }
             }
@@ -433,11 +440,13 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
         contact_points,
         latency_ms: latency_ms.into_vec(),
         late_commands: late,
+        commands_awaited: awaited_n,
         agents,
         coordinator,
         sim_messages_sent: sent,
         sim_bytes_sent: bytes,
         sim_cpu_s: cpu_time_s(),
+        sim_rss_max_mb: crate::transport::rss_max_mb(),
         sim_faults_dropped: bus.injected().0,
         dead_agents: liveness.dead.iter().copied().collect(),
         revived_agents: liveness

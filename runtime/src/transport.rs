@@ -387,11 +387,24 @@ pub fn decode_finished(
     Ok(f)
 }
 
-/// CPU time this process has used, s (Linux: `/proc/self/schedstat`).
+/// CPU time this process has used, all its threads, s (Linux: `/proc/self/stat`).
 pub fn cpu_time_s() -> Option<f64> {
-    let text = std::fs::read_to_string("/proc/self/schedstat").ok()?;
-    let ns: f64 = text.split_whitespace().next()?.parse().ok()?;
-    Some(ns * 1e-9)
+    // utime and stime (fields 14 and 15) count every thread of the process, in clock ticks of
+    // USER_HZ, which is 100 on Linux (`/proc/self/schedstat` counts the main thread only).
+    let text = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let after_name = &text[text.rfind(')')? + 2..];
+    let mut fields = after_name.split_whitespace().skip(11);
+    let user: f64 = fields.next()?.parse().ok()?;
+    let system: f64 = fields.next()?.parse().ok()?;
+    Some((user + system) / 100.0)
+}
+
+/// The most resident memory this process has had, MB (`VmHWM`), where the OS tells.
+pub fn rss_max_mb() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = text.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
 }
 
 /// A multi-thread runtime (Zenoh panics on a current-thread one) with `workers` threads.
@@ -401,6 +414,29 @@ pub fn runtime(workers: usize) -> Result<tokio::runtime::Runtime> {
         .enable_all()
         .build()
         .map_err(Error::io("starting the async runtime"))
+}
+
+/// Waits between repeats of a message that is not answered yet: the first after `first`, each
+/// next one twice as long, up to eight times `first`. A lost message costs little, and a fleet
+/// whose answers are late because the host is busy (a hundred processes on two cores) is not
+/// buried under its own repeats.
+#[derive(Debug, Clone, Copy)]
+pub struct Backoff {
+    first: Duration,
+    next: Duration,
+}
+
+impl Backoff {
+    pub fn new(first: Duration) -> Self {
+        Self { first, next: first }
+    }
+
+    /// How long to wait before the next repeat.
+    pub fn wait(&mut self) -> Duration {
+        let now = self.next;
+        self.next = (self.next * 2).min(self.first * 8);
+        now
+    }
 }
 
 /// Follows the agents' liveliness tokens: the robots whose agent process has gone.
@@ -578,5 +614,21 @@ mod samples_tests {
         assert!(s.values().contains(&((SAMPLES_KEPT + 9) as f64)));
         assert!(!s.values().contains(&9.0));
         assert!(s.values().contains(&10.0));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Repeats come at 20, 40, 80 and then every 160 ms; the process's own figures read.
+    #[test]
+    fn repeats_back_off_to_eight_times_the_first_wait() {
+        let mut b = Backoff::new(Duration::from_millis(20));
+        let waits: Vec<u128> = (0..6).map(|_| b.wait().as_millis()).collect();
+        assert_eq!(waits, [20, 40, 80, 160, 160, 160]);
+        let cpu = cpu_time_s().unwrap();
+        assert!(cpu >= 0.0, "{cpu}");
+        assert!(rss_max_mb().unwrap() > 1.0);
     }
 }
