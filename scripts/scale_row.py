@@ -1,0 +1,41 @@
+"""Reads `claimnav run --realtime --json` lines (scripts/scale-processes.sh) and prints a Markdown
+table: per fleet size, late control steps, pose→command latency, each agent's CPU and peak RSS,
+the coordinator's and the sim's CPU, and the safety figures. A run that crashed is a row that
+says so; no input at all is an error."""
+
+import json
+import sys
+
+
+def fmt(x, nd=1):
+    return "null" if x is None else f"{x:.{nd}f}"
+
+
+def main():
+    rows = [json.loads(line) for line in sys.stdin if line.strip()]
+    if not rows:
+        sys.exit("scale_row: no run to report")
+    print("| robots | processes | late_steps_pct | pose→command p50 / p99 (ms) | agent CPU (% of one core, avg / max) | agent peak RSS (MB, avg / max) | coordinator CPU (% of one core) | sim CPU (% of one core) | T_mpc median / p99 (ms) | double grants / collisions / overlaps | robots home in the window |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for v in rows:
+        if "crashed" in v:
+            print(f"| {v['crashed']} | crashed: no JSON | | | | | | | | | |")
+            continue
+        t = v["transport"]
+        wall = t["wall_time_s"]
+        lat = t["pose_to_command_ms"] or {}
+        cpu, rss, mpc = t["agent_cpu_pct_of_wall"], t["agent_rss_max_mb"], v["t_mpc_ms"]
+        share = lambda s: None if s is None else 100.0 * s / wall
+        print(
+            f"| {v['robots']} | {t['processes']} | {fmt(t['late_steps_pct'])} "
+            f"| {fmt(lat.get('p50'))} / {fmt(lat.get('p99'))} "
+            f"| {fmt(cpu['avg'], 2)} / {fmt(cpu['max'], 2)} | {fmt(rss['avg'])} / {fmt(rss['max'])} "
+            f"| {fmt(share(t['coordinator_cpu_s']))} | {fmt(share(t['sim_cpu_s']))} "
+            f"| {fmt(mpc['median'], 2)} / {fmt(mpc['p99'], 1)} "
+            f"| {v['double_grants']} / {v['collisions']} / {v['physical_overlaps']} "
+            f"| {v['robots_done']} of {v['robots']} in {fmt(t['sim_time_s'], 0)} s |"
+        )
+
+
+if __name__ == "__main__":
+    main()
