@@ -12,7 +12,13 @@ def fmt(x, nd=1):
 
 
 def main():
-    rows = [json.loads(line) for line in sys.stdin if line.strip()]
+    # One JSON value per run, pretty-printed or not, one after the other.
+    text, rows, at = sys.stdin.read(), [], 0
+    decoder = json.JSONDecoder()
+    while text[at:].strip():
+        at += len(text[at:]) - len(text[at:].lstrip())
+        v, at = decoder.raw_decode(text, at)
+        rows.append(v)
     if not rows:
         sys.exit("scale_row: no run to report")
     print("| robots | processes | late_steps_pct | pose→command p50 / p99 (ms) | agent CPU (% of one core, avg / max) | agent peak RSS (MB, avg / max) | coordinator CPU (% of one core) | sim CPU (% of one core) | T_mpc median / p99 (ms) | double grants / collisions / overlaps | robots home in the window |")
