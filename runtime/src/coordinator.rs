@@ -321,6 +321,8 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     // rerouted round it (an agent back later drives nothing new).
                     let now_s = next_step as f64 * setup.dt_control_s;
                     tracing::info!(robot = id, sim_s = now_s, "agent gone: its tasks fail, the others are rerouted round its areas");
+                    // A change of state: grants after it read a new decision.
+                    decision += 1;
                     for j in l.robot_gone(i, now_s) {
                         last[j] = l.last(j);
                         bus.put(&keys.robot(j as u32, RobotTopic::Route), &l.route_msg(j)).await?;
@@ -355,6 +357,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 };
                 match c.with_route(&ctx, i, &full_routes[i][..=end]) {
                     Ok((cut, mut restored)) => {
+                        decision += 1;
                         groups = update(&cut, &mut restored).groups;
                         ctx = cut;
                         last[i] = end;
