@@ -5,9 +5,10 @@ latency at wall-clock pace (the runs of scripts/scale-processes.sh, read from th
 writes). The first two are the figures of docs/BENCHMARKS.md, passed here as they are there.
 Usage: python3 scripts/plot_scale.py RUNS.jsonl OUT.svg"""
 
-import json
 import math
 import sys
+
+from scale_row import read_runs
 
 # docs/BENCHMARKS.md, "One claim update" (whole-run means) and "One simulator tick".
 CLAIM_UPDATE_MS = [(12, 0.002), (100, 0.035), (300, 0.123), (1000, 1.013)]
@@ -15,13 +16,7 @@ SIM_TICK_US = [(12, 5.75), (30, 16.0), (100, 45.7), (300, 145.0)]
 
 
 def runs(path):
-    text, out, at = open(path).read(), [], 0
-    decoder = json.JSONDecoder()
-    while text[at:].strip():
-        at += len(text[at:]) - len(text[at:].lstrip())
-        v, at = decoder.raw_decode(text, at)
-        if "crashed" not in v:
-            out.append(v)
+    out = [v for v in read_runs(open(path).read()) if "crashed" not in v]
     if not out:
         sys.exit("plot_scale: no run in " + path)
     return out

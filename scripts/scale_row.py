@@ -11,14 +11,19 @@ def fmt(x, nd=1):
     return "null" if x is None else f"{x:.{nd}f}"
 
 
-def main():
-    # One JSON value per run, pretty-printed or not, one after the other.
-    text, rows, at = sys.stdin.read(), [], 0
+def read_runs(text):
+    """The runs in `text`: one JSON value per run, pretty-printed or not, one after the other."""
+    rows, at = [], 0
     decoder = json.JSONDecoder()
     while text[at:].strip():
         at += len(text[at:]) - len(text[at:].lstrip())
         v, at = decoder.raw_decode(text, at)
         rows.append(v)
+    return rows
+
+
+def main():
+    rows = read_runs(sys.stdin.read())
     if not rows:
         sys.exit("scale_row: no run to report")
     print("| robots | processes | late_steps_pct | pose→command p50 / p99 (ms) | agent CPU (% of one core, avg / max) | agent peak RSS (MB, avg / max) | coordinator CPU (% of one core) | sim CPU (% of one core) | T_mpc median / p99 (ms) | double grants / collisions / overlaps | robots home in the window |")

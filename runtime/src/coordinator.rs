@@ -472,10 +472,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                             grant_seq[i] += 1;
                             let (v, cx, cl) = deciding(life.as_ref(), &ctx, claims, i);
                             let g = grant_now(v, decision.max(1), cx, &heard, cl, &k_never, &last, grant_seq[i], p.step, &p);
-                            let g = match cfg.realtime {
-                                true => told_share(&map, g, cx, &last_grant, |l| deciding(life.as_ref(), &ctx, claims, l).0),
-                                false => g,
-                            };
+                            let g = told_share(cfg.realtime, &map, g, cx, &last_grant, |l| deciding(life.as_ref(), &ctx, claims, l).0);
                             last_grant[i] = Some(g);
                             g
                         }
@@ -625,9 +622,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             // Each robot's newest report, as it came: nobody waits for anybody.
             let mut newest: BTreeMap<u32, Progress> = BTreeMap::new();
             for (_, row) in std::mem::take(&mut pending) {
-                for (robot, p) in row {
-                    newest.insert(robot, p);
-                }
+                newest.extend(row);
             }
             let mut reports: Vec<Progress> = newest.into_values().collect();
             reports.sort_by_key(|p| (p.step, p.robot));
@@ -740,12 +735,9 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     step,
                     p,
                 );
-                let g = match cfg.realtime {
-                    true => told_share(&map, g, cx, &last_grant, |l| {
-                        deciding(life.as_ref(), &ctx, claims, l).0
-                    }),
-                    false => g,
-                };
+                let g = told_share(cfg.realtime, &map, g, cx, &last_grant, |l| {
+                    deciding(life.as_ref(), &ctx, claims, l).0
+                });
                 last_grant[i] = Some(g);
                 tracing::debug!(
                     robot,
@@ -858,15 +850,17 @@ fn deciding<'a, 'm>(
 /// then it is told one area less, and an answer after the leader's tells it the rest. Its
 /// claims are unchanged (it is told less than it holds, never more), so what the robots have
 /// been told is at every decision a state the sharing rule allows: what the safety monitor
-/// checks. In lockstep every robot is told the same decision and this is not needed.
+/// checks. In lockstep (`realtime` false) every robot is told the same decision and `g` is
+/// told as it is.
 fn told_share(
+    realtime: bool,
     map: &SemanticMap,
     g: Grant,
     ctx: &Ctx<'_>,
     told: &[Option<Grant>],
     route_version: impl Fn(usize) -> u32,
 ) -> Grant {
-    let Some(l) = g.leader.map(|l| l.robot as usize) else {
+    let Some(l) = g.leader.map(|l| l.robot as usize).filter(|_| realtime) else {
         return g;
     };
     // Already in the shared area: it was told it at an earlier decision.

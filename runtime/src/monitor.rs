@@ -276,12 +276,12 @@ impl Replay {
                 break;
             };
             // A live robot with no next grant in could still be told something at `at`.
-            let blocked = (0..n).any(|i| heads[i].is_none() && !dead.contains(&(i as u32)));
-            let early = blocked && !flush && self.n_waiting > WAITING_MAX;
-            if blocked && !flush && !early {
+            let blocked =
+                !flush && (0..n).any(|i| heads[i].is_none() && !dead.contains(&(i as u32)));
+            if blocked && self.n_waiting <= WAITING_MAX {
                 break;
             }
-            r.early_replays += u64::from(early);
+            r.early_replays += u64::from(blocked);
             let changed: Vec<usize> = (0..n).filter(|&i| heads[i] == Some(at)).collect();
             for &i in &changed {
                 let key = self.waiting[i].first_key_value().map(|(k, _)| *k);
