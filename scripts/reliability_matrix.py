@@ -4,11 +4,13 @@ process faults, over seeds 1..K, on the given scenarios. Prints a Markdown table
 Usage: python3 scripts/reliability_matrix.py K "SCENARIOS" [ROWS]
   ROWS: only the row of this name, or else the rows whose name contains it ("wall-clock" selects the rows at
   wall-clock pace, "lockstep" the others); the fault-free row of the same pace is always run:
-  slowdowns are measured against it.
-The binary is $CLAIMNAV_BIN, or target/release/claimnav.
+  slowdowns are measured against it. Several, separated by "|": the rows any of them selects.
+The binary is $CLAIMNAV_BIN, or target/release/claimnav. $CLAIMNAV_MATRIX_ARGS: flags added to
+every run (`--router`: the matrix through a Zenoh router).
 """
 import json
 import os
+import shlex
 import subprocess
 import sys
 
@@ -44,7 +46,8 @@ COLUMNS = 13
 
 
 def run(binary, scenario, seed, args):
-    cmd = [binary, "run", "--scenario", scenario, "--seed", str(seed), *args, "--json"]
+    extra = shlex.split(os.environ.get("CLAIMNAV_MATRIX_ARGS", ""))
+    cmd = [binary, "run", "--scenario", scenario, "--seed", str(seed), *args, *extra, "--json"]
     p = subprocess.run(cmd, capture_output=True, text=True)
     try:
         return json.loads(p.stdout)
@@ -88,17 +91,22 @@ def row(scenario, name, docs, clean):
             f"| {slow} | {wall:.1f} |")
 
 
+def selects(only, name):
+    """Whether the filter `only` selects the row `name`: "lockstep" the rows not at wall-clock
+    pace, a row's whole name that row alone, anything else the rows whose name contains it."""
+    if only == "lockstep":
+        return WALL not in name
+    if any(n == only for n, _ in ROWS):
+        return name == only
+    return only in name
+
+
 def main():
     k = int(sys.argv[1]) if len(sys.argv) > 1 else 10
     scenarios = (sys.argv[2] if len(sys.argv) > 2 else "s2 s4").split()
     only = sys.argv[3] if len(sys.argv) > 3 else ""
     binary = os.environ.get("CLAIMNAV_BIN", "target/release/claimnav")
-    if only == "lockstep":
-        selected = [r for r in ROWS if WALL not in r[0]]
-    elif any(name == only for name, _ in ROWS):
-        selected = [r for r in ROWS if r[0] == only]
-    else:
-        selected = [r for r in ROWS if only in r[0]]
+    selected = [r for r in ROWS if any(selects(part, r[0]) for part in only.split("|"))]
     paces = {WALL in name for name, _ in selected}
     rows = [r for r in ROWS if r in selected or (r[0] in ("none", "none" + WALL) and (WALL in r[0]) in paces)]
     print(HEADER)

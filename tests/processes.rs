@@ -600,6 +600,7 @@ fn launch_of(
         secure: false,
         impostor: None,
         ros: false,
+        router: None,
     }
 }
 

@@ -83,6 +83,10 @@ pub struct TaskClientArgs {
     /// prints it).
     #[arg(long, required = true)]
     pub connect: Vec<String>,
+    /// peer: link to the peers at --connect; client: link only to the Zenoh router (zenohd)
+    /// at --connect.
+    #[arg(long, default_value_t, env = "CLAIMNAV_ZENOH_MODE")]
+    pub mode: claimnav_runtime::transport::Mode,
     /// The fleet's name: the key-space prefix of its processes.
     #[arg(long, default_value = "default", env = "CLAIMNAV_FLEET")]
     pub fleet: String,
@@ -155,6 +159,10 @@ pub struct ViewCmdArgs {
     /// one router's, where the fleet runs through `zenohd`).
     #[arg(long, required = true)]
     pub connect: Vec<String>,
+    /// peer: link to the peers at --connect; client: link only to the Zenoh router (zenohd)
+    /// at --connect.
+    #[arg(long, default_value_t, env = "CLAIMNAV_ZENOH_MODE")]
+    pub mode: claimnav_runtime::transport::Mode,
     /// The fleet's name: the key-space prefix of its processes.
     #[arg(long, default_value = "default", env = "CLAIMNAV_FLEET")]
     pub fleet: String,
@@ -396,6 +404,10 @@ pub struct NetArgs {
     /// Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447.
     #[arg(long)]
     pub connect: Vec<String>,
+    /// peer: listen (--listen) and link to the peers at --connect; client: link only to the
+    /// Zenoh router (zenohd) at --connect, listen nowhere.
+    #[arg(long, default_value_t, env = "CLAIMNAV_ZENOH_MODE")]
+    pub mode: claimnav_runtime::transport::Mode,
     /// The fleet's name: the key-space prefix of one run's processes.
     #[arg(long, default_value = "default", env = "CLAIMNAV_FLEET")]
     pub fleet: String,
@@ -415,6 +427,7 @@ impl NetArgs {
         Ok(claimnav_runtime::Transport {
             listen: self.listen.clone(),
             connect: self.connect.clone(),
+            mode: self.mode,
             faults: self.faults.clone(),
             tls: tls_of(self.tls.as_deref(), who)?,
         })
@@ -521,6 +534,19 @@ pub struct RunArgs {
     /// rmw_zenoh, and every agent drives its robot through them (at wall-clock pace).
     #[arg(long)]
     pub ros: bool,
+    /// The router topology: start one Zenoh router (`zenohd`) and make every process its
+    /// client (none listens, each reaches the others through the router only). The JSON's
+    /// `transport.router` gives its CPU and memory.
+    #[arg(long)]
+    pub router: bool,
+    /// The `zenohd` binary of --router (`cargo install zenohd --version 1.10.2 --locked`).
+    #[arg(
+        long,
+        value_name = "PATH",
+        env = "CLAIMNAV_ZENOHD",
+        default_value = "zenohd"
+    )]
+    pub zenohd: PathBuf,
     /// Print every metric as one JSON object instead of the summary lines.
     #[arg(long)]
     pub json: bool,
@@ -665,6 +691,10 @@ pub struct SimArgs {
     /// Sim process: Zenoh endpoint to listen on.
     #[arg(long)]
     pub listen: Vec<String>,
+    /// Sim process: peer (listen on --listen, link to the peers at --connect) or client (link
+    /// only to the Zenoh router at --connect).
+    #[arg(long, default_value_t, env = "CLAIMNAV_ZENOH_MODE")]
+    pub mode: claimnav_runtime::transport::Mode,
     /// Sim process: the fleet's name [default: default, or $CLAIMNAV_FLEET].
     #[arg(long = "fleet", env = "CLAIMNAV_FLEET")]
     pub fleet_name: Option<String>,

@@ -157,6 +157,7 @@ fn transport(targets: &[String], tls: Option<crate::certs::Tls>) -> Transport {
     Transport {
         listen: vec![],
         connect: targets.to_vec(),
+        mode: crate::transport::Mode::Peer,
         faults: None,
         tls,
     }

@@ -49,8 +49,11 @@ impl Children {
         let deadline = Instant::now() + grace;
         let mut bad = Vec::new();
         if let Ok(mut v) = self.0.lock() {
+            // A run's router outlives every other process (each hears the run's end through
+            // it), and is then stopped: it never ends by itself.
+            v.sort_by_key(|(name, _)| name == ROUTER);
             for (name, c) in v.iter_mut() {
-                if on_purpose.contains(name) {
+                if on_purpose.contains(name) || name == ROUTER {
                     let _ = c.kill();
                     let _ = c.wait();
                     continue;
@@ -174,6 +177,69 @@ pub struct Launch {
     /// rmw_zenoh on a ROS graph of its own (it listens, every agent connects), and the agents
     /// drive through it (`--ros`). Implies wall-clock pace.
     pub ros: bool,
+    /// The router topology: the `zenohd` binary to start (the real Zenoh router) on a
+    /// loopback port; every process is then a client of it, listens nowhere and reaches the
+    /// others only through it. Not with `secure` ([`Transport`]'s client mode says why).
+    pub router: Option<PathBuf>,
+}
+
+/// The name of a `--router` run's Zenoh router among the run's [`Children`].
+const ROUTER: &str = "router";
+
+/// Starts `zenohd` (the Zenoh router of a `--router` run) listening on `endpoint`, scouting
+/// off (the run's processes connect to it by address), and waits until it accepts connections.
+fn start_router(exe: &Path, endpoint: &str, port: u16, log: &Path) -> Result<Child> {
+    let log_file = std::fs::File::create(log).map_err(Error::io("creating the router's log"))?;
+    let mut child = Proc::new(exe)
+        .args(["--listen", endpoint, "--no-multicast-scouting"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(log_file)
+        .spawn()
+        .map_err(|e| {
+            Error::Run(format!(
+                "starting the Zenoh router {}: {e} (install it with `cargo install zenohd --version {ZENOHD_VERSION} --locked`, or name it with --zenohd PATH)",
+                exe.display()
+            ))
+        })?;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let why = loop {
+        if std::net::TcpStream::connect(("127.0.0.1", port)).is_ok() {
+            return Ok(child);
+        }
+        if let Ok(Some(status)) = child.try_wait() {
+            break format!("exited ({status}) before it listened on {endpoint}");
+        }
+        if Instant::now() > deadline {
+            break format!("did not listen on {endpoint} within 20 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let _ = child.kill();
+    let _ = child.wait();
+    Err(Error::Run(format!(
+        "the Zenoh router {} {why}:\n{}",
+        exe.display(),
+        log_tail(log)
+    )))
+}
+
+/// What the router with process id `pid` has cost so far: CPU s and peak RSS MB.
+fn router_usage(pid: u32) -> RouterUsage {
+    RouterUsage {
+        cpu_s: crate::transport::cpu_time_s_of(&format!("/proc/{pid}/stat")),
+        rss_max_mb: crate::transport::rss_max_mb_of(&format!("/proc/{pid}/status")),
+    }
+}
+
+/// The zenohd release the router topology is built and tested with: the `zenoh` crate's.
+pub const ZENOHD_VERSION: &str = "1.10.2";
+
+/// What the Zenoh router of a `--router` run cost, where the OS tells.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct RouterUsage {
+    pub cpu_s: Option<f64>,
+    pub rss_max_mb: Option<f64>,
 }
 
 /// A process fault during a run, at (the first control step at or after) a sim time.
@@ -258,6 +324,8 @@ pub struct Launched {
     pub recording: Option<crate::recorder::Recorded>,
     /// What the impostor achieved, when the run had one.
     pub impostor: Option<crate::impostor::ImpostorReport>,
+    /// What the Zenoh router cost, in the router topology.
+    pub router: Option<RouterUsage>,
 }
 
 /// Starts the run's processes and the safety monitor, waits for the sim's outcome, stops
@@ -296,7 +364,7 @@ pub fn launch_recorded(
     // coordinator and the sim, the sim to the coordinator (the lockstep's links, each a
     // configured one that Zenoh re-opens whenever it closes: see `Transport`); the hostile
     // peer of `--hostile` connects to every process.
-    let ports = free_ports(3 + l.robots)?;
+    let ports = free_ports(4 + l.robots)?;
     // The ROS graph of a `--ros` run: plain TCP (a robot's own graph is not the fleet's).
     let ros_endpoint = format!("tcp/127.0.0.1:{}", ports[2 + l.robots]);
     let proto = if l.secure { "tls" } else { "tcp" };
@@ -304,13 +372,64 @@ pub fn launch_recorded(
     let endpoint = l.coordinator_listen.clone().unwrap_or_else(|| at(ports[0]));
     let sim_endpoint = at(ports[1]);
     let agent_endpoints: Vec<String> = ports[2..2 + l.robots].iter().map(|&p| at(p)).collect();
-    let both = vec![endpoint.clone(), sim_endpoint.clone()];
     let fleet = l
         .fleet
         .clone()
         .unwrap_or_else(|| format!("run{}", std::process::id()));
     let log_dir = LogDir::create(std::env::temp_dir().join(format!("claimnav-{fleet}")))?;
     let logs = log_dir.path.clone();
+    // The router topology: one zenohd, every process its client. What each process connects
+    // to is then the router, and none listens.
+    let router_port = ports[3 + l.robots];
+    let router_endpoint = format!("tcp/127.0.0.1:{router_port}");
+    if l.router.is_some() && l.secure {
+        return Err(Error::Argument(
+            "--router with --secure: a secure fleet is a mesh of peers (through a router every message arrives on the router's link, and the fleet's access control could not tell who sent it)".into(),
+        ));
+    }
+    let router = match &l.router {
+        Some(exe) => {
+            let child = start_router(exe, &router_endpoint, router_port, &logs.join("router.log"))?;
+            let pid = child.id();
+            children.push(ROUTER.to_owned(), child);
+            Some(pid)
+        }
+        None => None,
+    };
+    let mode = match router {
+        Some(_) => crate::transport::Mode::Client,
+        None => crate::transport::Mode::Peer,
+    };
+    // Where the coordinator and sim are reached from, and how each process joins.
+    // `both`: where the coordinator and the sim are reached; `everyone`: every process (what
+    // a recorder or a hostile peer connects to).
+    let (both, everyone) = match &router {
+        Some(_) => (vec![router_endpoint.clone()], vec![router_endpoint.clone()]),
+        None => {
+            let both = vec![endpoint.clone(), sim_endpoint.clone()];
+            let everyone = both.iter().chain(&agent_endpoints).cloned().collect();
+            (both, everyone)
+        }
+    };
+    // A process's own endpoints: `--connect` (and `--listen` for a peer).
+    let net_args = |listen: &str, connect: &[&String]| -> Vec<String> {
+        match &router {
+            Some(_) => vec![
+                "--mode".to_owned(),
+                "client".to_owned(),
+                "--connect".to_owned(),
+                router_endpoint.clone(),
+            ],
+            None => {
+                let mut v: Vec<String> = connect
+                    .iter()
+                    .flat_map(|c| ["--connect".to_owned(), (*c).clone()])
+                    .collect();
+                v.extend(["--listen".to_owned(), listen.to_owned()]);
+                v
+            }
+        }
+    };
     // A secure run's certificates: made for this run, removed with its logs.
     let certs = match l.secure {
         true => {
@@ -368,8 +487,6 @@ pub fn launch_recorded(
         s(method),
         s("--max-time-s"),
         l.max_time_s.to_string(),
-        s("--listen"),
-        endpoint.clone(),
         s("--fleet"),
         fleet.clone(),
         s("--sharing"),
@@ -377,6 +494,7 @@ pub fn launch_recorded(
         s("--claim-ahead"),
         s(if l.claim_near { "near" } else { "far" }),
     ]);
+    coordinator_args.extend(net_args(&endpoint, &[]));
     coordinator_args.extend(l.lifelong.iter().cloned());
     if l.realtime || l.ros {
         coordinator_args.push(s("--realtime"));
@@ -386,9 +504,11 @@ pub fn launch_recorded(
         let tls = certs
             .as_ref()
             .map_or(String::new(), |d| format!(" --tls {}", d.display()));
-        eprintln!(
-            "task API: claimnav task submit --connect {endpoint} --fleet {fleet}{tls} --goal STATION"
-        );
+        let reach = match router {
+            Some(_) => format!("--mode client --connect {router_endpoint}"),
+            None => format!("--connect {endpoint}"),
+        };
+        eprintln!("task API: claimnav task submit {reach} --fleet {fleet}{tls} --goal STATION");
     }
     let coordinator = spawn(s("coordinator"), coordinator_args.clone(), Stdio::null())?;
     children.push(s("coordinator"), coordinator);
@@ -400,6 +520,7 @@ pub fn launch_recorded(
         let transport = Transport {
             listen: vec![],
             connect: l.monitor_connect.clone().unwrap_or_else(|| both.clone()),
+            mode,
             faults: None,
             tls: observer_tls.clone(),
         };
@@ -450,7 +571,8 @@ pub fn launch_recorded(
         Some(hook) => {
             let transport = Transport {
                 listen: vec![],
-                connect: both.iter().chain(&agent_endpoints).cloned().collect(),
+                connect: everyone.clone(),
+                mode,
                 faults: None,
                 tls: observer_tls.clone(),
             };
@@ -486,7 +608,7 @@ pub fn launch_recorded(
     // The impostor starts before the agents, so that their setup queries can reach it.
     let (impostor_stop, impostor_rx) = tokio::sync::oneshot::channel::<()>();
     let impostor = l.impostor.map(|kind| {
-        let targets: Vec<String> = both.iter().chain(&agent_endpoints).cloned().collect();
+        let targets = everyone.clone();
         let (fleet, certs) = (fleet.clone(), certs.clone());
         let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
         let thread = std::thread::spawn(move || -> Result<crate::impostor::ImpostorReport> {
@@ -515,12 +637,6 @@ pub fn launch_recorded(
                     s("agent"),
                     s("--id"),
                     i.to_string(),
-                    s("--connect"),
-                    endpoint.clone(),
-                    s("--connect"),
-                    sim_endpoint.clone(),
-                    s("--listen"),
-                    agent_endpoint.clone(),
                     s("--fleet"),
                     fleet.clone(),
                     s("--mpc-iterations"),
@@ -529,6 +645,7 @@ pub fn launch_recorded(
                     l.mpc.time_cap_s.to_string(),
                 ],
                 ros_args,
+                net_args(agent_endpoint, &[&endpoint, &sim_endpoint]),
             ]
             .concat(),
             Stdio::null(),
@@ -537,16 +654,13 @@ pub fn launch_recorded(
     }
     let mut sim_args = vec![
         s("sim"),
-        s("--connect"),
-        endpoint.clone(),
-        s("--listen"),
-        sim_endpoint.clone(),
         s("--fleet"),
         fleet.clone(),
         s("--seed"),
         l.seed.to_string(),
         s("--json"),
     ];
+    sim_args.extend(net_args(&sim_endpoint, &[&endpoint]));
     if l.realtime || l.ros {
         sim_args.push(s("--realtime"));
     }
@@ -572,7 +686,8 @@ pub fn launch_recorded(
     let hostile = (l.hostile_hz > 0.0).then(|| {
         let transport = Transport {
             listen: vec![],
-            connect: both.iter().chain(&agent_endpoints).cloned().collect(),
+            connect: everyone.clone(),
+            mode,
             faults: None,
             tls: observer_tls.clone(),
         };
@@ -729,6 +844,7 @@ pub fn launch_recorded(
         }
         Some(Err(_)) => return Err(Error::Run("the recorder panicked during the run".into())),
     };
+    let router = router.map(router_usage);
     let bad = children.finish(Duration::from_secs(10), &ended);
     if !sim_status.success() {
         // What an impostor achieved is the news of a run it broke.
@@ -765,6 +881,7 @@ pub fn launch_recorded(
         restarts,
         recording,
         impostor,
+        router,
     })
 }
 

@@ -20,16 +20,54 @@ use zenoh::qos::CongestionControl;
 /// noticed that its old link is dead, and it then never connects), and an agent the sim cannot
 /// reach stays gone for good. So every link a run needs is a configured one: the agents, the
 /// sim and the monitor connect to the coordinator, the agents and the monitor to the sim.
+///
+/// A [`Mode::Client`] process instead listens nowhere and connects to a Zenoh router
+/// (`zenohd`) only, which routes every message: the topology of a fleet spread over Wi-Fi,
+/// where robots on different networks reach each other through the router alone.
 #[derive(Debug, Clone, Default)]
 pub struct Transport {
     pub listen: Vec<String>,
     pub connect: Vec<String>,
+    /// A peer of a mesh (the default) or a client of a Zenoh router.
+    pub mode: Mode,
     /// Faults to inject into what this process sends (tests and the reliability matrix).
     pub faults: Option<crate::faults::FaultSpec>,
     /// A secure fleet's certificates ([`crate::certs`]): every link is then mutual TLS, and
     /// the session enforces the fleet's access control on what it receives
     /// ([`claimnav_protocol::acl`]). Every endpoint must be a `tls/` one.
     pub tls: Option<crate::certs::Tls>,
+}
+
+/// How a process joins the fleet's network: Zenoh's session modes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// A peer: listens on its endpoints and links directly to the peers it connects to.
+    #[default]
+    Peer,
+    /// A client of a Zenoh router: listens nowhere, its one link is to the router it
+    /// connects to (the first of its endpoints that answers), which routes everything.
+    Client,
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "peer" => Ok(Self::Peer),
+            "client" => Ok(Self::Client),
+            _ => Err(format!("Zenoh mode {s:?}: peer or client")),
+        }
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Peer => "peer",
+            Self::Client => "client",
+        })
+    }
 }
 
 fn json_list(v: &[String]) -> String {
@@ -98,7 +136,7 @@ fn secure(
     )
 }
 
-/// Opens a peer-mode session of `fleet` (a secure fleet's access control is built from its
+/// Opens a session of `fleet` in the transport's [`Mode`] (a secure fleet's access control is built from its
 /// name and checked against its certificates'), or, without a fleet, a plain session on other
 /// keys (a robot's ROS 2 graph, [`crate::ros`]), which cannot be a secure one.
 pub(crate) async fn open(t: &Transport, fleet: Option<&str>) -> Result<Session> {
@@ -107,16 +145,38 @@ pub(crate) async fn open(t: &Transport, fleet: Option<&str>) -> Result<Session> 
         c.insert_json5(k, v)
             .map_err(|e| Error::zenoh(format!("zenoh config {k} = {v}"), e))
     };
-    set(&mut c, "mode", "\"peer\"")?;
+    set(&mut c, "mode", &format!("{:?}", t.mode.to_string()))?;
     set(&mut c, "scouting/multicast/enabled", "false")?;
     set(&mut c, "scouting/gossip/enabled", "false")?;
-    // Without an explicit listen endpoint a peer listens on every interface: keep it on the
-    // loopback unless told otherwise.
-    let listen = if t.listen.is_empty() {
-        let proto = if t.tls.is_some() { "tls" } else { "tcp" };
-        vec![format!("{proto}/127.0.0.1:0")]
-    } else {
-        t.listen.clone()
+    let listen = match t.mode {
+        // Without an explicit listen endpoint a peer listens on every interface: keep it on
+        // the loopback unless told otherwise.
+        Mode::Peer if t.listen.is_empty() => {
+            let proto = if t.tls.is_some() { "tls" } else { "tcp" };
+            vec![format!("{proto}/127.0.0.1:0")]
+        }
+        Mode::Peer => t.listen.clone(),
+        Mode::Client => {
+            if let Some(e) = t.listen.first() {
+                return Err(Error::Argument(format!(
+                    "listen endpoint {e}: a client of a Zenoh router listens nowhere (its one link is to the router)"
+                )));
+            }
+            if t.connect.is_empty() {
+                return Err(Error::Argument(
+                    "a client of a Zenoh router needs the router's endpoint to connect to (--connect tcp/HOST:7447)".into(),
+                ));
+            }
+            if t.tls.is_some() {
+                // The fleet's access control tells senders apart by the certificate of the
+                // link a message arrives on; through a router every message arrives on the
+                // router's link.
+                return Err(Error::Argument(
+                    "a secure fleet is a mesh of peers: through a Zenoh router every message would arrive on the router's link, and the fleet's access control could not tell who sent it".into(),
+                ));
+            }
+            Vec::new()
+        }
     };
     set(&mut c, "listen/endpoints", &json_list(&listen))?;
     if let Some(tls) = &t.tls {
@@ -136,11 +196,16 @@ pub(crate) async fn open(t: &Transport, fleet: Option<&str>) -> Result<Session> 
         "connect/retry",
         "{ period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 1.5 }",
     )?;
+    if t.mode == Mode::Client {
+        // A client's session opens once its router answers: wait for one still starting (a
+        // container started before the router's) for up to 30 s, not Zenoh's one try.
+        set(&mut c, "connect/timeout_ms", "30000")?;
+    }
     zenoh::open(c).await.map_err(|e| {
         Error::zenoh(
             format!(
-                "opening the session (listen {listen:?}, connect {:?})",
-                t.connect
+                "opening the {} session (listen {listen:?}, connect {:?})",
+                t.mode, t.connect
             ),
             e,
         )
@@ -389,9 +454,14 @@ pub fn decode_finished(
 
 /// CPU time this process has used, all its threads, s (Linux: `/proc/self/stat`).
 pub fn cpu_time_s() -> Option<f64> {
+    cpu_time_s_of("/proc/self/stat")
+}
+
+/// CPU time of the process whose `/proc/PID/stat` is at `stat`, all its threads, s.
+pub fn cpu_time_s_of(stat: &str) -> Option<f64> {
     // utime and stime (fields 14 and 15) count every thread of the process, in clock ticks of
     // USER_HZ, which is 100 on Linux (`/proc/self/schedstat` counts the main thread only).
-    let text = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let text = std::fs::read_to_string(stat).ok()?;
     let after_name = &text[text.rfind(')')? + 2..];
     let mut fields = after_name.split_whitespace().skip(11);
     let user: f64 = fields.next()?.parse().ok()?;
@@ -401,7 +471,12 @@ pub fn cpu_time_s() -> Option<f64> {
 
 /// The most resident memory this process has had, MB (`VmHWM`), where the OS tells.
 pub fn rss_max_mb() -> Option<f64> {
-    let text = std::fs::read_to_string("/proc/self/status").ok()?;
+    rss_max_mb_of("/proc/self/status")
+}
+
+/// The most resident memory of the process whose `/proc/PID/status` is at `status`, MB.
+pub fn rss_max_mb_of(status: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(status).ok()?;
     let line = text.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb / 1024.0)

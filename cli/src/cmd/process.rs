@@ -63,6 +63,16 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             bail!("agent {robot}: the run has robots 0..{}", fleet.robots - 1);
         }
     }
+    if a.router && a.secure {
+        bail!(
+            "--router with --secure: a secure fleet is a mesh of peers (through a router every message arrives on the router's link, and the fleet's access control could not tell who sent it; docs/security.md)"
+        );
+    }
+    if a.router && a.coordinator_listen.is_some() {
+        bail!(
+            "--router with --coordinator-listen: in the router topology the coordinator listens nowhere (the task API is reached through the router, whose endpoint the run prints)"
+        );
+    }
     if !(a.hostile.is_finite() && a.hostile >= 0.0) {
         bail!("--hostile must be a non-negative rate, not {}", a.hostile);
     }
@@ -87,6 +97,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         secure: a.secure,
         impostor: a.impostor,
         ros: a.ros,
+        router: a.router.then(|| a.zenohd.clone()),
     };
     let children = std::sync::Arc::new(launch::Children::default());
     let on_signal = children.clone();
@@ -115,6 +126,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     transport["monitor"] = serde_json::to_value(&launched.monitor)?;
     transport["hostile_sent"] = launched.hostile_sent.into();
     transport["secure"] = a.secure.into();
+    transport["router"] = serde_json::to_value(launched.router)?;
     transport["impostor"] = serde_json::to_value(&launched.impostor)?;
     transport["coordinator_restarts"] = launched
         .restarts
@@ -174,6 +186,7 @@ pub fn view(a: crate::args::ViewCmdArgs) -> Result<ExitCode> {
     let transport = claimnav_runtime::Transport {
         listen: vec![],
         connect: a.connect.clone(),
+        mode: a.mode,
         faults: None,
         tls: crate::args::tls_of(a.tls.as_deref(), Identity::Observer)?,
     };
@@ -298,6 +311,7 @@ fn ros_agent(id: u32, r: &crate::args::AgentRosArgs) -> Result<claimnav_runtime:
         transport: claimnav_runtime::Transport {
             listen: vec![],
             connect: r.ros_connect.clone(),
+            mode: claimnav_runtime::transport::Mode::Peer,
             faults: None,
             tls: None,
         },

@@ -120,6 +120,7 @@ fn process(a: SimArgs) -> Result<ExitCode> {
         transport: claimnav_runtime::Transport {
             listen: a.listen.clone(),
             connect: a.connect.clone(),
+            mode: a.mode,
             faults: a.faults.clone(),
             tls: crate::args::tls_of(a.tls.as_deref(), claimnav_protocol::acl::Identity::Sim)?,
         },
@@ -135,6 +136,7 @@ fn process(a: SimArgs) -> Result<ExitCode> {
             transport: claimnav_runtime::Transport {
                 listen: a.ros_listen.clone(),
                 connect: vec![],
+                mode: claimnav_runtime::transport::Mode::Peer,
                 faults: None,
                 tls: None,
             },

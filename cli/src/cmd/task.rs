@@ -27,6 +27,7 @@ fn transport(a: &TaskClientArgs) -> Result<(claimnav_runtime::Transport, Duratio
         claimnav_runtime::Transport {
             listen: vec![],
             connect: a.connect.clone(),
+            mode: a.mode,
             faults: None,
             tls: crate::args::tls_of(a.tls.as_deref(), claimnav_protocol::acl::Identity::Operator)?,
         },
