@@ -511,6 +511,50 @@ fn a_paused_agent_delays_no_other_robots_grants() {
     }
 }
 
+/// The router topology fails clearly without its router, and is refused with a secure fleet
+/// (whose access control tells senders apart by their links).
+#[test]
+fn a_router_run_without_zenohd_or_with_secure_fails_clearly() {
+    let missing = claimnav(&[
+        "run",
+        "--scenario",
+        "s1",
+        "--router",
+        "--zenohd",
+        "/nonexistent/zenohd",
+    ]);
+    assert_eq!(missing.status.code(), Some(1));
+    let err = text(&missing.stderr);
+    assert!(err.contains("/nonexistent/zenohd"), "{err}");
+    assert!(err.contains("cargo install zenohd"), "{err}");
+    let secure = claimnav(&["run", "--scenario", "s1", "--router", "--secure"]);
+    assert_eq!(secure.status.code(), Some(2), "{}", text(&secure.stderr));
+    assert!(text(&secure.stderr).contains("mesh of peers"));
+    // A client of a router listens nowhere and needs the router's endpoint.
+    for args in [
+        &["agent", "--id", "0", "--mode", "client"][..],
+        &[
+            "agent",
+            "--id",
+            "0",
+            "--mode",
+            "client",
+            "--connect",
+            "tcp/127.0.0.1:9",
+            "--listen",
+            "tcp/127.0.0.1:0",
+        ][..],
+    ] {
+        let out = claimnav(args);
+        assert_ne!(out.status.code(), Some(0));
+        assert!(
+            text(&out.stderr).contains("client of a Zenoh router"),
+            "{}",
+            text(&out.stderr)
+        );
+    }
+}
+
 /// A hostile peer floods every key with junk and wrong messages during a run: every process
 /// ignores and counts them, no grant changes, the run is the clean run.
 #[test]
