@@ -3,6 +3,8 @@ arrived, nobody collided and every agent reported.
   --gone-and-back ROBOT: also that ROBOT's agent was given up for gone and came back (a cut
                          longer than Zenoh's lease really expired it);
   --never-gone:          also that no agent was ever given up for gone (a cut within the lease).
+  --felt:                also that some robot's command missed its control period (a cut that
+                         really cut a link at wall-clock pace).
 """
 import json
 import sys
@@ -18,6 +20,11 @@ print("compose-test: %d/%d robots at goal at %.1f s of simulated time, %d collis
       % (done, o["robots"], o["t_end_s"], o["robot_contacts"], o["wall_time_s"],
          o["dead_agents"], o["revived_agents"]))
 args = sys.argv[1:]
+if "--felt" in args:
+    args.remove("--felt")
+    if not o["late_commands"]:
+        print("compose-test: no command was late: the cut did not cut the robots off")
+        ok = False
 if args[:1] == ["--gone-and-back"]:
     robot = int(args[1])
     if robot not in o["revived_agents"] or o["dead_agents"]:

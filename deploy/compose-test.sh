@@ -7,14 +7,20 @@
 # still complete with every robot home and no collision. The fleet is secure (mutual TLS and
 # access control, certificates made here for the test): during a wall-clock run, containers
 # without a certificate try to join, over TLS and over plain TCP, and must be refused while the
-# fleet completes. Exits non-zero on any failure.
+# fleet completes. Last, the router topology (deploy/docker-compose.router.yml): the agents on
+# two networks joined only through a zenohd container, in lockstep and then at wall-clock pace
+# with the router cut off the second network for 3 s. Exits non-zero on any failure.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 project=claimnav-test
 compose=(docker-compose -f deploy/docker-compose.yml -p "$project")
 CLAIMNAV_CERTS=$(mktemp -d)/certs
 export CLAIMNAV_CERTS
-cleanup() { "${compose[@]}" down -v --remove-orphans >/dev/null 2>&1 || true; }
+routed=(docker-compose -f deploy/docker-compose.router.yml -p claimnav-router-test)
+cleanup() {
+  "${compose[@]}" down -v --remove-orphans >/dev/null 2>&1 || true
+  "${routed[@]}" down -v --remove-orphans >/dev/null 2>&1 || true
+}
 trap 'cleanup; rm -rf "$(dirname "$CLAIMNAV_CERTS")"' EXIT
 deploy/build-image.sh
 target/release/claimnav certs --out "$CLAIMNAV_CERTS" --fleet compose --robots 3
@@ -82,3 +88,38 @@ partition() {
 }
 partition 3 --never-gone
 partition 15 "--gone-and-back 1"
+
+# The router topology: every process a client of one zenohd container; site-b's agents reach
+# the coordinator and the sim on site-a through the router alone.
+echo "compose-test: through a Zenoh router, the agents on two networks"
+docker run --rm --entrypoint /zenohd claimnav:local --version >/dev/null 2>&1 || {
+  echo "compose-test: the image has no /zenohd (put zenohd on the PATH before deploy/build-image.sh: cargo install zenohd --version 1.10.2 --locked)"; exit 1; }
+routed_run() {
+  local cut_s=$1 sim code router
+  cleanup
+  "${routed[@]}" up -d
+  sim=$("${routed[@]}" ps -q sim)
+  if [ "$cut_s" -gt 0 ]; then
+    router=$("${routed[@]}" ps -q router)
+    sleep 5
+    echo "compose-test: the router cut off site-b for $cut_s s"
+    docker network disconnect claimnav-router-test_site-b "$router"
+    sleep "$cut_s"
+    docker network connect claimnav-router-test_site-b "$router"
+  fi
+  code=$(timeout 300 docker wait "$sim") || { echo "compose-test: the routed run did not finish"; "${routed[@]}" logs --no-color | tail -40; exit 1; }
+  [ "$code" = 0 ] || { echo "compose-test: the routed sim exited with $code"; "${routed[@]}" logs --no-color | tail -40; exit 1; }
+  for service in coordinator agent-0 agent-1 agent-2; do
+    id=$("${routed[@]}" ps -q "$service")
+    c=$(timeout 30 docker wait "$id") || { echo "compose-test: $service did not stop"; exit 1; }
+    [ "$c" = 0 ] || { echo "compose-test: $service exited with $c"; docker logs "$id" | tail -20; exit 1; }
+  done
+  # The two sites share no network: site-b's agents had no other way to the coordinator.
+  for service in agent-1 agent-2; do
+    nets=$(docker inspect -f '{{range $k, $v := .NetworkSettings.Networks}}{{$k}} {{end}}' "$("${routed[@]}" ps -q "$service")")
+    [ "$nets" = "claimnav-router-test_site-b " ] || { echo "compose-test: $service is on networks $nets, not site-b alone"; exit 1; }
+  done
+  docker logs "$sim" 2>/dev/null | python3 deploy/check_outcome.py --never-gone $felt
+}
+felt= routed_run 0
+CLAIMNAV_REALTIME=true felt=--felt routed_run 3

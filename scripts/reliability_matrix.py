@@ -86,6 +86,14 @@ def row(scenario, name, docs, clean):
     slow = f"{sum(ratios) / len(ratios):.3f}" if ratios else "—"
     wall = sum(d["transport"]["wall_time_s"] for d in ok) / max(len(ok), 1)
     fail_cell = f" ({failed} runs failed to report)" if failed else ""
+    # A restart the run ended before is no restart: the row says in how many runs it was not.
+    if "coordinator restart" in name:
+        missed = sum(not d["transport"].get("coordinator_restarts") for d in ok)
+        if missed:
+            name += f" (not reached in {missed} of {n} runs: the run ended first)"
+    # Runs through a Zenoh router say so (every one of the row's runs must have had one).
+    if ok and all(d["transport"].get("router") for d in ok) and not failed:
+        name += " (through zenohd)"
     return (f"| {scenario} | {name} | {n} | {succ:.0f}{fail_cell} | {coll} | {total('double_grants')} "
             f"| {total('physical_overlaps')} | {stranded} | {waiting} | {gone} / {back} | {dropped} "
             f"| {slow} | {wall:.1f} |")

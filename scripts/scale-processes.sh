@@ -3,6 +3,8 @@
 # robots), 30 and 50 on a 12-aisle warehouse, 100 on gen100. Each fleet runs SECONDS of sim
 # time (60 by default: the figures are per control step, a whole 100-robot run lasts 432 s of
 # sim time); prints a Markdown row per fleet and writes every run's JSON to OUT.
+# $CLAIMNAV_SCALE_ARGS: flags added to every run (`--router`: every process a client of one
+# zenohd, the router topology).
 # Usage: scripts/scale-processes.sh [SECONDS] [OUT]   (about 5 min at 60 s)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -19,6 +21,6 @@ for fleet in "12 --scenario s4" "30 --map $tmp/w50.toml" "50 --map $tmp/w50.toml
   set -- $fleet
   n=$1; shift
   # A run that prints nothing stands as {"crashed": N}: reported, never dropped.
-  out=$("$bin" run "$@" --robots "$n" --seed 1 --realtime --max-time-s "$SECONDS_SIM" --json 2>/dev/null) || true
+  out=$("$bin" run "$@" --robots "$n" --seed 1 --realtime --max-time-s "$SECONDS_SIM" ${CLAIMNAV_SCALE_ARGS:-} --json 2>/dev/null) || true
   if [ -n "$out" ]; then printf '%s\n' "$out"; else printf '{"crashed": %s}\n' "$n"; fi
 done | tee "$OUT" | python3 scripts/scale_row.py

@@ -233,6 +233,30 @@ pub fn from_processes(map: &SemanticMap, o: &SimOutcome) -> RunResult {
     }
 }
 
+/// [`transport_json`] of a run `claimnav run` launched, with what the launcher saw: the safety
+/// monitor's report, the hostile messages and the impostor, the coordinator restarts, and the
+/// Zenoh router's cost (the router counted among the processes).
+pub fn launched_transport_json(
+    l: &claimnav_runtime::launch::Launched,
+    secure: bool,
+) -> serde_json::Result<serde_json::Value> {
+    let mut t = transport_json(&l.outcome);
+    t["monitor"] = serde_json::to_value(&l.monitor)?;
+    t["hostile_sent"] = l.hostile_sent.into();
+    t["secure"] = secure.into();
+    t["router"] = serde_json::to_value(l.router)?;
+    if l.router.is_some() {
+        t["processes"] = (3 + l.outcome.robots).into();
+    }
+    t["impostor"] = serde_json::to_value(&l.impostor)?;
+    t["coordinator_restarts"] = l
+        .restarts
+        .iter()
+        .map(|(at, after)| serde_json::json!({ "at_sim_s": at, "moving_again_after_s": after }))
+        .collect();
+    Ok(t)
+}
+
 /// Transport figures of a distributed run.
 pub fn transport_json(o: &SimOutcome) -> serde_json::Value {
     let agents: Vec<_> = o.agents.iter().flatten().collect();

@@ -412,13 +412,7 @@ pub fn run_report(
         unverified_grants: m.unverified_grants,
         grant_steps_checked: m.grant_steps_checked,
         dead_agents: o.dead_agents.clone(),
-        transport: {
-            let mut t = crate::report::transport_json(o);
-            t["monitor"] = serde_json::to_value(m)?;
-            t["secure"] = secure.into();
-            t["impostor"] = serde_json::to_value(&launched.impostor)?;
-            t
-        },
+        transport: crate::report::launched_transport_json(launched, secure)?,
     };
     if json {
         emit_json(serde_json::to_value(&r)?)?;

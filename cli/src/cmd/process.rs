@@ -122,17 +122,7 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
         return crate::cmd::lifelong::run_report(&src, &launched, a.json, a.secure);
     }
     let result = report::from_processes(&src.map, &launched.outcome);
-    let mut transport = report::transport_json(&launched.outcome);
-    transport["monitor"] = serde_json::to_value(&launched.monitor)?;
-    transport["hostile_sent"] = launched.hostile_sent.into();
-    transport["secure"] = a.secure.into();
-    transport["router"] = serde_json::to_value(launched.router)?;
-    transport["impostor"] = serde_json::to_value(&launched.impostor)?;
-    transport["coordinator_restarts"] = launched
-        .restarts
-        .iter()
-        .map(|(at, after)| serde_json::json!({ "at_sim_s": at, "moving_again_after_s": after }))
-        .collect();
+    let mut transport = report::launched_transport_json(&launched, a.secure)?;
     if let Some(recorded) = launched.recording {
         let mut rec = recorded.recording;
         transport["recorder"] = serde_json::to_value(recorded.counts)?;
