@@ -3,7 +3,9 @@ claim update (mean per crossing over a whole run, `update_profile`), one simulat
 (`cargo bench -p claimnav-sim --bench tick`), each agent process's CPU and the pose→command
 latency at wall-clock pace (the runs of scripts/scale-processes.sh, read from the JSON file it
 writes). The first two are the figures of docs/BENCHMARKS.md, passed here as they are there.
-Usage: python3 scripts/plot_scale.py RUNS.jsonl OUT.svg"""
+With ROUTED.jsonl (the same runs through a Zenoh router: CLAIMNAV_SCALE_ARGS=--router) the
+last two panels show those too, dashed.
+Usage: python3 scripts/plot_scale.py RUNS.jsonl OUT.svg [ROUTED.jsonl]"""
 
 import math
 import sys
@@ -46,28 +48,37 @@ def panel(x0, y0, w, h, title, unit, series, ref=None):
         s.append(f'<text x="{x0 + w - 22}" y="{py(ref[0]) - 4}" text-anchor="end" fill="grey">{ref[1]}</text>')
     for i, (label, colour, pts) in enumerate(series):
         d = " ".join(f"{px(x):.1f},{py(y):.1f}" for x, y in pts)
-        s.append(f'<polyline points="{d}" fill="none" stroke="{colour}" stroke-width="2"/>')
+        dash = ' stroke-dasharray="6 3"' if "zenohd" in label else ""
+        s.append(f'<polyline points="{d}" fill="none" stroke="{colour}" stroke-width="2"{dash}/>')
         s += [f'<circle cx="{px(x):.1f}" cy="{py(y):.1f}" r="3" fill="{colour}"/>' for x, y in pts]
         s.append(f'<text x="{x0 + 60}" y="{y0 + 34 + 14 * i}" fill="{colour}">{label}</text>')
     return s
 
 
 def main():
-    if len(sys.argv) != 3:
+    if len(sys.argv) not in (3, 4):
         sys.exit(__doc__)
-    vs = runs(sys.argv[1])
     n = lambda v: v["robots"]
-    cpu = [(n(v), v["transport"]["agent_cpu_pct_of_wall"]["avg"]) for v in vs]
-    p50 = [(n(v), v["transport"]["pose_to_command_ms"]["p50"]) for v in vs]
-    p99 = [(n(v), v["transport"]["pose_to_command_ms"]["p99"]) for v in vs]
+    cpu_of = lambda vs: [(n(v), v["transport"]["agent_cpu_pct_of_wall"]["avg"]) for v in vs]
+    lat_of = lambda vs, q: [(n(v), v["transport"]["pose_to_command_ms"][q]) for v in vs]
+    vs = runs(sys.argv[1])
+    cpu_series = [("CPU, avg over agents (mesh of peers)", "#9467bd", cpu_of(vs))]
+    lat_series = [("p50, mesh", "#ff7f0e", lat_of(vs, "p50")), ("p99, mesh", "#d62728", lat_of(vs, "p99"))]
+    if len(sys.argv) == 4:
+        routed = runs(sys.argv[3])
+        if not all(v["transport"].get("router") for v in routed):
+            sys.exit("plot_scale: a run of " + sys.argv[3] + " had no router")
+        cpu_series.append(("CPU, avg over agents, through zenohd", "#8c564b", cpu_of(routed)))
+        lat_series += [("p50 through zenohd", "#ff7f0e", lat_of(routed, "p50")),
+                       ("p99 through zenohd", "#d62728", lat_of(routed, "p99"))]
     w, h = 440, 260
     s = ['<svg xmlns="http://www.w3.org/2000/svg" width="880" height="520" font-family="sans-serif" font-size="11">',
          '<rect width="100%" height="100%" fill="white"/>']
     s += panel(0, 0, w, h, "Claim update (mean per crossing, whole run)", "ms", [("in process", "#1f77b4", CLAIM_UPDATE_MS)])
     s += panel(w, 0, w, h, "One simulator tick (50 Hz)", "µs", [("in process", "#2ca02c", SIM_TICK_US)])
-    s += panel(0, h, w, h, "Each agent process, wall-clock pace", "% of one core", [("CPU, avg over agents", "#9467bd", cpu)])
+    s += panel(0, h, w, h, "Each agent process, wall-clock pace", "% of one core", cpu_series)
     s += panel(w, h, w, h, "Pose → command, wall-clock pace, two cores", "ms",
-               [("p50", "#ff7f0e", p50), ("p99", "#d62728", p99)], ref=(200.0, "control period"))
+               lat_series, ref=(200.0, "control period"))
     s.append("</svg>")
     open(sys.argv[2], "w").write("\n".join(s) + "\n")
 

@@ -256,27 +256,13 @@ fn reproducible<'a>(command: &'a str, scenario: &'a str, seed: &'a str) -> [&'a 
 /// lockstep protocol resends until answered, so the run is the fault-free run, step for step.
 #[test]
 fn a_run_survives_dropped_duplicated_and_reordered_messages() {
-    let base = reproducible("run", "s1", "4");
-    let clean = run_json(&base);
-    let faulty = run_json(
-        &[
-            &base[..],
-            &["--faults", "drop=0.2,dup=0.05,reorder=0.1,seed=7"],
-        ]
-        .concat(),
-    );
-    assert_success(&faulty, "20 % drop");
-    assert!(faulty["transport"]["faults_dropped"].as_u64().unwrap() > 50);
+    let (clean, faulty) = claimnav_tests::assert_loss_changes_nothing(&[]);
     assert_eq!(
         (
             clean["capped_solves"].clone(),
             faulty["capped_solves"].clone()
         ),
         (0.into(), 0.into())
-    );
-    assert_eq!(
-        faulty["arrival_s"], clean["arrival_s"],
-        "same run, step for step"
     );
     let bad = claimnav(&["run", "--scenario", "s1", "--faults", "drop=1.5"]);
     assert_eq!(bad.status.code(), Some(2));

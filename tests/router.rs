@@ -12,7 +12,7 @@
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use claimnav_tests::{assert_success, command, json, run_json};
+use claimnav_tests::{assert_loss_changes_nothing, assert_success, command, json, run_json};
 
 const NEEDS: &str = "cargo install zenohd --version 1.10.2 --locked";
 
@@ -65,6 +65,21 @@ fn a_run_through_the_router_is_the_run_of_the_mesh() {
     assert!(router["cpu_s"].as_f64().unwrap() > 0.0, "{router}");
     assert!(router["rss_max_mb"].as_f64().unwrap() > 0.0, "{router}");
     assert!(mesh["transport"]["router"].is_null());
+}
+
+/// `claimnav run` of S1 seed 2 at wall-clock pace through the router `zenohd`.
+fn s1_at_wall_clock_pace(zenohd: &str) -> [&str; 9] {
+    [
+        "run",
+        "--scenario",
+        "s1",
+        "--seed",
+        "2",
+        "--realtime",
+        "--router",
+        "--zenohd",
+        zenohd,
+    ]
 }
 
 /// The inodes of the TCP sockets listening in this network namespace.
@@ -131,22 +146,11 @@ fn children_of(parent: u32) -> Vec<(u32, String)> {
 #[ignore = "needs zenohd: cargo install zenohd --version 1.10.2 --locked"]
 fn no_process_but_the_router_listens() {
     let zenohd = zenohd();
-    let child = command(&[
-        "run",
-        "--scenario",
-        "s1",
-        "--seed",
-        "2",
-        "--realtime",
-        "--router",
-        "--zenohd",
-        &zenohd,
-        "--json",
-    ])
-    .stdout(Stdio::piped())
-    .stderr(Stdio::piped())
-    .spawn()
-    .unwrap();
+    let child = command(&[&s1_at_wall_clock_pace(&zenohd)[..], &["--json"]].concat())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
     let run = child.id();
     // Every process started and linked: the coordinator, the sim, three agents, the router.
     let started = Instant::now();
@@ -191,23 +195,8 @@ fn no_process_but_the_router_listens() {
 #[ignore = "needs zenohd: cargo install zenohd --version 1.10.2 --locked"]
 fn a_run_through_the_router_survives_message_loss() {
     let zenohd = zenohd();
-    let router = ["--router", "--zenohd", &zenohd];
-    let clean = reproducible("s1", "4", &router);
-    let faulty = reproducible(
-        "s1",
-        "4",
-        &[
-            &router[..],
-            &["--faults", "drop=0.2,dup=0.05,reorder=0.1,seed=7"],
-        ]
-        .concat(),
-    );
-    assert_success(&faulty, "router, 20 % drop");
-    assert!(faulty["transport"]["faults_dropped"].as_u64().unwrap() > 50);
-    assert_eq!(
-        faulty["arrival_s"], clean["arrival_s"],
-        "same run, step for step"
-    );
+    let (_, faulty) = assert_loss_changes_nothing(&["--router", "--zenohd", &zenohd]);
+    assert!(faulty["transport"]["router"].is_object(), "{faulty}");
 }
 
 /// Through the router the coordinator is killed mid-run at wall-clock pace and a new one
@@ -216,19 +205,13 @@ fn a_run_through_the_router_survives_message_loss() {
 #[ignore = "needs zenohd: cargo install zenohd --version 1.10.2 --locked"]
 fn a_coordinator_restarted_behind_the_router_takes_the_run_on() {
     let zenohd = zenohd();
-    let v = run_json(&[
-        "run",
-        "--scenario",
-        "s1",
-        "--seed",
-        "2",
-        "--realtime",
-        "--kill-coordinator-at",
-        "5",
-        "--router",
-        "--zenohd",
-        &zenohd,
-    ]);
+    let v = run_json(
+        &[
+            &s1_at_wall_clock_pace(&zenohd)[..],
+            &["--kill-coordinator-at", "5"],
+        ]
+        .concat(),
+    );
     assert_success(&v, "router, coordinator restart");
     let restarts = v["transport"]["coordinator_restarts"].as_array().unwrap();
     assert_eq!(restarts.len(), 1, "{v}");

@@ -101,6 +101,41 @@ pub fn assert_safe(v: &serde_json::Value, at: &str) {
     }
 }
 
+/// S1 seed 4 in lockstep (the MPC's time cap lifted) with `extra` flags, clean and with a fifth
+/// of every message on every key dropped (and some duplicated and reordered): the lockstep
+/// resends until answered, so the faulty run must succeed and be the clean run, step for step.
+/// Returns both runs' JSON.
+pub fn assert_loss_changes_nothing(extra: &[&str]) -> (serde_json::Value, serde_json::Value) {
+    let base = [
+        &[
+            "run",
+            "--scenario",
+            "s1",
+            "--seed",
+            "4",
+            "--mpc-time-cap-s",
+            "30",
+        ][..],
+        extra,
+    ]
+    .concat();
+    let clean = run_json(&base);
+    let faulty = run_json(
+        &[
+            &base[..],
+            &["--faults", "drop=0.2,dup=0.05,reorder=0.1,seed=7"],
+        ]
+        .concat(),
+    );
+    assert_success(&faulty, "20 % drop");
+    assert!(faulty["transport"]["faults_dropped"].as_u64().unwrap() > 50);
+    assert_eq!(
+        faulty["arrival_s"], clean["arrival_s"],
+        "same run, step for step"
+    );
+    (clean, faulty)
+}
+
 /// [`assert_safe`], and every robot at its goal.
 pub fn assert_success(v: &serde_json::Value, at: &str) {
     assert_safe(v, at);
