@@ -498,7 +498,8 @@ fn a_paused_agent_delays_no_other_robots_grants() {
 }
 
 /// The router topology fails clearly without its router, and is refused with a secure fleet
-/// (whose access control tells senders apart by their links).
+/// (whose access control tells senders apart by their links) and with an impostor (who attacks
+/// a secure fleet's links).
 #[test]
 fn a_router_run_without_zenohd_or_with_secure_fails_clearly() {
     let missing = claimnav(&[
@@ -516,6 +517,16 @@ fn a_router_run_without_zenohd_or_with_secure_fails_clearly() {
     let secure = claimnav(&["run", "--scenario", "s1", "--router", "--secure"]);
     assert_eq!(secure.status.code(), Some(2), "{}", text(&secure.stderr));
     assert!(text(&secure.stderr).contains("mesh of peers"));
+    let impostor = claimnav(&[
+        "run",
+        "--scenario",
+        "s1",
+        "--router",
+        "--impostor",
+        "replay",
+    ]);
+    assert_eq!(impostor.status.code(), Some(2));
+    assert!(text(&impostor.stderr).contains("--impostor"));
     // A client of a router listens nowhere and needs the router's endpoint.
     for args in [
         &["agent", "--id", "0", "--mode", "client"][..],

@@ -400,7 +400,6 @@ pub fn launch_recorded(
         Some(_) => crate::transport::Mode::Client,
         None => crate::transport::Mode::Peer,
     };
-    // Where the coordinator and sim are reached from, and how each process joins.
     // `both`: where the coordinator and the sim are reached; `everyone`: every process (what
     // a recorder or a hostile peer connects to).
     let (both, everyone) = match &router {

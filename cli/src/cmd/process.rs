@@ -68,6 +68,11 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
             "--router with --secure: a secure fleet is a mesh of peers (through a router every message arrives on the router's link, and the fleet's access control could not tell who sent it; docs/security.md)"
         );
     }
+    if a.router && a.impostor.is_some() {
+        bail!(
+            "--router with --impostor: the impostor attacks the links of a mesh of peers (a secure fleet's), and a fleet behind a router is an open one"
+        );
+    }
     if a.router && a.coordinator_listen.is_some() {
         bail!(
             "--router with --coordinator-listen: in the router topology the coordinator listens nowhere (the task API is reached through the router, whose endpoint the run prints)"
