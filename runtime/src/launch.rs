@@ -383,9 +383,10 @@ pub fn launch_recorded(
     let router_port = ports[3 + l.robots];
     let router_endpoint = format!("tcp/127.0.0.1:{router_port}");
     if l.router.is_some() && l.secure {
-        return Err(Error::Argument(
-            "--router with --secure: a secure fleet is a mesh of peers (through a router every message arrives on the router's link, and the fleet's access control could not tell who sent it)".into(),
-        ));
+        return Err(Error::Argument(format!(
+            "--router with --secure: {}",
+            crate::transport::SECURE_IS_A_MESH
+        )));
     }
     let router = match &l.router {
         Some(exe) => {

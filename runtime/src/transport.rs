@@ -70,6 +70,11 @@ impl std::fmt::Display for Mode {
     }
 }
 
+/// Why a secure fleet has no router: its access control tells senders apart by the certificate
+/// of the link a message arrives on, and through a router every message arrives on the
+/// router's link (docs/security.md).
+pub const SECURE_IS_A_MESH: &str = "a secure fleet is a mesh of peers: through a Zenoh router every message would arrive on the router's link, and the fleet's access control could not tell who sent it (docs/security.md)";
+
 fn json_list(v: &[String]) -> String {
     let items: Vec<String> = v.iter().map(|e| format!("{e:?}")).collect();
     format!("[{}]", items.join(","))
@@ -136,9 +141,9 @@ fn secure(
     )
 }
 
-/// Opens a session of `fleet` in the transport's [`Mode`] (a secure fleet's access control is built from its
-/// name and checked against its certificates'), or, without a fleet, a plain session on other
-/// keys (a robot's ROS 2 graph, [`crate::ros`]), which cannot be a secure one.
+/// Opens a session of `fleet` in the transport's [`Mode`] (a secure fleet's access control is
+/// built from its name and checked against its certificates'), or, without a fleet, a plain
+/// session on other keys (a robot's ROS 2 graph, [`crate::ros`]), which cannot be a secure one.
 pub(crate) async fn open(t: &Transport, fleet: Option<&str>) -> Result<Session> {
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: &str| {
@@ -168,12 +173,7 @@ pub(crate) async fn open(t: &Transport, fleet: Option<&str>) -> Result<Session> 
                 ));
             }
             if t.tls.is_some() {
-                // The fleet's access control tells senders apart by the certificate of the
-                // link a message arrives on; through a router every message arrives on the
-                // router's link.
-                return Err(Error::Argument(
-                    "a secure fleet is a mesh of peers: through a Zenoh router every message would arrive on the router's link, and the fleet's access control could not tell who sent it".into(),
-                ));
+                return Err(Error::Argument(SECURE_IS_A_MESH.into()));
             }
             Vec::new()
         }

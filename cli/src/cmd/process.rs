@@ -65,7 +65,8 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     }
     if a.router && a.secure {
         bail!(
-            "--router with --secure: a secure fleet is a mesh of peers (through a router every message arrives on the router's link, and the fleet's access control could not tell who sent it; docs/security.md)"
+            "--router with --secure: {}",
+            claimnav_runtime::transport::SECURE_IS_A_MESH
         );
     }
     if a.router && a.impostor.is_some() {
