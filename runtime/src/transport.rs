@@ -39,8 +39,7 @@ pub struct Transport {
 }
 
 /// How a process joins the fleet's network: Zenoh's session modes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Mode {
     /// A peer: listens on its endpoints and links directly to the peers it connects to.
     #[default]
