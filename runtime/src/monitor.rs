@@ -98,6 +98,7 @@ pub async fn run(
     let mut r = MonitorReport::default();
     let mut replay = Replay::new(n, map.areas.len());
     let mut poses: BTreeMap<u64, Vec<Option<Pose>>> = BTreeMap::new();
+    let mut previous: Vec<Option<Pose>> = vec![None; n];
     tokio::pin!(stop);
     loop {
         tokio::select! {
@@ -138,7 +139,9 @@ pub async fn run(
                 row[p.robot as usize] = Some(p);
                 if row.iter().all(Option::is_some) {
                     r.pose_steps_checked += 1;
-                    let at: Vec<Pose> = row.iter().flatten().copied().collect();
+                    let sampled: Vec<Pose> = row.iter().flatten().copied().collect();
+                    let at = at_one_time(&sampled, &previous);
+                    previous = sampled.into_iter().map(Some).collect();
                     for (a, b, d) in overlapping_discs(&at, 2.0 * claimnav_map::robot::RADIUS_M) {
                         r.physical_overlaps += 1;
                         if r.examples.len() < 5 {
@@ -164,6 +167,34 @@ pub async fn run(
     replay.run(&map, &routes, &liveness.dead, setup.sharing, true, &mut r);
     bus.close().await;
     Ok(r)
+}
+
+/// A step's poses brought to one moment, the step's first observation: at wall-clock pace
+/// the sim observes each robot at its own tick of the control period, so one step's poses are
+/// up to a period apart, and two robots following each other would look overlapping (or a
+/// meeting apart) if compared as sampled. Each later pose is moved back along the straight line
+/// from the robot's pose of the step before, which was observed before that moment (a control
+/// period of 0.2 s at 0.5 m/s: the chord of a turn of at most 1 rad/s is off its arc by under
+/// a centimetre). A pose with no such predecessor (the first step, a row that never
+/// completed) is taken as sampled. In lockstep all of a step's poses share one time and none
+/// moves.
+fn at_one_time(row: &[Pose], previous: &[Option<Pose>]) -> Vec<Pose> {
+    let t_ref = row.iter().map(|p| p.t_s).fold(f64::INFINITY, f64::min);
+    row.iter()
+        .zip(previous)
+        .map(|(p, q)| match q {
+            Some(q) if q.step + 1 == p.step && q.t_s <= t_ref && p.t_s > t_ref => {
+                let f = (t_ref - q.t_s) / (p.t_s - q.t_s);
+                Pose {
+                    x_m: q.x_m + f * (p.x_m - q.x_m),
+                    y_m: q.y_m + f * (p.y_m - q.y_m),
+                    t_s: t_ref,
+                    ..*p
+                }
+            }
+            _ => *p,
+        })
+        .collect()
 }
 
 /// The pairs of discs closer than `min_m` (centre to centre), with their distance: sorted by
@@ -475,6 +506,51 @@ mod tests {
             replay.run(&map, &routes, &Default::default(), sharing, true, &mut r);
         }
         r
+    }
+
+    fn pose(robot: u32, step: u64, t_s: f64, x_m: f64) -> Pose {
+        Pose {
+            step,
+            t_s,
+            robot,
+            x_m,
+            y_m: 0.0,
+            heading_rad: 0.0,
+            v_mps: 0.5,
+        }
+    }
+
+    /// Robot 1 follows robot 0 east at 0.5 m/s, 0.35 m centre to centre (0.05 m of air), and
+    /// is observed 0.18 s after it in each period, as at wall-clock pace: as sampled the two
+    /// are 0.26 m apart (overlapping discs), brought to one moment they are 0.35 m apart. A
+    /// real overlap at that moment is still one.
+    #[test]
+    fn poses_observed_apart_in_a_period_are_compared_at_one_moment() {
+        let min_m = 2.0 * claimnav_map::robot::RADIUS_M;
+        let previous = [Some(pose(0, 0, 0.0, 1.0)), Some(pose(1, 0, 0.18, 0.74))];
+        let row = [pose(0, 1, 0.2, 1.1), pose(1, 1, 0.38, 0.84)];
+        assert_eq!(
+            overlapping_discs(&row, min_m).len(),
+            1,
+            "as sampled they look overlapping"
+        );
+        let at = at_one_time(&row, &previous);
+        assert!(
+            (at[1].x_m - 0.75).abs() < 1e-9 && at[1].t_s == 0.2,
+            "{at:?}"
+        );
+        assert!(overlapping_discs(&at, min_m).is_empty());
+        // Robot 1 was 0.07 m further on: 0.28 m apart at the moment, a real overlap.
+        let close = [Some(pose(0, 0, 0.0, 1.0)), Some(pose(1, 0, 0.18, 0.81))];
+        let row = [pose(0, 1, 0.2, 1.1), pose(1, 1, 0.38, 0.91)];
+        assert_eq!(
+            overlapping_discs(&at_one_time(&row, &close), min_m).len(),
+            1
+        );
+        // In lockstep nothing moves; without a step before, nothing either.
+        let lock = [pose(0, 1, 0.2, 1.1), pose(1, 1, 0.2, 0.84)];
+        assert_eq!(at_one_time(&lock, &previous)[1].x_m, 0.84);
+        assert_eq!(at_one_time(&row, &[None, None])[1].x_m, 0.91);
     }
 
     /// A robot following another through the corridor's middle cell is a shared hold; the same

@@ -1,7 +1,8 @@
-//! The sim process: owns the simulated world ([`claimnav_sim::World`]); publishes every robot's
-//! pose at each control step, waits for every agent's command for that step (lockstep, the
-//! default) or for the end of the control period (`realtime`), integrates, and at the end
-//! collects every process's report.
+//! The sim process: owns the simulated world ([`claimnav_sim::World`]); in lockstep (the
+//! default) publishes every robot's pose at each control step, waits for every agent's command
+//! for that step and integrates; at wall-clock pace (`realtime`) integrates on its own 50 Hz
+//! clock and observes each robot once a control period at the robot's own tick
+//! ([`realtime_loop`]); at the end collects every process's report.
 
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
@@ -243,7 +244,6 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
     let mut step = 0u64;
     let mut ros_odometry_sent = None;
     let period = Duration::from_secs_f64(setup.dt_control_s);
-    let mut next_period = tokio::time::Instant::now() + period;
     if let Some(ros) = &cfg.ros {
         ros_odometry_sent = Some(
             ros_loop(
@@ -266,6 +266,26 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
             )
             .await?,
         );
+    } else if cfg.realtime {
+        realtime_loop(
+            cfg.sim.dt_s,
+            &bus,
+            &setup,
+            &mut world,
+            &goals,
+            &mut liveness,
+            &mut rejected,
+            &cmd_sub,
+            Tally {
+                arrival: &mut arrival,
+                trajectories: &mut trajectories,
+                latency_ms: &mut latency_ms,
+                late: &mut late,
+                step: &mut step,
+            },
+            &mut awaited_n,
+        )
+        .await?;
     } else {
         loop {
             let t = world.time_s();
@@ -280,14 +300,6 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
             let mut backoff = crate::transport::Backoff::new(RESEND);
             let mut resend = tokio::time::Instant::now() + backoff.wait();
             while awaited(&got, &liveness.dead).next().is_some() {
-                // At wall-clock pace too, a pose whose command has not come is sent again within
-                // the period: a lost pose (or progress, grant, command) then costs 30 ms, not the
-                // whole period for the whole fleet.
-                let wake = if cfg.realtime {
-                    next_period.min(resend)
-                } else {
-                    resend
-                };
                 tokio::select! {
                     change = liveness.next(&keys) => match change {
                         Some(Liveness::Gone(id)) => tracing::info!(robot = id, sim_s = t, "agent {id} is gone: its robot gets no more commands (the watchdog brakes it)"),
@@ -313,12 +325,8 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
                             Err(e) => rejected.note("sim", format_args!("{e:#}")),
                         }
                     }
-                    _ = tokio::time::sleep_until(wake) => {
-                        if cfg.realtime && tokio::time::Instant::now() >= next_period {
-                            late += awaited(&got, &liveness.dead).count() as u64;
-                            break;
-                        }
-                        if !cfg.realtime && give_up.expired() {
+                    _ = tokio::time::sleep_until(resend) => {
+                        if give_up.expired() {
                             let silent: Vec<usize> = awaited(&got, &liveness.dead).collect();
                             return Err(Error::Timeout { what: format!("step {step}: no command from agents {silent:?}"), after: cfg.patience, hint: String::new() });
                         }
@@ -366,10 +374,7 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
                 }
             }
             step += 1;
-            if cfg.realtime {
-                tokio::time::sleep_until(next_period).await;
-                next_period += period;
-            } else if live_done {
+            if live_done {
                 tokio::select! {
                     change = liveness.next(&keys) => {
                         if let Some(Liveness::Back(id)) = change {
@@ -492,21 +497,136 @@ fn run_over(
 
 /// Every robot's observed pose at control step `step`.
 fn poses_at(world: &mut World<'_>, step: u64) -> Result<Vec<Pose>> {
-    let t = world.time_s();
     (0..world.n_robots())
-        .map(|i| {
-            let (obs, v) = (world.observe(i)?, world.velocity(i)?.0);
-            Ok(Pose {
-                step,
-                t_s: t,
-                robot: i as u32,
-                x_m: obs.x_m,
-                y_m: obs.y_m,
-                heading_rad: obs.heading_rad,
-                v_mps: v,
-            })
-        })
+        .map(|i| observe(world, i, step))
         .collect()
+}
+
+/// Robot `i`'s observed pose now, as its pose of control step `step`.
+fn observe(world: &mut World<'_>, i: usize, step: u64) -> Result<Pose> {
+    let (obs, v) = (world.observe(i)?, world.velocity(i)?.0);
+    Ok(Pose {
+        step,
+        t_s: world.time_s(),
+        robot: i as u32,
+        x_m: obs.x_m,
+        y_m: obs.y_m,
+        heading_rad: obs.heading_rad,
+        v_mps: v,
+    })
+}
+
+/// The control-period tick at which robot `i` is observed, at wall-clock pace: the fleet's
+/// robots are spread over the period's `ticks` simulator ticks, as independent robots are (no
+/// two real bases share a clock). A fleet observed all at once has every agent solve at the
+/// same moment: on a host with fewer cores than robots the last command of the burst comes a
+/// whole burst's CPU time after the pose. Spread, each tick wakes a tenth of the fleet.
+fn phase_tick(i: usize, ticks: usize) -> usize {
+    i % ticks.max(1)
+}
+
+/// A robot's pose of its current control step, waiting for the step's command.
+struct Awaiting {
+    pose: Pose,
+    published: Instant,
+    /// The command for this pose came (and drives the robot from the tick it came in).
+    answered: bool,
+    backoff: crate::transport::Backoff,
+    resend_at: tokio::time::Instant,
+}
+
+/// The run at wall-clock pace (`realtime`): the world integrates on its own 50 Hz clock, as a
+/// real floor does; each robot is observed once per control period at its own tick
+/// ([`phase_tick`]) and drives by the newest command for its step, from the tick the command
+/// came in. A pose whose command has not come is sent again within the period (after 30, 60,
+/// 120, then every 240 ms: a lost pose, progress, grant or command costs a few tens of ms, not
+/// the period). A command still missing when the robot's next observation is due is late (the
+/// robot keeps its last command; its base's watchdog brakes it after 0.5 s).
+#[allow(clippy::too_many_arguments)]
+async fn realtime_loop(
+    dt_s: f64,
+    bus: &Bus,
+    setup: &claimnav_protocol::msg::Setup,
+    world: &mut World<'_>,
+    goals: &[claimnav_map::Vec2],
+    liveness: &mut crate::transport::AgentLiveness,
+    rejected: &mut crate::transport::Rejections,
+    cmd_sub: &crate::transport::Subscription,
+    tally: Tally<'_>,
+    awaited_n: &mut u64,
+) -> Result<()> {
+    let n = goals.len();
+    let ticks = (setup.dt_control_s / dt_s).round().max(1.0) as usize;
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(dt_s));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut waiting: Vec<Option<Awaiting>> = (0..n).map(|_| None).collect();
+    let mut k = 0usize;
+    loop {
+        tokio::select! {
+            change = liveness.next(&bus.keys) => match change {
+                Some(Liveness::Gone(id)) => tracing::info!(robot = id, sim_s = world.time_s(), "agent {id} is gone: its robot gets no more commands (the watchdog brakes it)"),
+                Some(Liveness::Back(id)) => tracing::info!(robot = id, sim_s = world.time_s(), "agent {id} is back: its commands are waited for again"),
+                None => {}
+            },
+            s = cmd_sub.recv_async() => {
+                let Ok(s) = s else { return Err(Error::zenoh("receiving commands", "the session closed")) };
+                match decode_sample::<Command>(&s) {
+                    Ok(c) if (c.robot as usize) < n && c.validate().is_ok() => {
+                        let i = c.robot as usize;
+                        let Some(w) = waiting[i].as_mut().filter(|w| !w.answered && w.pose.step == c.step) else {
+                            continue; // a repeat, or for an earlier step
+                        };
+                        tally.latency_ms.push(w.published.elapsed().as_secs_f64() * 1e3);
+                        w.answered = true;
+                        debug_assert!(c.outcome != SolveOutcome::Parked || c.arrived);
+                        let _ = world.command(i, claimnav_sim::Command { v_mps: c.v_mps, omega_radps: c.omega_radps, stamp_s: world.time_s() });
+                    }
+                    Ok(c) => rejected.note("sim", format_args!("command for robot {} (v {}, ω {})", c.robot, c.v_mps, c.omega_radps)),
+                    Err(e) => rejected.note("sim", format_args!("{e:#}")),
+                }
+            }
+            _ = tick.tick() => {
+                let phase = k % ticks;
+                if phase == 0 {
+                    if k > 0 {
+                        *tally.step += 1;
+                        if !setup.lifelong {
+                            for (i, traj) in tally.trajectories.iter_mut().enumerate() {
+                                if let Ok(p) = world.pose(i) {
+                                    traj.push([p.x_m, p.y_m]);
+                                }
+                            }
+                        }
+                    }
+                    if run_over(setup, tally.arrival, liveness, world.time_s()).0 {
+                        break;
+                    }
+                }
+                let now = tokio::time::Instant::now();
+                for (i, slot) in waiting.iter_mut().enumerate() {
+                    let alive = !liveness.dead.contains(&(i as u32));
+                    if phase_tick(i, ticks) == phase {
+                        if alive && slot.as_ref().is_some_and(|w| !w.answered) {
+                            *tally.late += 1;
+                        }
+                        let pose = observe(world, i, *tally.step)?;
+                        bus.put(&bus.keys.robot(pose.robot, RobotTopic::Pose), &pose).await?;
+                        *awaited_n += u64::from(alive);
+                        let mut backoff = crate::transport::Backoff::new(RESEND);
+                        let resend_at = now + backoff.wait();
+                        *slot = Some(Awaiting { pose, published: Instant::now(), answered: false, backoff, resend_at });
+                    } else if let Some(w) = slot.as_mut().filter(|w| !w.answered && w.resend_at <= now) {
+                        bus.put(&bus.keys.robot(w.pose.robot, RobotTopic::Pose), &w.pose).await?;
+                        w.resend_at = now + w.backoff.wait();
+                    }
+                }
+                world.step();
+                mark_arrivals(world, goals, tally.arrival);
+                k += 1;
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The robot's odometry: its true pose and speeds (the sim's odometry frame is the map's).
