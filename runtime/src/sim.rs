@@ -537,8 +537,8 @@ struct Awaiting {
 
 /// The run at wall-clock pace (`realtime`): the world integrates on its own 50 Hz clock, as a
 /// real floor does; each robot is observed once per control period at its own tick
-/// ([`phase_tick`]) and drives by the newest command for its step, from the tick the command
-/// came in. A pose whose command has not come is sent again within the period (after 30, 60,
+/// ([`phase_tick`]; the first step's at once) and drives by the newest command for its step,
+/// from the tick the command came in. A pose whose command has not come is sent again within the period (after 30, 60,
 /// 120, then every 240 ms: a lost pose, progress, grant or command costs a few tens of ms, not
 /// the period). A command still missing when the robot's next observation is due is late (the
 /// robot keeps its last command; its base's watchdog brakes it after 0.5 s).
@@ -605,7 +605,11 @@ async fn realtime_loop(
                 let now = tokio::time::Instant::now();
                 for (i, slot) in waiting.iter_mut().enumerate() {
                     let alive = !liveness.dead.contains(&(i as u32));
-                    if phase_tick(i, ticks) == phase {
+                    // The first step observes everyone at once: the coordinator starts deciding
+                    // once every robot has said where it is (spread, the first robots would
+                    // wait most of a period for the last).
+                    let due = if k < ticks { k == 0 } else { phase_tick(i, ticks) == phase };
+                    if due {
                         if alive && slot.as_ref().is_some_and(|w| !w.answered) {
                             *tally.late += 1;
                         }
