@@ -6,7 +6,8 @@
 //!   allows ([`claimnav_map::follow::leads`]: the area allows it, the leader is in it and holds
 //!   past it, both pass it the same way) and no third robot holds it; such decisions are
 //!   counted as **shared holds** — and
-//! - each **physical overlap**: at a control step, two robots' discs overlapping.
+//! - each **physical overlap**: at a control step, two robots' discs overlapping (the step's
+//!   poses brought to one moment: at wall-clock pace each robot is observed at its own tick).
 //!
 //! "At once" is the coordinator's own order: every grant names the decision of the
 //! coordinator's state it reads ([`Grant::decision`]), and a robot's grant stands for it until
