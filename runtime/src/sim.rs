@@ -244,48 +244,28 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
     let mut step = 0u64;
     let mut ros_odometry_sent = None;
     let period = Duration::from_secs_f64(setup.dt_control_s);
+    let floor = Floor {
+        dt_s: cfg.sim.dt_s,
+        bus: &bus,
+        setup: &setup,
+        world: &mut world,
+        goals: &goals,
+        liveness: &mut liveness,
+        rejected: &mut rejected,
+        cmds: &cmd_sub,
+    };
+    let tally = Tally {
+        arrival: &mut arrival,
+        trajectories: &mut trajectories,
+        latency_ms: &mut latency_ms,
+        late: &mut late,
+        awaited: &mut awaited_n,
+        step: &mut step,
+    };
     if let Some(ros) = &cfg.ros {
-        ros_odometry_sent = Some(
-            ros_loop(
-                ros,
-                cfg.sim.dt_s,
-                &bus,
-                &setup,
-                &mut world,
-                &goals,
-                &mut liveness,
-                &mut rejected,
-                &cmd_sub,
-                Tally {
-                    arrival: &mut arrival,
-                    trajectories: &mut trajectories,
-                    latency_ms: &mut latency_ms,
-                    late: &mut late,
-                    step: &mut step,
-                },
-            )
-            .await?,
-        );
+        ros_odometry_sent = Some(ros_loop(ros, floor, tally).await?);
     } else if cfg.realtime {
-        realtime_loop(
-            cfg.sim.dt_s,
-            &bus,
-            &setup,
-            &mut world,
-            &goals,
-            &mut liveness,
-            &mut rejected,
-            &cmd_sub,
-            Tally {
-                arrival: &mut arrival,
-                trajectories: &mut trajectories,
-                latency_ms: &mut latency_ms,
-                late: &mut late,
-                step: &mut step,
-            },
-            &mut awaited_n,
-        )
-        .await?;
+        realtime_loop(floor, tally).await?;
     } else {
         loop {
             let t = world.time_s();
@@ -471,7 +451,23 @@ struct Tally<'a> {
     trajectories: &'a mut [Vec<[f64; 2]>],
     latency_ms: &'a mut crate::transport::Samples,
     late: &'a mut u64,
+    /// Commands waited for (one per live robot and step).
+    awaited: &'a mut u64,
     step: &'a mut u64,
+}
+
+/// What a wall-clock run's loop drives and listens to.
+struct Floor<'a, 'm> {
+    /// The simulator's tick, s.
+    dt_s: f64,
+    bus: &'a Bus,
+    setup: &'a claimnav_protocol::msg::Setup,
+    world: &'a mut World<'m>,
+    goals: &'a [claimnav_map::Vec2],
+    liveness: &'a mut crate::transport::AgentLiveness,
+    rejected: &'a mut crate::transport::Rejections,
+    /// The fleet's command key.
+    cmds: &'a crate::transport::Subscription,
 }
 
 /// Whether the run is over: every robot whose agent is alive has arrived (a gone agent's
@@ -542,19 +538,17 @@ struct Awaiting {
 /// 120, then every 240 ms: a lost pose, progress, grant or command costs a few tens of ms, not
 /// the period). A command still missing when the robot's next observation is due is late (the
 /// robot keeps its last command; its base's watchdog brakes it after 0.5 s).
-#[allow(clippy::too_many_arguments)]
-async fn realtime_loop(
-    dt_s: f64,
-    bus: &Bus,
-    setup: &claimnav_protocol::msg::Setup,
-    world: &mut World<'_>,
-    goals: &[claimnav_map::Vec2],
-    liveness: &mut crate::transport::AgentLiveness,
-    rejected: &mut crate::transport::Rejections,
-    cmd_sub: &crate::transport::Subscription,
-    tally: Tally<'_>,
-    awaited_n: &mut u64,
-) -> Result<()> {
+async fn realtime_loop(floor: Floor<'_, '_>, tally: Tally<'_>) -> Result<()> {
+    let Floor {
+        dt_s,
+        bus,
+        setup,
+        world,
+        goals,
+        liveness,
+        rejected,
+        cmds: cmd_sub,
+    } = floor;
     let n = goals.len();
     let ticks = (setup.dt_control_s / dt_s).round().max(1.0) as usize;
     let mut tick = tokio::time::interval(Duration::from_secs_f64(dt_s));
@@ -615,7 +609,7 @@ async fn realtime_loop(
                         }
                         let pose = observe(world, i, *tally.step)?;
                         bus.put(&bus.keys.robot(pose.robot, RobotTopic::Pose), &pose).await?;
-                        *awaited_n += u64::from(alive);
+                        *tally.awaited += u64::from(alive);
                         let mut backoff = crate::transport::Backoff::new(RESEND);
                         let resend_at = now + backoff.wait();
                         *slot = Some(Awaiting { pose, published: Instant::now(), answered: false, backoff, resend_at });
@@ -665,19 +659,17 @@ fn odometry(obs: &Pose, omega_radps: f64) -> ros::Odometry {
 /// control period and drives by the newest `cmd_vel` it heard. A period in which a robot under
 /// way (commanded before, not arrived) heard no `cmd_vel` is a late command; pose→command latency is from a robot's odometry
 /// to the first `cmd_vel` after it.
-#[allow(clippy::too_many_arguments)]
-async fn ros_loop(
-    cfg: &RosSim,
-    dt_s: f64,
-    bus: &Bus,
-    setup: &claimnav_protocol::msg::Setup,
-    world: &mut World<'_>,
-    goals: &[claimnav_map::Vec2],
-    liveness: &mut crate::transport::AgentLiveness,
-    rejected: &mut crate::transport::Rejections,
-    claimnav_cmds: &crate::transport::Subscription,
-    tally: Tally<'_>,
-) -> Result<u64> {
+async fn ros_loop(cfg: &RosSim, floor: Floor<'_, '_>, tally: Tally<'_>) -> Result<u64> {
+    let Floor {
+        dt_s,
+        bus,
+        setup,
+        world,
+        goals,
+        liveness,
+        rejected,
+        cmds: claimnav_cmds,
+    } = floor;
     let n = goals.len();
     let graph = RosGraph::open(&cfg.transport).await?;
     let mut odom = Vec::with_capacity(n);
