@@ -337,3 +337,87 @@ fn settings_the_solver_refuses_are_an_error_at_construction() {
         assert!(claimnav_agent::GroupMpc::new(params).is_err());
     }
 }
+
+/// A robot waiting at the end of what it holds (an interface it may not cross yet: a wall)
+/// asks the same every step once it stands: it is answered without a solve, keeps off the wall,
+/// and the moment the interface opens (its walls and path change) it solves again and drives on.
+#[test]
+fn a_robot_at_rest_before_a_closed_interface_is_answered_without_a_solve_and_goes_on_when_it_opens()
+{
+    use claimnav_agent::StepDetail;
+    let corridor = l_corridor();
+    let interface = Wall::Segment([v(1.5, 0.0), v(1.5, 0.8)]);
+    let closed: Vec<Wall> = corridor.iter().cloned().chain([interface]).collect();
+    let to_interface = [v(0.4, 0.4), v(1.5, 0.4)];
+    let to_goal = [v(0.4, 0.4), v(2.6, 0.4)];
+    let mut mpc = Mpc::new(MpcParams::default()).unwrap();
+    let mut x = [0.4, 0.4, 0.0, 0.0];
+    let (mut v_cmd, mut w_cmd) = (0.0, 0.0);
+    let mut details = Vec::new();
+    let mut min_gap_m = f64::INFINITY;
+    let opens_at = 600; // ticks of 20 ms: the grant comes at 12 s
+    let mut reached = None;
+    for tick in 0..1500 {
+        let open = tick >= opens_at;
+        if tick % 10 == 0 {
+            let (walls, path) = if open {
+                (&corridor, &to_goal[..])
+            } else {
+                (&closed, &to_interface[..])
+            };
+            let out = mpc
+                .step(&MpcInput {
+                    state: x,
+                    path,
+                    speed_limit_mps: &[0.5],
+                    walls,
+                    leaders: &[],
+                })
+                .unwrap();
+            assert_eq!(out.status, MpcStatus::Solved, "tick {tick}");
+            details.push((tick, out.detail));
+            (v_cmd, w_cmd) = (out.v_mps, out.omega_radps);
+        }
+        let dv = (v_cmd - x[3]).clamp(-0.5 * 0.02, 0.5 * 0.02);
+        x[3] += dv;
+        x[2] += w_cmd * 0.02;
+        x[0] += x[3] * x[2].cos() * 0.02;
+        x[1] += x[3] * x[2].sin() * 0.02;
+        if !open {
+            min_gap_m = min_gap_m.min(1.5 - x[0]);
+        }
+        if reached.is_none() && v(x[0], x[1]).distance(v(2.6, 0.4)) < 0.1 && x[3] < 0.05 {
+            reached = Some(tick);
+        }
+    }
+    assert!(
+        min_gap_m >= 0.15 - 0.01,
+        "touched the interface: {min_gap_m} m"
+    );
+    let waiting: Vec<_> = details.iter().filter(|(t, _)| *t < opens_at).collect();
+    let at_rest = waiting
+        .iter()
+        .filter(|(_, d)| *d == StepDetail::AtRest)
+        .count();
+    // It drives ~1 m at up to 0.5 m/s and brakes: standing after ~5 s of the 12.
+    assert!(
+        at_rest >= waiting.len() / 3,
+        "{at_rest} of {} waiting steps answered at rest: {details:?}",
+        waiting.len()
+    );
+    // Once it answers at rest it stays at rest until the interface opens.
+    let first = waiting
+        .iter()
+        .position(|(_, d)| *d == StepDetail::AtRest)
+        .unwrap();
+    assert!(
+        waiting[first..]
+            .iter()
+            .all(|(_, d)| *d == StepDetail::AtRest),
+        "{details:?}"
+    );
+    let opened = details.iter().find(|(t, _)| *t == opens_at).unwrap();
+    assert!(matches!(opened.1, StepDetail::Qp(_)), "{opened:?}");
+    let reached = reached.expect("goal reached once the interface opened");
+    assert!(reached > opens_at, "{reached}");
+}

@@ -567,7 +567,8 @@ fn run_drawn(
                 };
                 // Wall-clock time of the whole MPC step (linearisation, assembly, solves): the
                 // paper's T_mpc. (Clarabel's own `solve_time` reads higher than this.)
-                // Steps that solved no QP (turning in place) are not MPC samples.
+                // Steps that solved no QP (turning in place, or at rest and asked the same again)
+                // are not MPC samples.
                 let solved_qp: Vec<bool> = if joint {
                     vec![outs.iter().any(|o| o.subproblems > 0)]
                 } else {

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use crate::error::{Error, Result};
 use claimnav_agent::config::{StepInput, advance_index};
-use claimnav_agent::{Holding, Mpc, MpcParams, MpcStatus, leader_wall};
+use claimnav_agent::{Holding, Mpc, MpcParams, MpcStatus, StepDetail, leader_wall};
 use claimnav_map::geometry::disc_in_union;
 use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2, robot};
 use claimnav_protocol::PROTOCOL_VERSION;
@@ -911,7 +911,9 @@ impl AgentCore {
             ));
             solved_qp = out.subproblems > 0;
             let outcome = match out.status {
-                MpcStatus::Solved if out.subproblems == 0 => SolveOutcome::Aligned,
+                MpcStatus::Solved if out.detail == StepDetail::AlignInPlace => {
+                    SolveOutcome::Aligned
+                }
                 MpcStatus::Solved => SolveOutcome::Solved,
                 MpcStatus::Infeasible => SolveOutcome::Infeasible,
                 MpcStatus::TimeCapped => SolveOutcome::TimeCapped,

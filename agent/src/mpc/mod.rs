@@ -154,6 +154,9 @@ pub enum StepDetail {
     Qp(SolverStatus),
     /// Stopped and facing away from the path: the robot turns in place; no QP.
     AlignInPlace,
+    /// Standing where the last solved step left it at rest, asked what that step was asked:
+    /// told to stand, no QP (see [`Mpc::step`]).
+    AtRest,
 }
 
 /// A controller that cannot run at all: bad settings, a QP the solver refuses to set up, or
@@ -193,6 +196,75 @@ pub struct Mpc {
     params: MpcParams,
     mem: Memory,
     qp: Qp,
+    /// The last step that was solved and left the robot at rest, with what it was asked.
+    rest: Option<Box<AtRest>>,
+}
+
+/// A solved step whose command leaves the robot at rest (a robot waiting at the end of what it
+/// holds for its next grant), kept with its question: asked again, the robot stands.
+struct AtRest {
+    state: [f64; 4],
+    path: Vec<Vec2>,
+    speed_limit_mps: Vec<f64>,
+    walls: Vec<Wall>,
+    leaders: Vec<Wall>,
+    out: MpcOutput,
+    mem: Memory,
+}
+
+/// At rest and the same: a speed or turn rate below this (m/s, rad/s) is no motion, and states,
+/// path points and wall corners this close (m, rad, m/s) are the same. A solve that ends a wait
+/// leaves speed and turn rate decaying towards zero for seconds (the input-rate penalty), well
+/// below anything a base can act on.
+const AT_REST_TOL: f64 = 1e-3;
+
+impl AtRest {
+    /// `out`, solved for `input`, kept if it leaves the robot standing.
+    fn keep(input: &MpcInput<'_>, out: &MpcOutput, mem: &Memory) -> Option<Box<Self>> {
+        let still = out.status == MpcStatus::Solved
+            && out.subproblems > 0
+            && input.state[3].abs() <= AT_REST_TOL
+            && out.v_mps.abs() <= AT_REST_TOL
+            && out.omega_radps.abs() <= AT_REST_TOL;
+        still.then(|| {
+            Box::new(Self {
+                state: input.state,
+                path: input.path.to_vec(),
+                speed_limit_mps: input.speed_limit_mps.to_vec(),
+                walls: input.walls.to_vec(),
+                leaders: input.leaders.to_vec(),
+                out: out.clone(),
+                mem: mem.clone(),
+            })
+        })
+    }
+
+    /// `input` is the question this answered: the robot where it stood, the same path, limits,
+    /// walls and leaders.
+    fn asks(&self, input: &MpcInput<'_>) -> bool {
+        fn near(a: Vec2, b: Vec2) -> bool {
+            (a.x - b.x).abs().max((a.y - b.y).abs()) <= AT_REST_TOL
+        }
+        fn all_near(a: &[Vec2], b: &[Vec2]) -> bool {
+            a.len() == b.len() && a.iter().zip(b).all(|(a, b)| near(*a, *b))
+        }
+        fn same_walls(a: &[Wall], b: &[Wall]) -> bool {
+            a.len() == b.len()
+                && a.iter().zip(b).all(|(a, b)| match (a, b) {
+                    (Wall::Segment(a), Wall::Segment(b)) => all_near(a, b),
+                    (Wall::Polygon(a), Wall::Polygon(b)) => all_near(a, b),
+                    _ => false,
+                })
+        }
+        self.state
+            .iter()
+            .zip(&input.state)
+            .all(|(a, b)| (a - b).abs() <= AT_REST_TOL)
+            && self.speed_limit_mps == input.speed_limit_mps
+            && all_near(&self.path, input.path)
+            && same_walls(&self.walls, input.walls)
+            && same_walls(&self.leaders, input.leaders)
+    }
 }
 
 impl std::fmt::Debug for Mpc {
@@ -211,6 +283,7 @@ impl Mpc {
             params,
             mem: Memory::new(params.horizon.max(1)),
             qp: Qp::new(&params, 1)?,
+            rest: None,
         })
     }
 
@@ -221,25 +294,49 @@ impl Mpc {
     /// Forgets the previous solution (after a fallback stop, or a new route).
     pub fn reset(&mut self) {
         self.mem.reset();
+        self.rest = None;
     }
 
     /// One control step.
+    ///
+    /// A robot that the last solved step left at rest (its speed and the commanded speed and
+    /// turn rate within [`AT_REST_TOL`] of zero) and that is asked the same again (it stands
+    /// where it stood, and its path, speed limits, walls and leaders are those of that step: it
+    /// waits at the end of what it holds and nothing it reads changed) is told to stand, without
+    /// a solve ([`StepDetail::AtRest`]; the plan is that step's), and its controller's memory is
+    /// what that solve left. A waiting robot asks the same every step, and its QPs were most of
+    /// a waiting fleet's CPU.
     pub fn step(&mut self, input: &MpcInput<'_>) -> Result<MpcOutput, MpcError> {
         if let Some(out) = align_first(&self.params, &mut self.mem, input) {
+            self.rest = None;
             return Ok(out);
         }
+        if let Some(rest) = self.rest.as_deref().filter(|r| r.asks(input)) {
+            self.mem.clone_from(&rest.mem);
+            return Ok(MpcOutput {
+                v_mps: 0.0,
+                omega_radps: 0.0,
+                solve_time_s: 0.0,
+                subproblems: 0,
+                detail: StepDetail::AtRest,
+                ..rest.out.clone()
+            });
+        }
         let params = self.params;
-        let mut out = solve(
+        let out = solve(
             &params,
             &mut self.qp,
             &mut [&mut self.mem],
             std::slice::from_ref(input),
-        )?;
-        out.pop().ok_or(MpcError::Shape {
+        )?
+        .pop()
+        .ok_or(MpcError::Shape {
             robots: 1,
             memories: 1,
             inputs: 0,
-        })
+        })?;
+        self.rest = AtRest::keep(input, &out, &self.mem);
+        Ok(out)
     }
 }
 
@@ -289,6 +386,10 @@ impl GroupMpc {
             });
         }
         let count = members.len();
+        // A joint solve moves each member's memory on: what one kept at rest is gone.
+        for m in members.iter_mut() {
+            m.rest = None;
+        }
         let mut outs: Vec<Option<MpcOutput>> = (0..count)
             .map(|r| align_first(&pr, &mut members[r].mem, &inputs[r]))
             .collect();
