@@ -25,6 +25,16 @@ fn l_corridor() -> Vec<Wall> {
     ]
 }
 
+/// One 50 Hz tick of the unicycle `x` = [x, y, θ, v]: the base follows the commanded speed
+/// under a 0.5 m/s² acceleration limit and turns at the commanded rate.
+fn base_tick(x: &mut [f64; 4], v_cmd: f64, w_cmd: f64) {
+    const DT_S: f64 = 0.02;
+    x[3] += (v_cmd - x[3]).clamp(-0.5 * DT_S, 0.5 * DT_S);
+    x[2] += w_cmd * DT_S;
+    x[0] += x[3] * x[2].cos() * DT_S;
+    x[1] += x[3] * x[2].sin() * DT_S;
+}
+
 struct Run {
     reached_s: Option<f64>,
     min_clearance_m: f64,
@@ -63,12 +73,7 @@ fn run(params: MpcParams, start: [f64; 4], path: &[Vec2], limits: &[f64], second
             r.solve_times_s.push(out.solve_time_s);
             (v_cmd, w_cmd) = (out.v_mps, out.omega_radps);
         }
-        // The base follows the commanded speed under the acceleration limit.
-        let dv = (v_cmd - x[3]).clamp(-0.5 * 0.02, 0.5 * 0.02);
-        x[3] += dv;
-        x[2] += w_cmd * 0.02;
-        x[0] += x[3] * x[2].cos() * 0.02;
-        x[1] += x[3] * x[2].sin() * 0.02;
+        base_tick(&mut x, v_cmd, w_cmd);
         r.max_v = r.max_v.max(x[3]);
         r.max_w = r.max_w.max(w_cmd.abs());
         let p = v(x[0], x[1]);
@@ -378,11 +383,7 @@ fn a_robot_at_rest_before_a_closed_interface_is_answered_without_a_solve_and_goe
             details.push((tick, out.detail));
             (v_cmd, w_cmd) = (out.v_mps, out.omega_radps);
         }
-        let dv = (v_cmd - x[3]).clamp(-0.5 * 0.02, 0.5 * 0.02);
-        x[3] += dv;
-        x[2] += w_cmd * 0.02;
-        x[0] += x[3] * x[2].cos() * 0.02;
-        x[1] += x[3] * x[2].sin() * 0.02;
+        base_tick(&mut x, v_cmd, w_cmd);
         if !open {
             min_gap_m = min_gap_m.min(1.5 - x[0]);
         }
