@@ -604,8 +604,9 @@ async fn realtime_loop(floor: Floor<'_, '_>, tally: Tally<'_>) -> Result<()> {
                     // wait most of a period for the last).
                     let due = if k < ticks { k == 0 } else { phase_tick(i, ticks) == phase };
                     if due {
-                        if alive && slot.as_ref().is_some_and(|w| !w.answered) {
+                        if let Some(w) = slot.as_ref().filter(|w| alive && !w.answered) {
                             *tally.late += 1;
+                            tracing::debug!(robot = i, step = w.pose.step, sim_s = world.time_s(), "late: no command for robot {i}'s step {} by its next observation", w.pose.step);
                         }
                         let pose = observe(world, i, *tally.step)?;
                         bus.put(&bus.keys.robot(pose.robot, RobotTopic::Pose), &pose).await?;
