@@ -606,7 +606,7 @@ async fn realtime_loop(floor: Floor<'_, '_>, tally: Tally<'_>) -> Result<()> {
                     if due {
                         if let Some(w) = slot.as_ref().filter(|w| alive && !w.answered) {
                             *tally.late += 1;
-                            tracing::debug!(robot = i, step = w.pose.step, sim_s = world.time_s(), "late: no command for robot {i}'s step {} by its next observation", w.pose.step);
+                            tracing::debug!(robot = i, step = w.pose.step, sim_s = world.time_s(), "late: no command by the robot's next observation");
                         }
                         let pose = observe(world, i, *tally.step)?;
                         bus.put(&bus.keys.robot(pose.robot, RobotTopic::Pose), &pose).await?;

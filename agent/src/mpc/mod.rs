@@ -242,11 +242,8 @@ impl AtRest {
     /// `input` is the question this answered: the robot where it stood, the same path, limits,
     /// walls and leaders.
     fn asks(&self, input: &MpcInput<'_>) -> bool {
-        fn near(a: Vec2, b: Vec2) -> bool {
-            (a.x - b.x).abs().max((a.y - b.y).abs()) <= AT_REST_TOL
-        }
         fn all_near(a: &[Vec2], b: &[Vec2]) -> bool {
-            a.len() == b.len() && a.iter().zip(b).all(|(a, b)| near(*a, *b))
+            a.len() == b.len() && a.iter().zip(b).all(|(a, b)| a.distance(*b) <= AT_REST_TOL)
         }
         fn same_walls(a: &[Wall], b: &[Wall]) -> bool {
             a.len() == b.len()
