@@ -237,6 +237,129 @@ fn a_restarted_coordinator_rebuilds_the_holdings_and_the_run_completes() {
     assert!(o["coordinator"].is_object(), "the new coordinator reported");
 }
 
+/// Hellos reach the sim before its setup does (on a starved host the coordinator answers
+/// late while agents that have their setup already say hello): however many, the sim still gets
+/// its setup and the run completes. A thousand hellos flood the sim before the coordinator
+/// starts and go on during the run.
+#[test]
+fn hellos_before_the_setup_do_not_keep_the_sim_from_starting() {
+    use claimnav_protocol::msg::{Hello, Role};
+    use claimnav_runtime::transport::{Bus, Mode, Transport};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let ports = claimnav_runtime::launch::free_ports(2).unwrap();
+    let [listen, sim_listen] = [0, 1].map(|i| format!("tcp/127.0.0.1:{}", ports[i]));
+    let fleet = format!("hellos{}", std::process::id());
+    let sim = command(&[
+        "sim",
+        "--connect",
+        &listen,
+        "--listen",
+        &sim_listen,
+        "--fleet",
+        &fleet,
+        "--json",
+    ])
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    let mut procs = Procs(vec![sim]);
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let (flooded_tx, flooded_rx) = std::sync::mpsc::channel::<u64>();
+    let flooder = {
+        let (stop, fleet, sim_listen) = (stop.clone(), fleet.clone(), sim_listen.clone());
+        std::thread::spawn(move || -> u64 {
+            let rt = claimnav_runtime::transport::runtime(1).unwrap();
+            rt.block_on(async {
+                let transport = Transport {
+                    listen: vec![],
+                    connect: vec![sim_listen],
+                    mode: Mode::Peer,
+                    faults: None,
+                    tls: None,
+                };
+                let bus = Bus::open(&transport, &fleet).await.unwrap();
+                // The sim's token is declared after its hello subscription.
+                let sim_alive = bus
+                    .liveliness(&bus.keys.alive(Role::Sim, None))
+                    .await
+                    .unwrap();
+                sim_alive.recv_async().await.unwrap();
+                let hello = Hello {
+                    version: claimnav_protocol::PROTOCOL_VERSION,
+                    role: Role::Agent,
+                    robot: Some(0),
+                };
+                let key = bus.keys.hello(Role::Agent, Some(0));
+                let mut sent = 0u64;
+                while !stop.load(Ordering::Relaxed) {
+                    if bus.put(&key, &hello).await.is_err() {
+                        break;
+                    }
+                    sent += 1;
+                    if sent == 1000 {
+                        let _ = flooded_tx.send(sent);
+                    }
+                    // A thousand at once, then one every 5 ms.
+                    if sent >= 1000 {
+                        std::thread::sleep(Duration::from_millis(5));
+                    }
+                }
+                bus.close().await;
+                sent
+            })
+        })
+    };
+    assert_eq!(
+        flooded_rx.recv_timeout(Duration::from_secs(60)),
+        Ok(1000),
+        "the flood did not reach the sim"
+    );
+    procs.0.push(spawn(
+        &[
+            "coordinator",
+            "--scenario",
+            "s1",
+            "--seed",
+            "1",
+            "--listen",
+            &listen,
+            "--fleet",
+            &fleet,
+        ],
+        Stdio::null(),
+    ));
+    for id in ["0", "1", "2"] {
+        procs.0.push(spawn(
+            &[
+                "agent",
+                "--id",
+                id,
+                "--connect",
+                &listen,
+                "--connect",
+                &sim_listen,
+                "--fleet",
+                &fleet,
+            ],
+            Stdio::null(),
+        ));
+    }
+    let out = procs.0.remove(0).wait_with_output().unwrap();
+    stop.store(true, Ordering::Relaxed);
+    let sent = flooder.join().unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(
+        sent > 1000,
+        "the flood stopped before the run: {sent} hellos"
+    );
+    let o: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let arrived = o["arrival_s"].as_array().unwrap();
+    assert_eq!(arrived.len(), 3);
+    assert!(arrived.iter().all(|a| a.is_number()), "{}", o["arrival_s"]);
+    assert_eq!(o["robot_contacts"], 0);
+}
+
 /// `claimnav run|sim` of a scenario and seed that is the same run step for step however loaded
 /// the machine is: the MPC's wall-clock cap, the one thing in a lockstep run that reads the
 /// clock, is lifted.

@@ -136,6 +136,9 @@ fn awaited<'a>(
     (0..got.len()).filter(|&i| got[i].is_none() && !dead.contains(&(i as u32)))
 }
 
+/// Hellos the sim keeps unread (the newest) while it waits for its setup.
+const HELLOS_KEPT: usize = 256;
+
 /// Runs the sim until every robot has arrived or the setup's time limit.
 pub async fn run(cfg: SimConfig) -> Result<SimOutcome> {
     use tracing::Instrument as _;
@@ -150,7 +153,10 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
     let cmd_sub = bus.subscribe(&keys.robot_all(RobotTopic::Cmd)).await?;
     let report_sub = bus.subscribe(&keys.robot_all(RobotTopic::Report)).await?;
     let coord_sub = bus.subscribe(&keys.coordinator_report()).await?;
-    let hello_sub = bus.subscribe(&keys.hello_all()).await?;
+    // Hellos come before the setup does (an agent that has its setup says hello four times a
+    // second): a FIFO not read until the setup comes would fill and block this session's
+    // reception, and with it the setup's reply, for good. They repeat, so the newest suffice.
+    let hello_sub = bus.subscribe_newest(&keys.hello_all(), HELLOS_KEPT).await?;
     let _alive = bus.alive(Role::Sim, None).await?;
     let setup = bus.fetch_setup(cfg.patience).await?;
     let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;

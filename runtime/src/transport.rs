@@ -370,11 +370,16 @@ impl Bus {
     pub async fn fetch_setup(&self, wait: Duration) -> Result<Setup> {
         let deadline = tokio::time::Instant::now() + wait;
         let key = self.keys.setup();
+        // A query no coordinator hears ends at once; one it hears but answers late (a hundred
+        // processes starting on two cores) is given longer each time, so that a starved fleet
+        // is not sent the map again and again in replies nobody waits for any more.
+        let mut patience = Backoff::new(Duration::from_millis(500));
         loop {
+            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
             let replies = self
                 .session
                 .get(&key)
-                .timeout(Duration::from_millis(500))
+                .timeout(patience.wait().min(left).max(Duration::from_millis(100)))
                 .await
                 .map_err(|e| Error::zenoh(format!("query {key}"), e))?;
             while let Ok(reply) = replies.recv_async().await {
