@@ -370,9 +370,10 @@ impl Bus {
     pub async fn fetch_setup(&self, wait: Duration) -> Result<Setup> {
         let deadline = tokio::time::Instant::now() + wait;
         let key = self.keys.setup();
-        // A query no coordinator hears ends at once; one it hears but answers late (a hundred
-        // processes starting on two cores) is given longer each time, so that a starved fleet
-        // is not sent the map again and again in replies nobody waits for any more.
+        // Each query is given longer than the one before (0.5, 1, 2, then 4 s), so that a
+        // coordinator that answers late (a hundred processes starting on two cores) is not made
+        // to send the map again and again in replies nobody waits for any more. A query no
+        // coordinator hears ends at once: the longer wait costs nothing until one does.
         let mut patience = Backoff::new(Duration::from_millis(500));
         loop {
             let left = deadline.saturating_duration_since(tokio::time::Instant::now());
