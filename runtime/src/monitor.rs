@@ -79,11 +79,13 @@ pub async fn run(
 ) -> Result<MonitorReport> {
     let bus = Bus::open(&transport, &fleet).await?;
     let keys = bus.keys.clone();
+    // The setup first (FIFOs declared before it could fill and block the setup's reply, see
+    // the recorder); the fleet is started once this monitor is ready, after these.
+    let setup = bus.fetch_setup(Duration::from_secs(60)).await?;
     let grant_sub = bus.subscribe(&keys.robot_all(RobotTopic::Grant)).await?;
     let route_sub = bus.subscribe(&keys.robot_all(RobotTopic::Route)).await?;
     let pose_sub = bus.subscribe(&keys.robot_all(RobotTopic::Pose)).await?;
     let finished_sub = bus.subscribe(&keys.finished()).await?;
-    let setup = bus.fetch_setup(Duration::from_secs(60)).await?;
     let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
     let n = setup.tasks.len();
     // Each robot's routes by version (0: the setup's; a lifelong run's legs after).

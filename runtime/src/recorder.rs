@@ -240,12 +240,16 @@ pub async fn run(
 ) -> Result<Recorded> {
     let bus = Bus::open(&transport, &fleet).await?;
     let keys = bus.keys.clone();
+    // The setup first: FIFOs declared before it, of a fleet already running, would fill
+    // while the coordinator answers and block this session's reception (and with it the
+    // setup's reply). Nothing is missed of a fleet that waits for this recorder: its token,
+    // declared after these, is what the sim waits for.
+    let setup = bus.fetch_setup(Duration::from_secs(60)).await?;
     let pose_sub = bus.subscribe(&keys.robot_all(RobotTopic::Pose)).await?;
     let cmd_sub = bus.subscribe(&keys.robot_all(RobotTopic::Cmd)).await?;
     let plan_sub = bus.subscribe(&keys.robot_all(RobotTopic::Plan)).await?;
     let grant_sub = bus.subscribe(&keys.robot_all(RobotTopic::Grant)).await?;
     let finished_sub = bus.subscribe(&keys.finished()).await?;
-    let setup = bus.fetch_setup(Duration::from_secs(60)).await?;
     let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
     let mut b = Builder::new(&setup, map, &revision);
     let mut liveness = AgentLiveness::new(&bus).await?;
