@@ -157,6 +157,20 @@ fn an_agent_that_cannot_reach_the_sim_names_the_missing_link() {
     assert!(err.contains("--connect"), "{err}");
 }
 
+/// Agents 0..n of `fleet`, each connected to the coordinator and to the sim.
+fn agents(n: u32, coordinator: &str, sim: &str, fleet: &str) -> Vec<std::process::Child> {
+    (0..n)
+        .map(|id| {
+            let id = id.to_string();
+            let args = ["agent", "--id", &id, "--connect", coordinator];
+            spawn(
+                &[&args[..], &["--connect", sim, "--fleet", fleet]].concat(),
+                Stdio::null(),
+            )
+        })
+        .collect()
+}
+
 /// The coordinator dies mid-run (SIGKILL) and a new one starts on the same endpoint: it first
 /// rebuilds what every robot holds from their reports, then grants again. The run completes,
 /// nobody collides, and no robot is ever outside the areas it holds.
@@ -178,22 +192,7 @@ fn a_restarted_coordinator_rebuilds_the_holdings_and_the_run_completes() {
         &fleet,
     ];
     let mut procs = Procs(vec![spawn(&coordinator, Stdio::null())]);
-    for id in ["0", "1", "2"] {
-        procs.0.push(spawn(
-            &[
-                "agent",
-                "--id",
-                id,
-                "--connect",
-                &listen,
-                "--connect",
-                &sim_listen,
-                "--fleet",
-                &fleet,
-            ],
-            Stdio::null(),
-        ));
-    }
+    procs.0.extend(agents(3, &listen, &sim_listen, &fleet));
     let mut sim = spawn(
         &[
             "sim",
@@ -329,22 +328,7 @@ fn hellos_before_the_setup_do_not_keep_the_sim_from_starting() {
         ],
         Stdio::null(),
     ));
-    for id in ["0", "1", "2"] {
-        procs.0.push(spawn(
-            &[
-                "agent",
-                "--id",
-                id,
-                "--connect",
-                &listen,
-                "--connect",
-                &sim_listen,
-                "--fleet",
-                &fleet,
-            ],
-            Stdio::null(),
-        ));
-    }
+    procs.0.extend(agents(3, &listen, &sim_listen, &fleet));
     let out = procs.0.remove(0).wait_with_output().unwrap();
     stop.store(true, Ordering::Relaxed);
     let sent = flooder.join().unwrap();
