@@ -157,6 +157,24 @@ fn an_agent_that_cannot_reach_the_sim_names_the_missing_link() {
     assert!(err.contains("--connect"), "{err}");
 }
 
+/// The coordinator of S1, seed 1, for `fleet`, listening on `listen`.
+fn coordinator_s1(listen: &str, fleet: &str) -> std::process::Child {
+    spawn(
+        &[
+            "coordinator",
+            "--scenario",
+            "s1",
+            "--seed",
+            "1",
+            "--listen",
+            listen,
+            "--fleet",
+            fleet,
+        ],
+        Stdio::null(),
+    )
+}
+
 /// Agents 0..n of `fleet`, each connected to the coordinator and to the sim.
 fn agents(n: u32, coordinator: &str, sim: &str, fleet: &str) -> Vec<std::process::Child> {
     (0..n)
@@ -296,10 +314,10 @@ fn hellos_before_the_setup_do_not_keep_the_sim_from_starting() {
                         break;
                     }
                     sent += 1;
+                    // A thousand at once, then one every 5 ms.
                     if sent == 1000 {
                         let _ = flooded_tx.send(sent);
                     }
-                    // A thousand at once, then one every 5 ms.
                     if sent >= 1000 {
                         std::thread::sleep(Duration::from_millis(5));
                     }
@@ -314,20 +332,7 @@ fn hellos_before_the_setup_do_not_keep_the_sim_from_starting() {
         Ok(1000),
         "the flood did not reach the sim"
     );
-    procs.0.push(spawn(
-        &[
-            "coordinator",
-            "--scenario",
-            "s1",
-            "--seed",
-            "1",
-            "--listen",
-            &listen,
-            "--fleet",
-            &fleet,
-        ],
-        Stdio::null(),
-    ));
+    procs.0.push(coordinator_s1(&listen, &fleet));
     procs.0.extend(agents(3, &listen, &sim_listen, &fleet));
     let out = procs.0.remove(0).wait_with_output().unwrap();
     stop.store(true, Ordering::Relaxed);
@@ -765,20 +770,7 @@ fn claimnav_view_records_a_fleet_started_by_hand() {
     std::fs::create_dir_all(&dir).unwrap();
     let html = dir.join("run.html");
     let mut procs = Procs::default();
-    procs.0.push(spawn(
-        &[
-            "coordinator",
-            "--scenario",
-            "s1",
-            "--seed",
-            "1",
-            "--listen",
-            &c,
-            "--fleet",
-            &fleet,
-        ],
-        Stdio::null(),
-    ));
+    procs.0.push(coordinator_s1(&c, &fleet));
     let sim = command(&[
         "sim",
         "--connect",
