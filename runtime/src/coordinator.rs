@@ -181,7 +181,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         .declare_queryable(keys.setup())
         .await
         .map_err(|e| Error::zenoh(format!("declaring {}", keys.setup()), e))?;
-    let progress_sub = bus.subscribe(&keys.robot_all(RobotTopic::Progress)).await?;
+    let progress_sub = bus.subscribe_robots(RobotTopic::Progress, n).await?;
     // The task API (JSON: `claimnav_protocol::task_api`); a one-shot run rejects submissions.
     let submit_q = bus
         .session
@@ -218,12 +218,12 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     // With sharing on: every agent's plan, for where a robot's followers must keep behind it
     // (agents hear only the coordinator and the sim, so the coordinator passes it on).
     let plan_sub = match setup.sharing {
-        true => Some(bus.subscribe(&keys.robot_all(RobotTopic::Plan)).await?),
+        true => Some(bus.subscribe_robots(RobotTopic::Plan, n).await?),
         false => None,
     };
     let mut heard: Vec<Option<(u64, [f64; 2])>> = vec![None; n];
     // Until the claims are rebuilt: where the sim shows each robot (for one whose agent is gone).
-    let mut pose_sub = Some(bus.subscribe(&keys.robot_all(RobotTopic::Pose)).await?);
+    let mut pose_sub = Some(bus.subscribe_robots(RobotTopic::Pose, n).await?);
     let mut poses: Vec<Option<Pose>> = vec![None; n];
     let coordinator_started = Instant::now();
     let finished_sub = bus.subscribe(&keys.finished()).await?;

@@ -82,12 +82,12 @@ pub async fn run(
     // The setup first (FIFOs declared before it could fill and block the setup's reply, see
     // the recorder); the fleet is started once this monitor is ready, after these.
     let setup = bus.fetch_setup(Duration::from_secs(60)).await?;
-    let grant_sub = bus.subscribe(&keys.robot_all(RobotTopic::Grant)).await?;
-    let route_sub = bus.subscribe(&keys.robot_all(RobotTopic::Route)).await?;
-    let pose_sub = bus.subscribe(&keys.robot_all(RobotTopic::Pose)).await?;
+    let n = setup.tasks.len();
+    let grant_sub = bus.subscribe_robots(RobotTopic::Grant, n).await?;
+    let route_sub = bus.subscribe_robots(RobotTopic::Route, n).await?;
+    let pose_sub = bus.subscribe_robots(RobotTopic::Pose, n).await?;
     let finished_sub = bus.subscribe(&keys.finished()).await?;
     let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
-    let n = setup.tasks.len();
     // Each robot's routes by version (0: the setup's; a lifelong run's legs after).
     let mut routes: Vec<BTreeMap<u32, Vec<AreaId>>> = setup
         .tasks

@@ -245,10 +245,11 @@ pub async fn run(
     // setup's reply). Nothing is missed of a fleet that waits for this recorder: its token,
     // declared after these, is what the sim waits for.
     let setup = bus.fetch_setup(Duration::from_secs(60)).await?;
-    let pose_sub = bus.subscribe(&keys.robot_all(RobotTopic::Pose)).await?;
-    let cmd_sub = bus.subscribe(&keys.robot_all(RobotTopic::Cmd)).await?;
-    let plan_sub = bus.subscribe(&keys.robot_all(RobotTopic::Plan)).await?;
-    let grant_sub = bus.subscribe(&keys.robot_all(RobotTopic::Grant)).await?;
+    let robots = setup.tasks.len();
+    let pose_sub = bus.subscribe_robots(RobotTopic::Pose, robots).await?;
+    let cmd_sub = bus.subscribe_robots(RobotTopic::Cmd, robots).await?;
+    let plan_sub = bus.subscribe_robots(RobotTopic::Plan, robots).await?;
+    let grant_sub = bus.subscribe_robots(RobotTopic::Grant, robots).await?;
     let finished_sub = bus.subscribe(&keys.finished()).await?;
     let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
     let mut b = Builder::new(&setup, map, &revision);

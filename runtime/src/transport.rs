@@ -5,11 +5,12 @@ use std::time::Duration;
 
 use crate::error::{Error, Result};
 use claimnav_protocol::codec::{decode, encode};
-use claimnav_protocol::keys::Keys;
+use claimnav_protocol::keys::{Keys, RobotTopic};
 use claimnav_protocol::msg::Setup;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use zenoh::Session;
+use zenoh::key_expr::KeyExpr;
 use zenoh::qos::CongestionControl;
 
 /// Where a process listens and what it connects to (Zenoh endpoints such as
@@ -249,7 +250,14 @@ pub struct Bus {
     sent_messages: AtomicU64,
     sent_bytes: AtomicU64,
     faults: Option<std::sync::Mutex<crate::faults::Injector>>,
+    /// The keys this process puts on, each declared to Zenoh once ([`Bus::key_expr`]).
+    declared: std::sync::Mutex<std::collections::HashMap<String, KeyExpr<'static>>>,
 }
+
+/// At most this many keys a process puts on are declared ([`Bus::key_expr`]); the rest (a
+/// lifelong coordinator's task statuses, one key per task ever submitted) go undeclared, so
+/// that what a process keeps does not grow with the length of its run.
+const DECLARED_KEYS_MAX: usize = 4096;
 
 impl Bus {
     pub async fn open(t: &Transport, fleet: &str) -> Result<Self> {
@@ -263,7 +271,33 @@ impl Bus {
                 .faults
                 .clone()
                 .map(|f| std::sync::Mutex::new(crate::faults::Injector::new(f))),
+            declared: Default::default(),
         })
+    }
+
+    /// `key` as Zenoh's declared key expression, declared on its first put. Zenoh routes a
+    /// message on a key nobody declared by matching it against every key the session knows of
+    /// (each robot's subscriptions and tokens: a walk that grows with the fleet), on the
+    /// sender and again on the receiver, for every message; a declared key's route is computed
+    /// once and kept, and it travels as a number. At 100 robots that matching was a fifth of the
+    /// coordinator's and the sim's CPU.
+    async fn key_expr(&self, key: &str) -> Result<KeyExpr<'static>> {
+        if let Some(k) = self.declared.lock().ok().and_then(|m| m.get(key).cloned()) {
+            return Ok(k);
+        }
+        let full = self
+            .declared
+            .lock()
+            .map_or(true, |m| m.len() >= DECLARED_KEYS_MAX);
+        let k = match full {
+            true => KeyExpr::try_from(key.to_owned()),
+            false => self.session.declare_keyexpr(key.to_owned()).await,
+        }
+        .map_err(|e| Error::zenoh(format!("key {key}"), e))?;
+        if !full && let Ok(mut m) = self.declared.lock() {
+            m.insert(key.to_owned(), k.clone());
+        }
+        Ok(k)
     }
 
     /// Messages this process's fault injector dropped, duplicated and delayed.
@@ -299,7 +333,7 @@ impl Bus {
             }
             Some(hold) => {
                 // Sent later by a task of its own: later messages overtake it.
-                let (session, key) = (self.session.clone(), key.to_owned());
+                let (session, key) = (self.session.clone(), self.key_expr(key).await?);
                 tokio::spawn(async move {
                     tokio::time::sleep(hold).await;
                     for _ in 0..d.copies {
@@ -316,7 +350,7 @@ impl Bus {
 
     async fn raw_put(&self, key: &str, bytes: Vec<u8>) -> Result<()> {
         self.session
-            .put(key, bytes)
+            .put(self.key_expr(key).await?, bytes)
             .congestion_control(CongestionControl::Block)
             .await
             .map_err(|e| Error::zenoh(format!("put {key}"), e))
@@ -327,6 +361,25 @@ impl Bus {
     /// once full (256 samples), and with it the sender's puts; a ring drops the oldest instead.
     pub async fn subscribe_newest(&self, key: &str, capacity: usize) -> Result<NewestSubscription> {
         subscribe_newest(&self.session, key, capacity).await
+    }
+
+    /// Declares `topic`'s key of each of `robots` robots, for a process that receives them
+    /// (through a subscription to all of them): a message on a key this process has declared
+    /// is routed on the route Zenoh keeps for it, not matched anew against every key it knows
+    /// of ([`Bus::key_expr`]; senders' declarations do not reach a peer that has not asked for
+    /// them).
+    pub async fn declare_robot_keys(&self, topic: RobotTopic, robots: usize) -> Result<()> {
+        for i in 0..robots as u32 {
+            self.key_expr(&self.keys.robot(i, topic)).await?;
+        }
+        Ok(())
+    }
+
+    /// Subscribes to `topic` of every robot (a FIFO, as [`Bus::subscribe`]), each of the
+    /// `robots` robots' keys declared ([`Bus::declare_robot_keys`]).
+    pub async fn subscribe_robots(&self, topic: RobotTopic, robots: usize) -> Result<Subscription> {
+        self.declare_robot_keys(topic, robots).await?;
+        self.subscribe(&self.keys.robot_all(topic)).await
     }
 
     /// Subscribes to `key` (a FIFO of samples: read it all the time, see
