@@ -250,11 +250,12 @@ pub struct Bus {
     sent_messages: AtomicU64,
     sent_bytes: AtomicU64,
     faults: Option<std::sync::Mutex<crate::faults::Injector>>,
-    /// The keys this process puts on, each declared to Zenoh once ([`Bus::key_expr`]).
+    /// The keys this process puts on or receives, each declared to Zenoh once
+    /// ([`Bus::key_expr`]).
     declared: std::sync::Mutex<std::collections::HashMap<String, KeyExpr<'static>>>,
 }
 
-/// At most this many keys a process puts on are declared ([`Bus::key_expr`]); the rest (a
+/// At most this many keys of a process are declared ([`Bus::key_expr`]); the rest (a
 /// lifelong coordinator's task statuses, one key per task ever submitted) go undeclared, so
 /// that what a process keeps does not grow with the length of its run.
 const DECLARED_KEYS_MAX: usize = 4096;
