@@ -245,11 +245,11 @@ pub async fn run(
     // setup's reply). Nothing is missed of a fleet that waits for this recorder: its token,
     // declared after these, is what the sim waits for.
     let setup = bus.fetch_setup(Duration::from_secs(60)).await?;
-    let robots = setup.tasks.len();
-    let pose_sub = bus.subscribe_robots(RobotTopic::Pose, robots).await?;
-    let cmd_sub = bus.subscribe_robots(RobotTopic::Cmd, robots).await?;
-    let plan_sub = bus.subscribe_robots(RobotTopic::Plan, robots).await?;
-    let grant_sub = bus.subscribe_robots(RobotTopic::Grant, robots).await?;
+    let n = setup.tasks.len();
+    let pose_sub = bus.subscribe_robots(RobotTopic::Pose, n).await?;
+    let cmd_sub = bus.subscribe_robots(RobotTopic::Cmd, n).await?;
+    let plan_sub = bus.subscribe_robots(RobotTopic::Plan, n).await?;
+    let grant_sub = bus.subscribe_robots(RobotTopic::Grant, n).await?;
     let finished_sub = bus.subscribe(&keys.finished()).await?;
     let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
     let mut b = Builder::new(&setup, map, &revision);
@@ -257,7 +257,6 @@ pub async fn run(
     if let Some(ready) = ready {
         let _ = ready.send(());
     }
-    let n = b.n;
     // Once every agent's token is heard (a link to each), this recorder's own token says so: a
     // sim told to wait for recorders starts then. Until then, what comes is recorded as usual.
     let mut token = None;

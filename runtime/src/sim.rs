@@ -162,9 +162,8 @@ async fn simulate(cfg: SimConfig) -> Result<SimOutcome> {
     let map = SemanticMap::from_toml_str(&setup.map_toml, &setup.map_source)?;
     let n = setup.tasks.len();
     // Subscribed before the setup (a fleet's commands come only after the sim's first pose),
-    // declared once the fleet's size is known.
+    // declared once the fleet's size is known (reports, one per agent, are not worth it).
     bus.declare_robot_keys(RobotTopic::Cmd, n).await?;
-    bus.declare_robot_keys(RobotTopic::Report, n).await?;
     let starts: Vec<Pose2> = setup
         .tasks
         .iter()

@@ -283,13 +283,13 @@ impl Bus {
     /// once and kept, and it travels as a number. At 100 robots that matching was a fifth of the
     /// coordinator's and the sim's CPU.
     async fn key_expr(&self, key: &str) -> Result<KeyExpr<'static>> {
-        if let Some(k) = self.declared.lock().ok().and_then(|m| m.get(key).cloned()) {
-            return Ok(k);
-        }
-        let full = self
-            .declared
-            .lock()
-            .map_or(true, |m| m.len() >= DECLARED_KEYS_MAX);
+        let full = match self.declared.lock() {
+            Ok(m) => match m.get(key) {
+                Some(k) => return Ok(k.clone()),
+                None => m.len() >= DECLARED_KEYS_MAX,
+            },
+            Err(_) => true,
+        };
         let k = match full {
             true => KeyExpr::try_from(key.to_owned()),
             false => self.session.declare_keyexpr(key.to_owned()).await,
