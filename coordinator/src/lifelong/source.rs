@@ -102,7 +102,8 @@ impl Source {
 
     /// Submits what is due at `now_s`: the planned tasks whose time has come, then (random
     /// tasks) a station for each robot that is free and has nothing queued for it — one no
-    /// robot stands at or is bound for, no open task wants, and it can reach — the robot free the longest
+    /// other robot is bound for, no open task wants, and it can reach; of those one nobody
+    /// stands at if there is one, else one a robot is leaving — the robot free the longest
     /// first (stations can run short: in robot order the high ids would find none, and idle).
     pub fn feed(&mut self, fleet: &Fleet<'_>, dispatch: &mut Dispatcher, now_s: f64) -> Fed {
         let map = fleet.map;
@@ -125,22 +126,32 @@ impl Source {
                 if !dispatch.is_free(i) || dispatch.open_tasks().any(|t| t.spec.robot == Some(i)) {
                     continue;
                 }
-                let open: Vec<AreaId> = self
+                // Stations no other robot is bound for (or stays at) and no open task wants,
+                // that it can reach from where it will stand: closed areas (a robot that will
+                // not move again) may cut the map in parts.
+                let wanted: Vec<AreaId> = self
                     .stations
                     .iter()
                     .copied()
                     .filter(|&s| {
-                        (0..n).all(|j| {
-                            !map.conflicts(s, fleet.area(j)) && !map.conflicts(s, fleet.goal(j))
-                        }) && !dispatch.open_tasks().any(|t| t.spec.stations.contains(&s))
+                        (0..n).all(|j| !map.conflicts(s, fleet.goal(j)))
+                            && !dispatch.open_tasks().any(|t| t.spec.stations.contains(&s))
                     })
-                    // Reachable from where it will stand: closed areas (a robot that will not move
-                    // again) may cut the map in parts.
                     .filter(|&s| {
                         !fleet.has_closed()
                             || fleet.route_avoiding_closed(fleet.goal(i), s).is_some()
                     })
                     .collect();
+                // Of those, the ones nobody stands at; when there is none, one a robot is
+                // leaving (it waits for that robot to get out, not for one to arrive
+                // somewhere: with nearly as many robots as stations, a station is free only
+                // while its robot is on its way, and every other robot would be idle then).
+                let empty: Vec<AreaId> = wanted
+                    .iter()
+                    .copied()
+                    .filter(|&s| (0..n).all(|j| !map.conflicts(s, fleet.area(j))))
+                    .collect();
+                let open = if empty.is_empty() { wanted } else { empty };
                 if open.is_empty() {
                     fed.starved.push(i);
                     continue;

@@ -351,3 +351,45 @@ fn a_retired_robot_is_routed_round_and_the_others_go_on() {
         "the fleets went on doing tasks after the deaths: {after} done"
     );
 }
+
+/// Random tasks when stations run short: the only station nobody else is bound for is the one
+/// a robot is leaving. The free robot is sent there (it waits for that robot to get out), not
+/// left idle until some robot arrives somewhere; both tasks are done, safely.
+#[test]
+fn a_free_robot_is_sent_to_a_station_a_robot_is_leaving_when_no_other_is_open() {
+    use claimnav_coordinator::lifelong::source::{Source, Tasks};
+    let map = load("scenarios/s1.toml");
+    let id = |n: &str| map.area_by_name(n).unwrap();
+    let starts = [id("W3"), id("E3"), id("S3"), id("PE"), id("PS")];
+    let mut fleet = Fleet::new(&map, &starts, ClaimParams::default()).unwrap();
+    let mut d = Dispatcher::new(starts.len());
+    let leaving = d
+        .submit(
+            &fleet,
+            TaskSpec {
+                robot: Some(0),
+                ..TaskSpec::goto(id("PW"))
+            },
+            0.0,
+        )
+        .unwrap();
+    d.tick(&mut fleet, 0.0, |_| true);
+    assert_eq!(d.task(leaving).unwrap().state, TaskState::Active);
+    assert_eq!((fleet.area(0), fleet.goal(0)), (id("W3"), id("PW")));
+    let mut src = Source::new(&map, starts.len(), &Tasks::Random { dwell_s: 0.0 }, 1);
+    let fed = src.feed(&fleet, &mut d, 0.2);
+    assert_eq!(fed.submitted, 1, "{fed:?}");
+    // Robot 1, free the longest with robots 2–4 and first of them, takes W3; the others find
+    // nothing (W3 is wanted now, PW is bound for).
+    assert_eq!(fed.starved, vec![2, 3, 4]);
+    let sent = d
+        .open_tasks()
+        .find(|t| t.spec.robot == Some(1))
+        .map(|t| (t.id, t.spec.stations.clone()))
+        .expect("a task for robot 1");
+    assert_eq!(sent.1, vec![id("W3")]);
+    drive(&mut fleet, &mut d, 200);
+    assert_eq!(d.task(leaving).unwrap().state, TaskState::Done);
+    assert_eq!(d.task(sent.0).unwrap().state, TaskState::Done);
+    assert_eq!((fleet.area(0), fleet.area(1)), (id("PW"), id("W3")));
+}
