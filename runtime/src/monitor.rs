@@ -17,8 +17,9 @@
 //! compared with a state it does not belong to, and a robot whose agent is gone (it gets no
 //! grant) does not stop the checking. This holds for both paces: in lockstep all grants of a
 //! step read one decision, at wall-clock pace each answered report is one. In a lifelong run
-//! each grant is read with the route of its version ([`Route`]); a grant whose route never came
-//! is counted as unverified, never passed.
+//! each grant is read with the route of its version ([`Route`]): a decision with a grant whose
+//! route is not in yet (lost on the wire and sent again) waits for it, and a grant whose route
+//! never came is counted as unverified, never passed.
 
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -109,6 +110,8 @@ pub async fn run(
             s = route_sub.recv_async() => {
                 let Ok(s) = s else { break };
                 hear_route(&keys, &s, &map, setup.epoch, &mut routes, &mut r);
+                // Decisions that waited for this route.
+                replay.run(&map, &routes, &liveness.dead, setup.sharing, false, &mut r);
             }
             s = grant_sub.recv_async() => {
                 let Ok(s) = s else { break };
@@ -312,11 +315,23 @@ impl Replay {
             // A live robot with no next grant in could still be told something at `at`.
             let blocked =
                 !flush && (0..n).any(|i| heads[i].is_none() && !dead.contains(&(i as u32)));
+            let changed: Vec<usize> = (0..n).filter(|&i| heads[i] == Some(at)).collect();
+            // A live robot told of a route the monitor has not heard yet (the route was lost
+            // and is sent again until the agent takes it; the agent acts on no grant of it
+            // before): the decision waits for the route, so that it is checked, not passed.
+            let unrouted = changed.iter().any(|&i| {
+                let v = self.head(i).map_or(0, |g| g.route_version);
+                !dead.contains(&(i as u32))
+                    && !routes[i].contains_key(&v)
+                    && routes[i]
+                        .last_key_value()
+                        .is_none_or(|(&newest, _)| v > newest)
+            });
+            let blocked = blocked || (!flush && unrouted);
             if blocked && self.n_waiting <= WAITING_MAX {
                 break;
             }
             r.early_replays += u64::from(blocked);
-            let changed: Vec<usize> = (0..n).filter(|&i| heads[i] == Some(at)).collect();
             for &i in &changed {
                 let key = self.waiting[i].first_key_value().map(|(k, _)| *k);
                 if let Some(g) = key.and_then(|k| self.waiting[i].remove(&k)) {
@@ -627,6 +642,57 @@ mod tests {
             "{:?}",
             r.examples
         );
+    }
+
+    /// A lifelong run's grant of a new route the monitor has not heard yet (the route was lost
+    /// on the wire and comes again): its decision waits for the route and is then checked —
+    /// here a double grant, robot 1's new route (west) told C..=B while robot 0 holds B..=C.
+    /// Only at the run's end, with the route never come, is it counted unverified.
+    #[test]
+    fn a_grant_waits_for_its_route_then_is_checked() {
+        let map = SemanticMap::from_toml_str(CORRIDOR, "corridor.toml").unwrap();
+        let east: Vec<AreaId> = (0..4).map(AreaId).collect();
+        let west: Vec<AreaId> = east.iter().rev().copied().collect();
+        let heard = |with_route: bool| {
+            let mut routes = vec![
+                BTreeMap::from([(0, east.clone())]),
+                BTreeMap::from([(0, east.clone())]),
+            ];
+            let mut replay = Replay::new(2, map.areas.len());
+            let mut r = MonitorReport::default();
+            let none = Default::default();
+            // Decision 1: robot 0 in B holding C, robot 1 in D (route 0).
+            for g in [grant(0, 1, 1, 1, 2), grant(1, 1, 1, 3, 3)] {
+                replay.hear(g);
+                replay.run(&map, &routes, &none, false, false, &mut r);
+            }
+            // Decision 2: robot 1 on route 1 (D, C, B, A) told C..=B; robot 0 told the same.
+            let moved = Grant {
+                route_version: 1,
+                ..grant(1, 2, 2, 1, 2)
+            };
+            for g in [grant(0, 2, 2, 1, 2), moved] {
+                replay.hear(g);
+                replay.run(&map, &routes, &none, false, false, &mut r);
+            }
+            let before = (r.grant_steps_checked, r.unverified_grants);
+            if with_route {
+                routes[1].insert(1, west.clone());
+                replay.run(&map, &routes, &none, false, false, &mut r);
+            }
+            replay.run(&map, &routes, &none, false, true, &mut r);
+            (before, r)
+        };
+        let (before, r) = heard(true);
+        assert_eq!(before, (1, 0), "decision 2 waits for the route");
+        assert_eq!(
+            (r.grant_steps_checked, r.unverified_grants, r.double_grants),
+            (2, 0, 1),
+            "{:?}",
+            r.examples
+        );
+        let (_, lost) = heard(false);
+        assert_eq!((lost.unverified_grants, lost.double_grants), (1, 0));
     }
 
     /// The sweep finds exactly the pairs a comparison of every pair finds.
