@@ -268,6 +268,30 @@ fn a_lifelong_fleet_keeps_every_robot_doing_tasks_without_collisions() {
         "the fleet is not faster than its robots alone: {ratio}"
     );
     assert!((r.throughput_per_h - r.tasks_done as f64 * 12.0).abs() < 1e-6);
+    // Where the time goes: on S2's single lanes robots wait for one another, and every second
+    // of it is booked on the area waited for and on why it was not granted.
+    assert!(
+        r.wait_pct > 0.0 && r.wait_pct + r.idle_pct < 100.0,
+        "waiting {} %, idle {} %",
+        r.wait_pct,
+        r.idle_pct
+    );
+    let booked_s: f64 = r.waits.iter().map(|w| w.wait_s).sum();
+    assert!(
+        (100.0 * booked_s / (r.duration_s * 6.0) - r.wait_pct).abs() < 1e-6,
+        "{booked_s} s booked on areas"
+    );
+    let c = r.wait_by_cause_s.unwrap();
+    let by_cause_s = c.held_same_way_s + c.held_early_s + c.held_other_way_s + c.not_granted_s;
+    assert!((by_cause_s * 6.0 - booked_s).abs() < 1e-6, "{c:?}");
+    // A robot alone never waits for a grant.
+    let alone = run_lifelong(
+        &map,
+        &LifelongConfig::new(1, 1, 120.0, Tasks::Random { dwell_s: 1.0 }),
+    )
+    .unwrap();
+    assert!(alone.tasks_done > 0, "{alone:#?}");
+    assert_eq!(alone.wait_pct, 0.0, "{:?}", alone.waits);
 }
 
 /// Open-RMF's users report fleets deadlocking when robots patrol loops that make them swap

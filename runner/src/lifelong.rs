@@ -22,6 +22,7 @@ use serde::Serialize;
 
 use crate::closed_loop::{RunConfig, RunError, act, prepare};
 use crate::result::{Histogram, Method, Spread, Stats};
+use crate::waits::{AreaWait, ByCause, WaitLog, cause};
 
 pub use claimnav_coordinator::lifelong::NUDGE_AFTER_S;
 
@@ -89,6 +90,14 @@ pub struct LifelongResult {
     pub task_latency_s: Option<Spread>,
     /// Share of robot-time with no task (free, or moving out of the way), %.
     pub idle_pct: f64,
+    /// Share of robot-time spent waiting for a grant (stopped or braking at the end of its
+    /// held areas, [`crate::waits`]), %: with `idle_pct`, where the time the fleet loses
+    /// against driving alone goes.
+    pub wait_pct: f64,
+    /// Each robot's mean wait over the run by why its next area was not granted, s.
+    pub wait_by_cause_s: Option<ByCause>,
+    /// The areas waited for, longest total wait first.
+    pub waits: Vec<AreaWait>,
     /// Routes adopted (task legs, move-outs, steps aside).
     pub routes_adopted: u64,
     /// Idle robots sent out of the way (and robots that stepped aside for them).
@@ -230,6 +239,7 @@ pub fn run_lifelong_observed(
         times: BTreeMap::new(),
     };
     let mut waited_s = vec![0.0; n];
+    let mut waits = WaitLog::new(n);
     let mut done_by_robot = vec![0u64; n];
     let mut nudges = 0u64;
     let mut solo_busy_s = vec![0.0; n];
@@ -336,15 +346,20 @@ pub fn run_lifelong_observed(
                     k: fleet.claims().k(i),
                     held_to: fleet.claims().held_to(i),
                 };
-                let waiting = claimnav_agent::config::waiting_for(
+                let wait = claimnav_agent::config::waiting_for(
                     map,
                     holding,
                     pose.position(),
                     v,
                     rc.mpc.v_max_mps,
                 )
-                .is_some();
-                *waited = if waiting { *waited + control_dt_s } else { 0.0 };
+                .map(|a| (a, cause(fleet.ctx(), fleet.claims(), i)));
+                waits.observe(map, i, wait, control_dt_s);
+                *waited = if wait.is_some() {
+                    *waited + control_dt_s
+                } else {
+                    0.0
+                };
             }
             // The longest wait first: in robot order the policy already favours low ids.
             let mut asking: Vec<usize> = (0..n)
@@ -442,6 +457,14 @@ pub fn run_lifelong_observed(
     let throughput_ratio = solo_throughput_per_h
         .filter(|s| *s > 0.0)
         .map(|s| throughput_per_h / s);
+    let share_pct = |robot_s: f64| {
+        if duration_s > 0.0 {
+            100.0 * robot_s / (duration_s * n as f64)
+        } else {
+            0.0
+        }
+    };
+    let (waited_by_robot_s, waits) = waits.finish();
     Ok(LifelongResult {
         seed: rc.seed,
         method: rc.method,
@@ -457,11 +480,10 @@ pub fn run_lifelong_observed(
         solo_throughput_per_h,
         throughput_ratio,
         task_latency_s: Spread::of(&latency),
-        idle_pct: if duration_s > 0.0 {
-            100.0 * idle_robot_s / (duration_s * n as f64)
-        } else {
-            0.0
-        },
+        idle_pct: share_pct(idle_robot_s),
+        wait_pct: share_pct(waited_by_robot_s.iter().sum()),
+        wait_by_cause_s: ByCause::per_robot(&waits, n),
+        waits,
         routes_adopted: adopted,
         moved_out,
         nudges,
@@ -495,6 +517,9 @@ pub struct BenchRow {
     pub latency_median_s: Option<f64>,
     pub latency_p95_s: Option<f64>,
     pub idle_pct: f64,
+    pub wait_pct: f64,
+    /// The areas waited for over the runs, longest total wait first.
+    pub waits: Vec<AreaWait>,
     /// Sums over the runs.
     pub stalls: u64,
     pub collisions: usize,
@@ -525,6 +550,8 @@ impl BenchRow {
             latency_median_s: mean_of(&|r| r.task_latency_s.map(|s| s.median)),
             latency_p95_s: mean_of(&|r| r.task_latency_s.map(|s| s.p95)),
             idle_pct: mean(&|r| r.idle_pct),
+            wait_pct: mean(&|r| r.wait_pct),
+            waits: crate::waits::merge(results.iter().map(|r| r.waits.as_slice())),
             stalls: results.iter().map(|r| r.stalled).sum(),
             collisions: results.iter().map(|r| r.collisions).sum(),
             left_held_areas: results.iter().map(|r| r.left_held_areas).sum(),
@@ -592,11 +619,11 @@ pub fn bench(
 pub fn bench_markdown(rows: &[BenchRow]) -> String {
     let num = |x: Option<f64>, d: usize| x.map_or_else(|| "n/a".to_owned(), |x| format!("{x:.d$}"));
     let mut out = String::from(
-        "| scenario | method | robots | runs | sim time s | tasks done | tasks/h | alone tasks/h | ratio | latency median s | latency p95 s | idle % | stalls | collisions | outside held | moved out | nudges |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| scenario | method | robots | runs | sim time s | tasks done | tasks/h | alone tasks/h | ratio | latency median s | latency p95 s | idle % | waiting % | stalls | collisions | outside held | moved out | nudges |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {:.0} | {:.1} | {:.0} | {} | {} | {} | {} | {:.1} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {:.0} | {:.1} | {:.0} | {} | {} | {} | {} | {:.1} | {:.1} | {} | {} | {} | {} | {} |\n",
             r.scenario,
             r.method.name(),
             r.robots,
@@ -609,12 +636,34 @@ pub fn bench_markdown(rows: &[BenchRow]) -> String {
             num(r.latency_median_s, 1),
             num(r.latency_p95_s, 1),
             r.idle_pct,
+            r.wait_pct,
             r.stalls,
             r.collisions,
             r.left_held_areas,
             r.moved_out,
             r.nudges,
         ));
+    }
+    let waited: Vec<&BenchRow> = rows.iter().filter(|r| !r.waits.is_empty()).collect();
+    if !waited.is_empty() {
+        out.push_str(
+            "\n**Where robots waited for a grant: the areas with the longest total wait over the \
+             runs, s (episodes)**\n\n| scenario | method | areas |\n|---|---|---|\n",
+        );
+        for r in waited {
+            let top: Vec<String> = r
+                .waits
+                .iter()
+                .take(5)
+                .map(|w| format!("{} {:.0} ({})", w.area, w.wait_s, w.episodes))
+                .collect();
+            out.push_str(&format!(
+                "| {} | {} | {} |\n",
+                r.scenario,
+                r.method.name(),
+                top.join(", ")
+            ));
+        }
     }
     out
 }

@@ -160,7 +160,7 @@ pub fn print(
             x.map_or_else(|| "n/a".to_owned(), |x| format!("{x:.digits$}"))
         };
         emit(&format!(
-            "{} ({}, {} robots, seed {}, lifelong {:.0} s): {} — {} tasks done ({:.0}/h, {} % of the {}/h alone), latency median {} s (p95 {}), idle {:.1} %, {} moved out of the way, {} collisions, {} stalls",
+            "{} ({}, {} robots, seed {}, lifelong {:.0} s): {} — {} tasks done ({:.0}/h, {} % of the {}/h alone), latency median {} s (p95 {}), idle {:.1} %, waiting for a grant {:.1} %, {} moved out of the way, {} collisions, {} stalls",
             src.label,
             r.method.name(),
             r.robots,
@@ -174,6 +174,7 @@ pub fn print(
             num(r.task_latency_s.map(|s| s.median), 1),
             num(r.task_latency_s.map(|s| s.p95), 1),
             r.idle_pct,
+            r.wait_pct,
             r.moved_out,
             r.collisions,
             r.stalled,
