@@ -647,8 +647,12 @@ pub fn bench_markdown(rows: &[BenchRow]) -> String {
     let waited: Vec<&BenchRow> = rows.iter().filter(|r| !r.waits.is_empty()).collect();
     if !waited.is_empty() {
         out.push_str(
-            "\n**Where robots waited for a grant: the areas with the longest total wait over the \
-             runs, s (episodes)**\n\n| scenario | method | areas |\n|---|---|---|\n",
+            "\n**Where robots waited for a grant: each robot's wait by why its next area was not \
+             granted (another robot holds it passing another way and is in it or next to it; \
+             holds it two or more areas short of it; nobody holds it; holds it passing the same \
+             way), s per robot, and the areas with the longest total wait over the runs, s \
+             (episodes)**\n\n| scenario | method | other way / early / not granted / same way | \
+             areas |\n|---|---|---|---|\n",
         );
         for r in waited {
             let top: Vec<String> = r
@@ -657,10 +661,20 @@ pub fn bench_markdown(rows: &[BenchRow]) -> String {
                 .take(5)
                 .map(|w| format!("{} {:.0} ({})", w.area, w.wait_s, w.episodes))
                 .collect();
+            let causes = ByCause::per_robot(&r.waits, r.robots * r.runs).map_or_else(
+                || "n/a".to_owned(),
+                |c| {
+                    format!(
+                        "{:.0} / {:.0} / {:.0} / {:.0}",
+                        c.held_other_way_s, c.held_early_s, c.not_granted_s, c.held_same_way_s
+                    )
+                },
+            );
             out.push_str(&format!(
-                "| {} | {} | {} |\n",
+                "| {} | {} | {} | {} |\n",
                 r.scenario,
                 r.method.name(),
+                causes,
                 top.join(", ")
             ));
         }
