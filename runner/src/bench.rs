@@ -504,17 +504,11 @@ pub fn markdown(summaries: &[Summary]) -> String {
              successful runs, s (episodes)**\n\n| scenario | method | areas |\n|---|---|---|\n",
         );
         for s in waited {
-            let top: Vec<String> = s
-                .waits
-                .iter()
-                .take(5)
-                .map(|w| format!("{} {:.0} ({})", w.area, w.wait_s, w.episodes))
-                .collect();
             out.push_str(&format!(
                 "| {} | {} | {} |\n",
                 s.scenario,
                 s.method.name(),
-                top.join(", ")
+                crate::waits::longest(&s.waits, 5)
             ));
         }
         out.push('\n');

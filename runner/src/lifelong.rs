@@ -655,12 +655,6 @@ pub fn bench_markdown(rows: &[BenchRow]) -> String {
              areas |\n|---|---|---|---|\n",
         );
         for r in waited {
-            let top: Vec<String> = r
-                .waits
-                .iter()
-                .take(5)
-                .map(|w| format!("{} {:.0} ({})", w.area, w.wait_s, w.episodes))
-                .collect();
             let causes = ByCause::per_robot(&r.waits, r.robots * r.runs).map_or_else(
                 || "n/a".to_owned(),
                 |c| {
@@ -675,7 +669,7 @@ pub fn bench_markdown(rows: &[BenchRow]) -> String {
                 r.scenario,
                 r.method.name(),
                 causes,
-                top.join(", ")
+                crate::waits::longest(&r.waits, 5)
             ));
         }
     }

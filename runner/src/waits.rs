@@ -181,6 +181,16 @@ pub fn sort_longest_first(areas: &mut [AreaWait]) {
     areas.sort_by(|a, b| b.wait_s.total_cmp(&a.wait_s).then(a.area.cmp(&b.area)));
 }
 
+/// The first `n` of `areas` (longest first) for a table: `area wait_s (episodes), …`.
+pub fn longest(areas: &[AreaWait], n: usize) -> String {
+    let top: Vec<String> = areas
+        .iter()
+        .take(n)
+        .map(|w| format!("{} {:.0} ({})", w.area, w.wait_s, w.episodes))
+        .collect();
+    top.join(", ")
+}
+
 /// The per-area waits of several runs added up, longest first.
 pub fn merge<'a>(runs: impl IntoIterator<Item = &'a [AreaWait]>) -> Vec<AreaWait> {
     let mut by: BTreeMap<&str, AreaWait> = BTreeMap::new();
