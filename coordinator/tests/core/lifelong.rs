@@ -66,6 +66,14 @@ fn random_task_streams_on_the_scenarios_are_safe_and_deadlock_free() {
     }
 }
 
+/// A task taking robot `robot` to `station`.
+fn goto_for(robot: usize, station: claimnav_map::AreaId) -> TaskSpec {
+    TaskSpec {
+        robot: Some(robot),
+        ..TaskSpec::goto(station)
+    }
+}
+
 /// Drives the discrete fleet: crossings in robot order, a dispatch after each round, until no
 /// task is open (or a bound of rounds), checking safety after every move.
 fn drive(fleet: &mut Fleet<'_>, d: &mut Dispatcher, rounds: usize) -> usize {
@@ -92,26 +100,8 @@ fn an_idle_robot_in_the_way_is_moved_out_and_robots_swap_places() {
     let id = |n: &str| map.area_by_name(n).unwrap();
     let mut fleet = Fleet::new(&map, &[id("W3"), id("E3")], ClaimParams::default()).unwrap();
     let mut d = Dispatcher::new(2);
-    let t0 = d
-        .submit(
-            &fleet,
-            TaskSpec {
-                robot: Some(0),
-                ..TaskSpec::goto(id("E3"))
-            },
-            0.0,
-        )
-        .unwrap();
-    let t1 = d
-        .submit(
-            &fleet,
-            TaskSpec {
-                robot: Some(1),
-                ..TaskSpec::goto(id("W3"))
-            },
-            0.0,
-        )
-        .unwrap();
+    let t0 = d.submit(&fleet, goto_for(0, id("E3")), 0.0).unwrap();
+    let t1 = d.submit(&fleet, goto_for(1, id("W3")), 0.0).unwrap();
     let r = d.tick(&mut fleet, 0.0, |_| true);
     assert_eq!(r.moved_out, 1, "robot 1 leaves E3 for robot 0: {r:?}");
     assert_ne!(fleet.goal(1), id("E3"));
@@ -188,36 +178,9 @@ fn a_gone_robots_tasks_fail_and_the_others_stay() {
     let id = |n: &str| map.area_by_name(n).unwrap();
     let mut fleet = Fleet::new(&map, &[id("W3"), id("E3")], ClaimParams::default()).unwrap();
     let mut d = Dispatcher::new(2);
-    let mine = d
-        .submit(
-            &fleet,
-            TaskSpec {
-                robot: Some(1),
-                ..TaskSpec::goto(id("S3"))
-            },
-            0.0,
-        )
-        .unwrap();
-    let later = d
-        .submit(
-            &fleet,
-            TaskSpec {
-                robot: Some(1),
-                ..TaskSpec::goto(id("PW"))
-            },
-            0.0,
-        )
-        .unwrap();
-    let other = d
-        .submit(
-            &fleet,
-            TaskSpec {
-                robot: Some(0),
-                ..TaskSpec::goto(id("PE"))
-            },
-            0.0,
-        )
-        .unwrap();
+    let mine = d.submit(&fleet, goto_for(1, id("S3")), 0.0).unwrap();
+    let later = d.submit(&fleet, goto_for(1, id("PW")), 0.0).unwrap();
+    let other = d.submit(&fleet, goto_for(0, id("PE")), 0.0).unwrap();
     d.tick(&mut fleet, 0.0, |_| true);
     let changes = d.fail_robot(1, 3.0, "agent gone");
     assert_eq!(changes.len(), 2, "{changes:?}");
@@ -230,14 +193,7 @@ fn a_gone_robots_tasks_fail_and_the_others_stay() {
     // Out of service: nothing is given to it again.
     assert!(!d.is_free(1));
     assert_eq!(d.open(), 1);
-    let again = d.submit(
-        &fleet,
-        TaskSpec {
-            robot: Some(1),
-            ..TaskSpec::goto(id("PW"))
-        },
-        4.0,
-    );
+    let again = d.submit(&fleet, goto_for(1, id("PW")), 4.0);
     assert_eq!(
         again,
         Err(claimnav_coordinator::lifelong::TaskRejection::RobotGone { robot: 1 })
@@ -363,16 +319,7 @@ fn a_free_robot_is_sent_to_a_station_a_robot_is_leaving_when_no_other_is_open() 
     let starts = [id("W3"), id("E3"), id("S3"), id("PE"), id("PS")];
     let mut fleet = Fleet::new(&map, &starts, ClaimParams::default()).unwrap();
     let mut d = Dispatcher::new(starts.len());
-    let leaving = d
-        .submit(
-            &fleet,
-            TaskSpec {
-                robot: Some(0),
-                ..TaskSpec::goto(id("PW"))
-            },
-            0.0,
-        )
-        .unwrap();
+    let leaving = d.submit(&fleet, goto_for(0, id("PW")), 0.0).unwrap();
     d.tick(&mut fleet, 0.0, |_| true);
     assert_eq!(d.task(leaving).unwrap().state, TaskState::Active);
     assert_eq!((fleet.area(0), fleet.goal(0)), (id("W3"), id("PW")));
