@@ -10,7 +10,8 @@
 //!   left its area, and a command for its next step; for every robot a pose for its next step
 //!   5 cm off; and it answers setup queries with a setup of another seed.
 //! - `replay`: a peer with the observer's certificate (a watcher gone rogue) records real
-//!   grants, routes, progress, poses and commands for its first 0.5 s, then replays them.
+//!   grants, routes, progress, poses and commands for 0.5 s from the first it hears, then
+//!   replays them.
 //!
 //! What got through is measured where the fleet's own traffic shows it: a forged grant was
 //! taken when its robot's progress reports holding what only the forgery gave; a forged
@@ -146,8 +147,7 @@ pub async fn run(
                 .as_deref()
                 .map(|d| crate::certs::Tls::load(d, Identity::Observer))
                 .transpose()?;
-            let _ = ready.send(());
-            replay(transport(&targets, tls), &fleet, stop).await?
+            replay(transport(&targets, tls), &fleet, ready, stop).await?
         }
     };
     Ok(ImpostorReport::new(kind, lines))
@@ -484,9 +484,12 @@ async fn forge(
 async fn replay(
     t: Transport,
     fleet: &str,
+    ready: std::sync::mpsc::Sender<()>,
     stop: impl std::future::Future<Output = ()>,
 ) -> Result<Vec<ImpostorLine>> {
-    // Short: a lockstep S2 run can be over within 2 s of the impostor's start.
+    // Short: a lockstep S2 run can be over within 2 s of its first grant. The window opens at
+    // the first message heard, not at the impostor's start: on a loaded machine a TLS link can
+    // take longer than the window to form.
     const RECORD: Duration = Duration::from_millis(500);
     const KEPT: usize = 20_000;
     let bus = Bus::open(&t, fleet).await?;
@@ -502,19 +505,26 @@ async fn replay(
     for topic in topics {
         subs.push(bus.subscribe(&keys.robot_all(topic)).await?);
     }
+    // In place once it is linked to the coordinator (the observer may ask for the setup), so
+    // that the launcher starts the agents, and with them the grants, after it listens.
+    let _ = bus.fetch_setup(Duration::from_secs(10)).await;
+    let _ = ready.send(());
     let mut recorded: Vec<(String, Vec<u8>)> = Vec::new();
-    let until = tokio::time::Instant::now() + RECORD;
+    let mut until = None;
     tokio::pin!(stop);
     // A future that has completed must not be polled again: a run that ends while the
     // impostor still records ends its replay before it starts.
     let mut stopped = false;
-    while tokio::time::Instant::now() < until {
+    while until.is_none_or(|u| tokio::time::Instant::now() < u) {
         for sub in &subs {
             while let Ok(Some(s)) = sub.try_recv() {
                 if recorded.len() < KEPT {
                     recorded.push((s.key_expr().to_string(), s.payload().to_bytes().to_vec()));
                 }
             }
+        }
+        if until.is_none() && !recorded.is_empty() {
+            until = Some(tokio::time::Instant::now() + RECORD);
         }
         tokio::select! {
             () = &mut stop => {
