@@ -265,8 +265,8 @@ pub struct FleetOpts {
     pub sharing: Option<Switch>,
     /// When a robot claims areas others need: `near` (the default) once it holds at most its
     /// own area ahead, and only to the nearest place to wait that keeps a schedule; `far` as
-    /// soon as it is evaluated, through to the first area nobody else needs (the policy before
-    /// issue 11, for comparison).
+    /// soon as it is evaluated, through to the first area nobody else needs, and only where the
+    /// paper's `T` and head-on tests allow (the policy before issue 11, for comparison).
     #[arg(long, value_enum, value_name = "NEAR|FAR")]
     pub claim_ahead: Option<ClaimAhead>,
 }
@@ -286,11 +286,13 @@ impl ClaimAhead {
             Self::Near => ClaimParams {
                 short_claims: near.short_claims,
                 claim_lead: near.claim_lead,
+                trap_filters: near.trap_filters,
                 ..params
             },
             Self::Far => ClaimParams {
                 short_claims: false,
                 claim_lead: None,
+                trap_filters: true,
                 ..params
             },
         }

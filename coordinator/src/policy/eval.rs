@@ -90,21 +90,30 @@ impl Eval<'_, '_> {
     }
 
     /// Whether a schedule still exists once robot `i` holds up to `kappa` (and everyone has
-    /// reached the end of their claims), within `budget_states`.
+    /// reached the end of their claims), within the full budget (`full`: the progress
+    /// fallback's and a long-waiting robot's search) or the partial claims' small one. Only a
+    /// full search that runs out counts as undecided: a partial claim not shown safe in time
+    /// is an optional one not made.
     pub(super) fn schedule_ok(
         &self,
         c: &Claims,
         i: usize,
         kappa: usize,
-        budget_states: usize,
+        full: bool,
         report: &mut UpdateReport,
     ) -> bool {
         report.schedule_checks += 1;
         let mut proj = c.held_to.clone();
         proj[i] = kappa;
+        let params = &self.ctx.params;
+        let budget_states = if full {
+            params.budget_states
+        } else {
+            params.partial_budget_states
+        };
         let answer =
             feasibility::schedule_exists(self.ctx.map, &self.ctx.table, &proj, budget_states);
-        if answer == Feasibility::Unknown && budget_states >= self.ctx.params.budget_states {
+        if answer == Feasibility::Unknown && full {
             report.undecided_checks += 1;
         }
         answer == Feasibility::Feasible

@@ -64,7 +64,11 @@
 //!    has reached the end of its claims ([`crate::feasibility::schedule_exists`]), shown within
 //!    a small search budget (`partial_budget_states`; not shown in time means not granted). Claims to
 //!    `k_free` and `k_nconf` need no check: they end in areas nobody else needs (see the proof in
-//!    the feasibility module).
+//!    the feasibility module). With that check in place `T` and the head-on test add no safety
+//!    and only refuse: on a busy map every area of a robot's route meets someone's, so `T`
+//!    covers the whole route and the robot may wait nowhere but at a free place, often none
+//!    (S3: 70 % of the steps robots stood for an area nobody held). They are off by default
+//!    ([`ClaimParams::trap_filters`]; `--claim-ahead far` keeps them, as before issue 11).
 //! 4. **A progress fallback.** If after Algorithm 1 no robot can move and not all are done,
 //!    robots in priority order are offered a single-step claim (outside the `T`/head-on filters),
 //!    again only into a state that still has a schedule. The instance's feasibility is checked
@@ -126,6 +130,11 @@ pub struct ClaimParams {
     /// A robot claims contested areas only once it holds at most this many areas ahead of the
     /// one it is in (`None`: whenever it is evaluated).
     pub claim_lead: Option<usize>,
+    /// Filter partial claims by the paper's `T` (the approach to an in-conflict goal) and the
+    /// head-on test before the schedule check. Off (the default): the schedule check alone
+    /// decides, which refuses every trap they refuse and lets robots into the many places they
+    /// refuse needlessly (on a busy map `T` covers a robot's whole route).
+    pub trap_filters: bool,
 }
 
 impl Default for ClaimParams {
@@ -139,6 +148,7 @@ impl Default for ClaimParams {
             sharing: true,
             short_claims: true,
             claim_lead: Some(0),
+            trap_filters: false,
         }
     }
 }
@@ -286,7 +296,7 @@ pub fn update(ctx: &Ctx<'_>, c: &mut Claims) -> UpdateReport {
                         continue;
                     }
                     if c.claimable_at(ctx, i, c.k[i] + 1)
-                        && eval.schedule_ok(c, i, c.k[i] + 1, ctx.params.budget_states, &mut report)
+                        && eval.schedule_ok(c, i, c.k[i] + 1, true, &mut report)
                     {
                         c.grant(ctx, i, c.k[i] + 1, &mut report);
                         report.fallback_used = true;
@@ -331,7 +341,7 @@ pub fn nudge(ctx: &Ctx<'_>, c: &mut Claims, i: usize) -> bool {
     }
     let eval = Eval { ctx };
     let mut report = UpdateReport::default();
-    if !eval.schedule_ok(c, i, t, ctx.params.budget_states, &mut report) {
+    if !eval.schedule_ok(c, i, t, true, &mut report) {
         return false;
     }
     c.grant(ctx, i, t, &mut report);

@@ -29,13 +29,18 @@ pub(super) fn claim_conflict_areas(
     let k_claim = eval.k_claim(c, i);
     let through = k_free.filter(|&kf| k_claim >= kf);
     let upper = k_free.map_or(k_claim, |kf| k_claim.min(kf - 1));
-    let t_start = eval.t_start(c, &scope, i);
+    let filters = ctx.params.trap_filters;
+    let t_start = if filters {
+        eval.t_start(c, &scope, i)
+    } else {
+        usize::MAX
+    };
     let route = ctx.table.route(i);
     let partial_ok = |c: &Claims, kappa: usize, report: &mut UpdateReport| {
         kappa < t_start
             && ctx.map.area(route[kappa]).wait_allowed
-            && eval.head_on_ok(c, i, kappa)
-            && eval.schedule_ok(c, i, kappa, ctx.params.partial_budget_states, report)
+            && (!filters || eval.head_on_ok(c, i, kappa))
+            && eval.schedule_ok(c, i, kappa, false, report)
     };
     if ctx.params.short_claims {
         // The nearest place to wait that keeps a schedule, so that what the robot holds ahead

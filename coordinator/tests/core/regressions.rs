@@ -112,9 +112,18 @@ fn a_robot_cannot_cross_into_an_area_it_does_not_hold() {
     assert_eq!(c.cross(&ctx, 7), Err(CrossError::UnknownRobot(7)));
     update(&ctx, &mut c);
     let j = map.area_by_name("J").expect("junction");
-    let holding_j: Vec<usize> = (0..2).filter(|&i| c.held(&ctx, i).contains(&j)).collect();
+    let w1 = map.area_by_name("W1").expect("W1");
+    let holding_j =
+        |c: &Claims| -> Vec<usize> { (0..2).filter(|&i| c.held(&ctx, i).contains(&j)).collect() };
+    // Robot 0 claims only to the nearest place to wait that keeps a schedule (W1), so it
+    // cannot yet cross into the junction.
+    assert_eq!(c.held(&ctx, 0).last(), Some(&w1));
+    assert_eq!(holding_j(&c), Vec::<usize>::new());
+    assert_eq!(c.cross(&ctx, 0), Ok(()));
+    assert_eq!(c.cross(&ctx, 0), Err(CrossError::NotHeld(0)));
+    update(&ctx, &mut c);
     assert_eq!(
-        holding_j,
+        holding_j(&c),
         vec![0],
         "robot 0 claims through the junction to S1, robot 1 waits short of it"
     );
