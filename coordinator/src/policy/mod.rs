@@ -144,7 +144,7 @@ impl Default for ClaimParams {
             n_ch: 4,
             variant: PolicyVariant::Claimnav,
             budget_states: feasibility::DEFAULT_BUDGET_STATES,
-            partial_budget_states: 64,
+            partial_budget_states: 8,
             sharing: true,
             short_claims: true,
             claim_lead: Some(0),

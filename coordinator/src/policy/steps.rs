@@ -36,19 +36,29 @@ pub(super) fn claim_conflict_areas(
         usize::MAX
     };
     let route = ctx.table.route(i);
-    let partial_ok = |c: &Claims, kappa: usize, report: &mut UpdateReport| {
+    let candidate = |c: &Claims, kappa: usize| {
         kappa < t_start
             && ctx.map.area(route[kappa]).wait_allowed
             && (!filters || eval.head_on_ok(c, i, kappa))
-            && eval.schedule_ok(c, i, kappa, false, report)
+    };
+    let partial_ok = |c: &Claims, kappa: usize, report: &mut UpdateReport| {
+        candidate(c, kappa) && eval.schedule_ok(c, i, kappa, false, report)
     };
     if ctx.params.short_claims {
         // The nearest place to wait that keeps a schedule, so that what the robot holds ahead
         // of it blocks as few others as it can; the through-claim only when there is none.
+        // Without the filters only the nearest place to wait is searched: one schedule search
+        // per robot evaluated, so that an update's cost stays near-linear in the fleet.
         for kappa in e + 1..=upper {
-            if partial_ok(c, kappa, report) {
+            if !candidate(c, kappa) {
+                continue;
+            }
+            if eval.schedule_ok(c, i, kappa, false, report) {
                 c.grant(ctx, i, kappa, report);
                 return;
+            }
+            if !filters {
+                break;
             }
         }
         if let Some(kf) = through {
