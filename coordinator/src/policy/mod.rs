@@ -67,7 +67,8 @@
 //!    the feasibility module). With that check in place `T` and the head-on test add no safety
 //!    and only refuse: on a busy map every area of a robot's route meets someone's, so `T`
 //!    covers the whole route and the robot may wait nowhere but at a free place, often none
-//!    (S3: 70 % of the steps robots stood for an area nobody held). They are off by default
+//!    (S3, counted with an instrumented build: `T` refused 70 % of the steps robots stood for
+//!    an area nobody held, the head-on test 24 %; docs/BENCHMARKS.md). They are off by default
 //!    ([`ClaimParams::trap_filters`]; `--claim-ahead far` keeps them, as before issue 11).
 //! 4. **A progress fallback.** If after Algorithm 1 no robot can move and not all are done,
 //!    robots in priority order are offered a single-step claim (outside the `T`/head-on filters),

@@ -134,6 +134,43 @@ fn a_robot_cannot_cross_into_an_area_it_does_not_hold() {
     assert!(c.safety_violation(&ctx).is_none());
 }
 
+/// With the paper's `T` and head-on filters (`--claim-ahead far`'s), robot 0 may not wait in
+/// W1, which robot 1 comes into from the junction robot 0 goes to next: it claims through the
+/// junction at once. Without them (the default) the schedule check lets it wait in W1 (the
+/// test above). Either way every interleaving is safe and ends.
+#[test]
+fn the_trap_filters_refuse_a_waiting_place_the_schedule_check_allows() {
+    let map = load("tests/maps/t_junction.toml");
+    let inst = instance::check(
+        &map,
+        &names(&map, &["W2", "E2"]),
+        &names(&map, &["S2", "W1"]),
+        20_000,
+    )
+    .expect("feasible");
+    let j = map.area_by_name("J").expect("junction");
+    for trap_filters in [true, false] {
+        let params = ClaimParams {
+            trap_filters,
+            ..ClaimParams::default()
+        };
+        let ctx = Ctx::new(&map, inst.routes.clone(), params);
+        let mut c = Claims::new(&ctx);
+        update(&ctx, &mut c);
+        assert_eq!(
+            c.held(&ctx, 0).contains(&j),
+            trap_filters,
+            "trap_filters {trap_filters}: robot 0 holds {:?}",
+            c.held(&ctx, 0)
+        );
+        assert_eq!(
+            explore(&ctx).violation.map(|v| v.0),
+            None,
+            "trap_filters {trap_filters}"
+        );
+    }
+}
+
 /// The independent safety check accepts exactly the shares the policy may grant: a robot
 /// following another that is in the cell and holds past it, the same way; not two robots
 /// passing a cell head-on, nor a follower behind a leader that does not hold its next cell,
