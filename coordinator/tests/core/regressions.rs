@@ -87,6 +87,18 @@ fn the_feasibility_check_names_why_it_rejects() {
     assert!(check(&["W1", "E1"], &["E2", "S2"]).is_ok());
 }
 
+/// On the T-junction map, robot 0 from W2 turns south through J to S2 while robot 1 comes from
+/// E2 through J to W1.
+fn crossing_the_t(map: &SemanticMap) -> instance::Instance {
+    instance::check(
+        map,
+        &names(map, &["W2", "E2"]),
+        &names(map, &["S2", "W1"]),
+        20_000,
+    )
+    .expect("feasible")
+}
+
 #[test]
 fn a_robot_cannot_cross_into_an_area_it_does_not_hold() {
     let map = load("tests/maps/t_junction.toml");
@@ -98,13 +110,7 @@ fn a_robot_cannot_cross_into_an_area_it_does_not_hold() {
     );
     // W2→E1 and E2→W1 swap through J with no side arm used: infeasible, rejected.
     assert_eq!(inst, Err(Rejection::NoSchedule));
-    let inst = instance::check(
-        &map,
-        &names(&map, &["W2", "E2"]),
-        &names(&map, &["S2", "W1"]),
-        20_000,
-    )
-    .expect("feasible");
+    let inst = crossing_the_t(&map);
     let ctx = Ctx::new(&map, inst.routes.clone(), ClaimParams::default());
     let mut c = Claims::new(&ctx);
     // Before the first update nobody holds more than its start area.
@@ -141,13 +147,7 @@ fn a_robot_cannot_cross_into_an_area_it_does_not_hold() {
 #[test]
 fn the_trap_filters_refuse_a_waiting_place_the_schedule_check_allows() {
     let map = load("tests/maps/t_junction.toml");
-    let inst = instance::check(
-        &map,
-        &names(&map, &["W2", "E2"]),
-        &names(&map, &["S2", "W1"]),
-        20_000,
-    )
-    .expect("feasible");
+    let inst = crossing_the_t(&map);
     let j = map.area_by_name("J").expect("junction");
     for trap_filters in [true, false] {
         let params = ClaimParams {
