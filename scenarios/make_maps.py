@@ -125,14 +125,30 @@ def two_lane(m, id, x0, y0, x1, speed=None):
     return id + "e", id + "w"
 
 
+def junction(m, id, x, y):
+    """A 1.6 m square junction of two-lane corridors at (x, y): a super-area with a south half
+    (`id`s, which the eastbound lane crosses) and a north half (`id`n, the westbound lane), so that
+    robots crossing in opposite directions hold one half each. Neither allows waiting."""
+    m.area(id, x, y, x + 2 * LANE, y + 2 * LANE, wait=False)
+    m.area(id + "s", x, y, x + 2 * LANE, y + LANE, parent=id, wait=False)
+    m.area(id + "n", x, y + LANE, x + 2 * LANE, y + 2 * LANE, parent=id, wait=False)
+    m.link(id + "s", id + "n")
+    return id + "s", id + "n"
+
+
 def join_lanes(m, left, corridor, right):
+    """Links a corridor's lanes to the junctions at its ends: `left` and `right` are junction
+    ids (made by `junction`, each lane meets the half it lines up with) or plain areas."""
     e, w = corridor
+    halves = lambda j: (j + "s", j + "n") if any(a["id"] == j + "s" for a in m.areas) else (j, j)
     if left:
-        m.link(left, e)
-        m.link(left, w)
+        ls, ln = halves(left)
+        m.link(ls, e)
+        m.link(ln, w)
     if right:
-        m.link(e, right)
-        m.link(w, right)
+        rs, rn = halves(right)
+        m.link(e, rs)
+        m.link(w, rn)
 
 
 def t_junction_small():
@@ -178,6 +194,23 @@ def two_lane_small():
     return m
 
 
+def split_junction_small():
+    m = Map("split-junction-small", """The two-lane corridor of two-lane-small between two junctions split into a south and a north
+half (as on S2-S4 and xl), for exhaustive verification: robots crossing in opposite directions
+hold one half each, a robot turning holds both.""")
+    wj = junction(m, "WJ", 0.0, 0.0)
+    lanes = two_lane(m, "S0", 1.6, 0.0, 3.6)
+    ej = junction(m, "EJ", 3.6, 0.0)
+    m.area("WN", 0.4, 1.6, 1.2, 2.6, station=True)
+    m.area("WS", 0.4, -1.0, 1.2, 0.0, station=True)
+    m.area("EN", 4.0, 1.6, 4.8, 2.6, station=True)
+    m.area("ES", 4.0, -1.0, 4.8, 0.0, station=True)
+    join_lanes(m, "WJ", lanes, "EJ")
+    for a, b in [("WN", wj[1]), ("WS", wj[0]), ("EN", ej[1]), ("ES", ej[0])]:
+        m.link(a, b)
+    return m
+
+
 def single_lane_small():
     m = Map("single-lane-small", """A single-lane corridor (0.8 m wide) of four cells between two halls, with a pocket north of
 its second cell and one south of its third, for exhaustive verification with same-direction
@@ -217,8 +250,7 @@ def warehouse(name, comment):
     m = Map(name, comment)
     jx = [0.0, 3.6, 7.2, 10.8]
     y0 = 4.0
-    for k, x in enumerate(jx):
-        m.area(f"J{k}", x, y0, x + 1.6, y0 + 1.6, wait=False)
+    halves = [junction(m, f"J{k}", x, y0) for k, x in enumerate(jx)]
     for k in range(3):
         lanes = two_lane(m, f"C{k}{k+1}", jx[k] + 1.6, y0, jx[k + 1])
         join_lanes(m, f"J{k}", lanes, f"J{k+1}")
@@ -229,8 +261,9 @@ def warehouse(name, comment):
         m.area(f"A{k}3", ax, 0.4, ax + LANE, 1.6, station=True)
         m.area(f"P{k}", ax + LANE, 1.6, ax + 2 * LANE, 2.8, station=True)
         m.area(f"N{k}", ax, y0 + 1.6, ax + LANE, y0 + 2.8, station=True)
-        m.link(f"A{k}1", f"J{k}"); m.link(f"A{k}2", f"A{k}1"); m.link(f"A{k}3", f"A{k}2")
-        m.link(f"A{k}2", f"P{k}"); m.link(f"J{k}", f"N{k}")
+        js, jn = halves[k]
+        m.link(f"A{k}1", js); m.link(f"A{k}2", f"A{k}1"); m.link(f"A{k}3", f"A{k}2")
+        m.link(f"A{k}2", f"P{k}"); m.link(jn, f"N{k}")
     return m
 
 
@@ -243,11 +276,11 @@ zone D with one-way halves Dn (northbound) and Ds (southbound) admits one robot 
     jx = [0.0, 3.6, 7.2, 10.8, 14.4]
     yn, ys = 6.4, 0.0
     for k, x in enumerate(jx):
-        m.area(f"J{k}", x, yn, x + 1.6, yn + 1.6, wait=False)
-        m.area(f"K{k}", x, ys, x + 1.6, ys + 1.6, wait=False)
+        junction(m, f"J{k}", x, yn)
+        junction(m, f"K{k}", x, ys)
         m.area(f"N{k}", x + 0.4, yn + 1.6, x + 1.2, yn + 2.8, station=True)
         m.area(f"S{k}", x + 0.4, ys - 1.2, x + 1.2, ys, station=True)
-        m.link(f"J{k}", f"N{k}"); m.link(f"K{k}", f"S{k}")
+        m.link(f"J{k}n", f"N{k}"); m.link(f"K{k}s", f"S{k}")
     for k in range(4):
         join_lanes(m, f"J{k}", two_lane(m, f"NC{k}{k+1}", jx[k] + 1.6, yn, jx[k + 1]), f"J{k+1}")
         join_lanes(m, f"K{k}", two_lane(m, f"SC{k}{k+1}", jx[k] + 1.6, ys, jx[k + 1]), f"K{k+1}")
@@ -260,7 +293,7 @@ zone D with one-way halves Dn (northbound) and Ds (southbound) admits one robot 
         px = x + (side if side < 0 else LANE)
         m.area(f"P{k}a", px, 1.6, px + LANE, 3.2, station=True)
         m.area(f"P{k}c", px, 4.8, px + LANE, yn, station=True)
-        m.link(f"K{k}", f"A{k}a"); m.link(f"A{k}a", f"A{k}b"); m.link(f"A{k}b", f"A{k}c"); m.link(f"A{k}c", f"J{k}")
+        m.link(f"K{k}n", f"A{k}a"); m.link(f"A{k}a", f"A{k}b"); m.link(f"A{k}b", f"A{k}c"); m.link(f"A{k}c", f"J{k}s")
         m.link(f"A{k}a", f"P{k}a"); m.link(f"A{k}c", f"P{k}c")
     x = jx[2]
     m.area("A2a", x, 1.6, x + 1.6, 2.8)
@@ -268,7 +301,7 @@ zone D with one-way halves Dn (northbound) and Ds (southbound) admits one robot 
     m.area("Dn", x, 2.8, x + LANE, 5.2, parent="D", one_way=(0, 1))
     m.area("Ds", x + LANE, 2.8, x + 1.6, 5.2, parent="D", one_way=(0, -1))
     m.area("A2c", x, 5.2, x + 1.6, yn)
-    m.link("K2", "A2a"); m.link("A2a", "Dn"); m.link("A2a", "Ds"); m.link("Dn", "A2c"); m.link("Ds", "A2c"); m.link("A2c", "J2")
+    m.link("K2n", "A2a"); m.link("A2a", "Dn"); m.link("A2a", "Ds"); m.link("Dn", "A2c"); m.link("Ds", "A2c"); m.link("A2c", "J2s")
     return m
 
 
@@ -280,19 +313,19 @@ between every pair of junctions, and docks and pockets as stations.""")
     jx = [k * step for k in range(n_blocks + 1)]
     yn, ys = 6.4, 0.0
     for k, x in enumerate(jx):
-        m.area(f"J{k}", x, yn, x + 1.6, yn + 1.6, wait=False)
-        m.area(f"K{k}", x, ys, x + 1.6, ys + 1.6, wait=False)
+        junction(m, f"J{k}", x, yn)
+        junction(m, f"K{k}", x, ys)
         m.area(f"N{k}a", x + 0.0, yn + 1.6, x + LANE, yn + 2.8, station=True)
         m.area(f"N{k}b", x + LANE, yn + 1.6, x + 1.6, yn + 2.8, station=True)
         m.area(f"S{k}a", x + 0.0, ys - 1.2, x + LANE, ys, station=True)
         m.area(f"S{k}b", x + LANE, ys - 1.2, x + 1.6, ys, station=True)
-        m.link(f"J{k}", f"N{k}a"); m.link(f"J{k}", f"N{k}b"); m.link(f"K{k}", f"S{k}a"); m.link(f"K{k}", f"S{k}b")
+        m.link(f"J{k}n", f"N{k}a"); m.link(f"J{k}n", f"N{k}b"); m.link(f"K{k}s", f"S{k}a"); m.link(f"K{k}s", f"S{k}b")
         ax = x + 0.4
         m.area(f"A{k}a", ax, 1.6, ax + LANE, 3.2)
         m.area(f"A{k}b", ax, 3.2, ax + LANE, 4.8)
         m.area(f"A{k}c", ax, 4.8, ax + LANE, yn)
         m.area(f"P{k}", ax + LANE, 3.2, ax + 2 * LANE, 4.8, station=True)
-        m.link(f"K{k}", f"A{k}a"); m.link(f"A{k}a", f"A{k}b"); m.link(f"A{k}b", f"A{k}c"); m.link(f"A{k}c", f"J{k}")
+        m.link(f"K{k}n", f"A{k}a"); m.link(f"A{k}a", f"A{k}b"); m.link(f"A{k}b", f"A{k}c"); m.link(f"A{k}c", f"J{k}s")
         m.area(f"Q{k}", ax - LANE, 4.8, ax, yn, station=True)
         m.link(f"A{k}b", f"P{k}"); m.link(f"A{k}c", f"Q{k}")
     for k in range(n_blocks):
@@ -313,6 +346,7 @@ def main():
         "tests/maps/dead_end.toml": dead_end_small(),
         "tests/maps/two_lane.toml": two_lane_small(),
         "tests/maps/single_lane.toml": single_lane_small(),
+        "tests/maps/split_junction.toml": split_junction_small(),
     }
     for path, m in out.items():
         full = os.path.join(root, path)

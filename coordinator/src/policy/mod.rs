@@ -409,9 +409,10 @@ mod tests {
             &m,
             &[("N0", "A03"), ("P0", "N1"), ("A33", "P3"), ("A03", "P0")],
         );
-        // Robot 0 holds N0 and J0; robot 1 (at P0) must pass J0; robot 3 must reach P0, where
-        // robot 1 waits; robot 2 works elsewhere.
-        let c = Claims::restore(&ctx, &[0, 0, 0, 0], &[1, 0, 0, 0]).unwrap();
+        // Robot 0 holds N0 and both halves of junction J0 (it turns south into the aisle);
+        // robot 1 (at P0) must pass J0's south half; robot 3 must reach P0, where robot 1
+        // waits; robot 2 works elsewhere.
+        let c = Claims::restore(&ctx, &[0, 0, 0, 0], &[2, 0, 0, 0]).unwrap();
         assert_eq!(
             c.blocked_by(&ctx, &[0]),
             vec![Blocked::No, Blocked::Directly, Blocked::No, Blocked::Behind]

@@ -47,15 +47,16 @@ fn paper_deadlocks_when_every_area_ahead_is_an_in_conflict_goal_approach() {
 }
 
 /// Six robots in the S2 warehouse (found by `claimnav verify --scenario s2 --robots 6
-/// --instances 2000 --seed 7 --policy paper`): partial `k_nblock` claims into the two-lane
-/// corridor set up a cycle of waits that no pairwise head-on test sees.
+/// --instances 2000 --seed 7 --policy paper`, on the map with split junctions): partial
+/// `k_nblock` claims into the two-lane corridor set up a cycle of waits between the robots
+/// crossing between the first two junctions that no pairwise head-on test sees.
 #[test]
 fn paper_deadlocks_on_a_six_robot_warehouse_instance() {
     let map = load("scenarios/s2.toml");
     let (paper, ours) = both_policies(
         &map,
-        &["N0", "A03", "P1", "A23", "P0", "N3"],
-        &["P3", "A23", "P0", "N0", "N2", "A03"],
+        &["P1", "N1", "N2", "A03", "N3", "N0"],
+        &["A03", "N0", "A23", "P1", "P3", "N1"],
     );
     assert_eq!(paper, Some(ViolationKind::Deadlock));
     assert_eq!(ours, None);
