@@ -22,7 +22,7 @@ echo
 echo "### Exhaustive: every start/goal combination, every interleaving"
 echo
 header
-for m in t_junction dead_end two_lane single_lane; do
+for m in t_junction dead_end two_lane single_lane split_junction; do
   for r in 2 3 4; do
     row "$m" --map "tests/maps/$m.toml" --robots "$r" --exhaustive
   done

@@ -64,6 +64,48 @@ fn two_lane_corridor_four_robots() {
     );
 }
 
+/// Junctions split into a south and a north half (S2–S4, xl, generated maps): every
+/// start/goal combination, every interleaving, safe and deadlock-free.
+#[test]
+fn split_junctions_every_instance_and_interleaving_is_safe_and_deadlock_free() {
+    for robots in 2..=3 {
+        exhaustive_clean("tests/maps/split_junction.toml", robots);
+    }
+}
+
+/// Two robots crossing junction J1 of S3 in opposite directions, one eastbound and one
+/// westbound, hold one half each at the same time (the state is accepted and safe, which it
+/// could not be with the junction one area), and every interleaving of their whole runs is
+/// safe and ends with both home.
+#[test]
+fn robots_crossing_a_split_junction_the_opposite_ways_hold_one_half_each() {
+    let map = load("scenarios/s3.toml");
+    let id = |n: &str| map.area_by_name(n).unwrap_or_else(|| panic!("no area {n}"));
+    let inst = instance::check(&map, &[id("N0"), id("N3")], &[id("N2"), id("N1")], 20_000)
+        .expect("feasible");
+    let names = |i: usize| -> Vec<&str> {
+        inst.routes[i]
+            .iter()
+            .map(|&a| map.area(a).name.as_str())
+            .collect()
+    };
+    assert_eq!(
+        names(0),
+        [
+            "N0", "J0n", "J0s", "C01e", "J1s", "C12e", "J2s", "J2n", "N2"
+        ]
+    );
+    assert_eq!(names(1), ["N3", "J3n", "C23w", "J2n", "C12w", "J1n", "N1"]);
+    let ctx = claimnav_coordinator::Ctx::new(&map, inst.routes.clone(), ClaimParams::default());
+    // Robot 0 in C01e holding J1s and C12e; robot 1 in C12w holding J1n.
+    let both = claimnav_coordinator::Claims::restore(&ctx, &[3, 4], &[5, 5])
+        .expect("the halves are held apart");
+    assert_eq!(both.safety_violation(&ctx), None);
+    assert!(both.held(&ctx, 0).contains(&id("J1s")) && both.held(&ctx, 1).contains(&id("J1n")));
+    let out = verify::explore(&ctx);
+    assert_eq!(out.violation, None);
+}
+
 /// Same-direction following on a single lane: robots that go the same way may hold one cell
 /// at once, a robot going the other way never meets one inside a cell, and nobody deadlocks,
 /// for every start/goal combination and every interleaving; with sharing off nothing is shared.
