@@ -229,9 +229,10 @@ pub const WAIT_ZONE_M: f64 = 0.25 + claimnav_map::robot::PATH_CLEARANCE_M + 0.1;
 pub const WAIT_SPEED_FRACTION: f64 = 0.8;
 
 /// The area a robot waits for this step, if it waits: it does not hold its route to the goal,
-/// is within [`WAIT_ZONE_M`] of the exit of its last held area and is slower than
-/// [`WAIT_SPEED_FRACTION`] of its top speed (stopped, or braking for an interface it may not
-/// cross yet).
+/// is within [`WAIT_ZONE_M`] of the exit of its last held area, or holds nothing beyond the
+/// area it is in (a robot at a station whose next leg is not granted waits wherever it
+/// stands), and is slower than [`WAIT_SPEED_FRACTION`] of its top speed (stopped, or braking
+/// for an interface it may not cross yet). What the runs report as `wait_s` and `wait_pct`.
 pub fn waiting_for(
     map: &SemanticMap,
     holding: Holding<'_>,
@@ -239,11 +240,33 @@ pub fn waiting_for(
     speed_mps: f64,
     v_max_mps: f64,
 ) -> Option<AreaId> {
+    let at_exit = at_closed_exit(map, holding, position, speed_mps, v_max_mps);
+    let slow = speed_mps.abs() < WAIT_SPEED_FRACTION * v_max_mps;
+    let next = *holding.route.get(holding.held_to + 1)?;
+    (at_exit || (holding.held_to == holding.k && slow)).then_some(next)
+}
+
+/// Whether a robot that does not hold its route to the goal is slower than
+/// [`WAIT_SPEED_FRACTION`] of its top speed within [`WAIT_ZONE_M`] of the exit of its last held
+/// area: stopped or braking at an interface it may not cross yet. The in-process lifelong
+/// runner nudges a robot that has been so for `NUDGE_AFTER_S` (1 s) and
+/// holds nothing ahead; a robot standing deeper in its area (at a station's centre) is not
+/// nudged (nudging those too, as the coordinator process does, cost xl's 30 robots more than
+/// half their tasks in 600 s at `ea41dd4`: docs/BENCHMARKS.md, "Lifelong operation").
+pub fn at_closed_exit(
+    map: &SemanticMap,
+    holding: Holding<'_>,
+    position: Vec2,
+    speed_mps: f64,
+    v_max_mps: f64,
+) -> bool {
     let h = holding.held_to;
-    let next = *holding.route.get(h + 1)?;
-    let seg = map.interface(*holding.interfaces.get(h)?).segment;
+    let (Some(_), Some(&exit)) = (holding.route.get(h + 1), holding.interfaces.get(h)) else {
+        return false;
+    };
+    let seg = map.interface(exit).segment;
     let near = claimnav_map::geometry::distance_to_segment(position, seg[0], seg[1]) <= WAIT_ZONE_M;
-    (near && speed_mps.abs() < WAIT_SPEED_FRACTION * v_max_mps).then_some(next)
+    near && speed_mps.abs() < WAIT_SPEED_FRACTION * v_max_mps
 }
 
 #[cfg(test)]
@@ -286,6 +309,38 @@ segment = [[2, 0], [2, 0.8]]
         assert_eq!(advance_index(&m, &route, 0, 2, Vec2::new(1.1, 0.4), r), 0);
         // In C but its disc still over B: it has left A, not B.
         assert_eq!(advance_index(&m, &route, 0, 2, Vec2::new(2.1, 0.4), r), 1);
+    }
+
+    /// A robot waits when it is slow near the exit of the last area it holds, or when it holds
+    /// nothing beyond its own area wherever it stands in it (at a station's centre, say).
+    #[test]
+    fn a_robot_holding_nothing_ahead_waits_wherever_it_stands() {
+        let m = SemanticMap::from_toml_str(THREE, "three.toml").unwrap();
+        let r = m.route(AreaId(0), AreaId(2)).unwrap();
+        let hold = |k, held_to| Holding {
+            route: &r.areas,
+            interfaces: &r.interfaces,
+            k,
+            held_to,
+        };
+        let v_max = 0.5;
+        let far_in_a = Vec2::new(0.2, 0.4);
+        // Holding only A, at rest far from A's exit: it waits for B.
+        assert_eq!(
+            waiting_for(&m, hold(0, 0), far_in_a, 0.0, v_max),
+            Some(AreaId(1))
+        );
+        // …but not while it drives at speed.
+        assert_eq!(waiting_for(&m, hold(0, 0), far_in_a, 0.45, v_max), None);
+        // Holding A and B, far from B's exit (BC at x = 2): not waiting, even at rest.
+        assert_eq!(waiting_for(&m, hold(0, 1), far_in_a, 0.0, v_max), None);
+        // In B near BC, holding A and B: braking for C.
+        assert_eq!(
+            waiting_for(&m, hold(0, 1), Vec2::new(1.7, 0.4), 0.1, v_max),
+            Some(AreaId(2))
+        );
+        // Holding its route to the goal: never waiting.
+        assert_eq!(waiting_for(&m, hold(0, 2), far_in_a, 0.0, v_max), None);
     }
 
     #[test]

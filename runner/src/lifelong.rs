@@ -126,33 +126,55 @@ pub struct LifelongResult {
 struct SoloLegs<'a> {
     map: &'a SemanticMap,
     cfg: RunConfig,
-    times: BTreeMap<(AreaId, AreaId), Option<f64>>,
+    times: BTreeMap<(AreaId, AreaId, Option<i32>), Option<f64>>,
+}
+
+/// Headings at the start of a solo leg are taken in bins this wide, rad (15°): legs that start
+/// in one bin share one timing.
+const SOLO_HEADING_BIN_RAD: f64 = std::f64::consts::PI / 12.0;
+
+/// The bin of a heading (`None`: facing the first interface, as a fleet's robots start).
+fn heading_bin(heading_rad: Option<f64>) -> Option<i32> {
+    heading_rad.map(|h| {
+        let bins = (std::f64::consts::TAU / SOLO_HEADING_BIN_RAD).round() as i32;
+        ((h / SOLO_HEADING_BIN_RAD).round() as i32).rem_euclid(bins)
+    })
 }
 
 impl SoloLegs<'_> {
-    fn time_s(&mut self, from: AreaId, to: AreaId) -> Result<Option<f64>, RunError> {
+    /// The time of the leg `from` → `to` driven alone, starting at rest at `from`'s centroid
+    /// facing `heading_rad` (the heading the fleet's robot had when the leg began: a robot that
+    /// drove into a dock alone faces into it too, and turns before it leaves) or, without one,
+    /// facing the leg's first interface.
+    fn time_s(
+        &mut self,
+        from: AreaId,
+        to: AreaId,
+        heading_rad: Option<f64>,
+    ) -> Result<Option<f64>, RunError> {
         if from == to {
             return Ok(Some(0.0));
         }
-        if let Some(t) = self.times.get(&(from, to)) {
+        let bin = heading_bin(heading_rad);
+        if let Some(t) = self.times.get(&(from, to, bin)) {
             return Ok(*t);
         }
         let Ok(route) = self.map.route(from, to) else {
-            self.times.insert((from, to), None);
+            self.times.insert((from, to, bin), None);
             return Ok(None);
         };
         let c = self.map.area(to).centroid;
+        let mut start = instance::start_pose(self.map, from, route.interfaces.first().copied());
+        if let Some(b) = bin {
+            start[2] = f64::from(b) * SOLO_HEADING_BIN_RAD;
+        }
         let drawn = instance::Drawn {
             instance: instance::Instance {
                 starts: vec![from],
                 goals: vec![to],
                 routes: vec![route.areas.clone()],
             },
-            start_poses: vec![instance::start_pose(
-                self.map,
-                from,
-                route.interfaces.first().copied(),
-            )],
+            start_poses: vec![start],
             goal_points: vec![[c.x, c.y]],
             routes: vec![(route.areas, route.interfaces)],
         };
@@ -164,7 +186,7 @@ impl SoloLegs<'_> {
             ..self.cfg
         };
         let t = crate::closed_loop::run_instance(self.map, &drawn, &alone)?.arrival_s[0];
-        self.times.insert((from, to), t);
+        self.times.insert((from, to, bin), t);
         Ok(t)
     }
 }
@@ -231,7 +253,7 @@ pub fn run_lifelong_observed(
     let mut measured_now = measured_before.clone();
     // Per task: the legs driven for it since its last lap (from, to); per robot: tasks done
     // and the time they would take alone.
-    let mut legs: BTreeMap<u64, Vec<(AreaId, AreaId)>> = BTreeMap::new();
+    let mut legs: BTreeMap<u64, Vec<(AreaId, AreaId, Option<f64>)>> = BTreeMap::new();
     let mut from_area: Vec<AreaId> = starts.clone();
     let mut solo = SoloLegs {
         map,
@@ -272,9 +294,14 @@ pub fn run_lifelong_observed(
                     // Solo legs run from task station to task station: a move-out between
                     // is the fleet's cost, not the task's.
                     if let Some(id) = dispatch.task_of(i).filter(|_| !dispatch.is_moving_out(i)) {
+                        // Alone, the robot would stand at the leg's first station as it does
+                        // now (facing the way it came in); after a move-out it does not stand
+                        // there, and the leg is timed from facing its way out.
+                        let here = fleet.route(i).0.first() == Some(&from_area[i]);
+                        let heading = world.pose(i).ok().filter(|_| here).map(|p| p.heading_rad);
                         legs.entry(id)
                             .or_default()
-                            .push((from_area[i], fleet.goal(i)));
+                            .push((from_area[i], fleet.goal(i), heading));
                         from_area[i] = fleet.goal(i);
                     }
                 }
@@ -298,8 +325,8 @@ pub fn run_lifelong_observed(
                             let dwell = t.spec.dwell_s;
                             let mut busy = 0.0;
                             let mut all = true;
-                            for (a, b) in legs.remove(&ch.task).unwrap_or_default() {
-                                match solo.time_s(a, b)? {
+                            for (a, b, heading) in legs.remove(&ch.task).unwrap_or_default() {
+                                match solo.time_s(a, b, heading)? {
                                     Some(s) => busy += s + dwell,
                                     None => all = false,
                                 }
@@ -355,15 +382,18 @@ pub fn run_lifelong_observed(
                 )
                 .map(|a| (a, cause(fleet.ctx(), fleet.claims(), i)));
                 waits.observe(map, i, wait, control_dt_s);
-                *waited = if wait.is_some() {
-                    *waited + control_dt_s
-                } else {
-                    0.0
-                };
+                let at_exit = claimnav_agent::config::at_closed_exit(
+                    map,
+                    holding,
+                    pose.position(),
+                    v,
+                    rc.mpc.v_max_mps,
+                );
+                *waited = if at_exit { *waited + control_dt_s } else { 0.0 };
             }
             // The longest wait first: in robot order the policy already favours low ids.
             let mut asking: Vec<usize> = (0..n)
-                .filter(|&i| waited_s[i] >= NUDGE_AFTER_S && !fleet.claims().can_move(i))
+                .filter(|&i| waited_s[i] >= NUDGE_AFTER_S && fleet.stuck(i))
                 .collect();
             asking.sort_by(|&a, &b| waited_s[b].total_cmp(&waited_s[a]).then(a.cmp(&b)));
             for i in asking {
@@ -674,4 +704,44 @@ pub fn bench_markdown(rows: &[BenchRow]) -> String {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed setup should panic
+
+    use super::*;
+
+    /// A robot that drove into a dock alone faces into it, and turns before it can leave: the
+    /// alone time of the next leg counts that turn when the leg starts from the heading the
+    /// fleet's robot arrived with, and not when it starts facing the way out.
+    #[test]
+    fn a_solo_leg_from_a_dock_counts_the_turn_a_robot_that_drove_in_must_make() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/s2.toml");
+        let map = SemanticMap::load(path).unwrap();
+        let id = |n: &str| map.area_by_name(n).unwrap();
+        let mut solo = SoloLegs {
+            map: &map,
+            cfg: RunConfig::new(1, 1),
+            times: BTreeMap::new(),
+        };
+        let (dock, to) = (id("N0"), id("N2"));
+        let route = map.route(dock, to).unwrap();
+        let facing_out = instance::start_pose(&map, dock, route.interfaces.first().copied())[2];
+        let out = solo.time_s(dock, to, None).unwrap().expect("arrives");
+        let same = solo
+            .time_s(dock, to, Some(facing_out))
+            .unwrap()
+            .expect("arrives");
+        let turned = solo
+            .time_s(dock, to, Some(facing_out + std::f64::consts::PI))
+            .unwrap()
+            .expect("arrives");
+        assert!(
+            (same - out).abs() < 0.3,
+            "facing out either way: {same} vs {out} s"
+        );
+        assert!(turned > out + 0.5, "a half turn first: {turned} vs {out} s");
+        assert_eq!(solo.times.len(), 3, "one timing per heading bin");
+    }
 }

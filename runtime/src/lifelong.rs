@@ -206,8 +206,7 @@ impl<'m> Life<'m> {
             if self.dispatch.task_of(i).is_none() || self.dispatch.is_moving_out(i) {
                 self.figures.idle_steps += 1;
             }
-            let stuck = !self.fleet.is_idle(i) && !self.fleet.claims().can_move(i);
-            self.waited_s[i] = if stuck {
+            self.waited_s[i] = if self.fleet.stuck(i) {
                 self.waited_s[i] + periods * self.dt_s
             } else {
                 0.0

@@ -193,6 +193,14 @@ impl<'m> Fleet<'m> {
         self.claims.is_done(&self.ctx, i)
     }
 
+    /// Whether robot `i` is on its way but holds nothing beyond the area it is in, so cannot
+    /// move on until it is granted more: the time it spends so is what earns it a
+    /// [`Fleet::nudge`] after [`NUDGE_AFTER_S`], wherever in the area it stands (the rule of
+    /// the lifelong verifier, the in-process runner and the coordinator process alike).
+    pub fn stuck(&self, i: usize) -> bool {
+        !self.is_idle(i) && !self.claims.can_move(i)
+    }
+
     /// Robot `i` crossed into its next area: release the one it left and let the policy grant
     /// again.
     pub fn cross(&mut self, i: usize) -> Result<UpdateReport, CrossError> {

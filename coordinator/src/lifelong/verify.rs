@@ -78,7 +78,7 @@ impl<'m> State<'m> {
         // ahead of the area it is in.
         out.extend(
             (0..c.n_robots())
-                .filter(|&i| !self.fleet.is_idle(i) && !c.can_move(i))
+                .filter(|&i| self.fleet.stuck(i))
                 .map(Move::Nudge),
         );
         out
