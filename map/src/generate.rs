@@ -6,10 +6,8 @@
 //! The layout follows `scenarios/xl.toml` (which `scenarios/make_maps.py` draws): x east, y
 //! north, metres; single lanes 0.8 m wide (two 0.3 m robots cannot pass in one), two-lane parts
 //! 1.6 m wide super-areas with one-way lane sub-areas (right-hand traffic), junctions where no
-//! robot may wait, split into a south and a north half (the eastbound and the westbound lane's)
-//! so that robots crossing in opposite directions do not wait for each other. Interfaces are
-//! the shared edges of linked rectangles; walls are the edges of top-level areas no interface
-//! covers.
+//! robot may wait. Interfaces are the shared edges of linked rectangles; walls are the edges of
+//! top-level areas no interface covers.
 
 use std::fmt::Write as _;
 
@@ -97,11 +95,9 @@ impl Warehouse {
         let (ys, yn) = (0.0, 2.0 * LANE_M + self.aisle_length_m);
         for k in 0..self.aisles {
             let x = k as f64 * step;
-            // Junctions are split into a south and a north half (the eastbound and the
-            // westbound lane's), so robots crossing in opposite directions hold one each.
             let (j, kk) = (format!("J{k}"), format!("K{k}"));
-            let (js, jn) = m.junction(&j, [x, yn, x + jw, yn + 2.0 * LANE_M]);
-            let (ks, kn) = m.junction(&kk, [x, ys, x + jw, ys + 2.0 * LANE_M]);
+            m.area(&j, [x, yn, x + jw, yn + 2.0 * LANE_M], Props::junction());
+            m.area(&kk, [x, ys, x + jw, ys + 2.0 * LANE_M], Props::junction());
             // Docks north of the north junction and south of the south one, centred.
             let dx = x + 0.5 * (jw - s as f64 * LANE_M);
             for d in 0..s {
@@ -118,14 +114,14 @@ impl Warehouse {
                     [x0, ys - DOCK_DEPTH_M, x0 + LANE_M, ys],
                     Props::station(),
                 );
-                m.link(&jn, &n);
-                m.link(&ks, &sd);
+                m.link(&j, &n);
+                m.link(&kk, &sd);
             }
             // The aisle, south to north, centred on its junctions.
             let y0 = ys + 2.0 * LANE_M;
             if self.two_lane {
                 let ax = x + 0.5 * jw - LANE_M;
-                let (mut prev_n, mut prev_s) = (kn.clone(), kn.clone());
+                let (mut prev_n, mut prev_s) = (kk.clone(), kk.clone());
                 for g in 0..segs {
                     let (a0, a1) = (y0 + g as f64 * seg_m, y0 + (g + 1) as f64 * seg_m);
                     let id = format!("A{k}_{g}");
@@ -145,11 +141,11 @@ impl Warehouse {
                     m.link(&south, &prev_s);
                     (prev_n, prev_s) = (north, south);
                 }
-                m.link(&prev_n, &js);
-                m.link(&js, &prev_s);
+                m.link(&prev_n, &j);
+                m.link(&j, &prev_s);
             } else {
                 let ax = x + 0.5 * (jw - LANE_M);
-                let mut prev = kn.clone();
+                let mut prev = kk.clone();
                 for g in 0..segs {
                     let (a0, a1) = (y0 + g as f64 * seg_m, y0 + (g + 1) as f64 * seg_m);
                     let id = format!("A{k}_{g}");
@@ -167,7 +163,7 @@ impl Warehouse {
                     }
                     prev = id;
                 }
-                m.link(&prev, &js);
+                m.link(&prev, &j);
             }
         }
         // Two-lane cross corridors between neighbouring junctions, north and south.
@@ -184,10 +180,10 @@ impl Warehouse {
                     Props::lane(&id, (-1.0, 0.0)),
                 );
                 let (left, right) = (format!("{row}{k}"), format!("{row}{}", k + 1));
-                m.link(&format!("{left}s"), &east);
-                m.link(&east, &format!("{right}s"));
-                m.link(&format!("{right}n"), &west);
-                m.link(&west, &format!("{left}n"));
+                m.link(&left, &east);
+                m.link(&east, &right);
+                m.link(&right, &west);
+                m.link(&west, &left);
             }
         }
         let comment = format!(
@@ -235,12 +231,6 @@ impl Props {
             ..Self::default()
         }
     }
-    fn junction_half(parent: &str) -> Self {
-        Self {
-            parent: Some(parent.to_string()),
-            ..Self::junction()
-        }
-    }
     fn station() -> Self {
         Self {
             station: true,
@@ -272,18 +262,6 @@ impl Layout {
 
     fn link(&mut self, a: &str, b: &str) {
         self.links.push((a.to_string(), b.to_string()));
-    }
-
-    /// A junction `id` over rectangle `r` with its south (`id`s) and north (`id`n) halves,
-    /// joined; returns the halves' ids.
-    fn junction(&mut self, id: &str, r: [f64; 4]) -> (String, String) {
-        let mid = 0.5 * (r[1] + r[3]);
-        let (s, n) = (format!("{id}s"), format!("{id}n"));
-        self.area(id, r, Props::junction());
-        self.area(&s, [r[0], r[1], r[2], mid], Props::junction_half(id));
-        self.area(&n, [r[0], mid, r[2], r[3]], Props::junction_half(id));
-        self.link(&s, &n);
-        (s, n)
     }
 
     fn rect(&self, id: &str) -> Option<[f64; 4]> {
@@ -421,7 +399,7 @@ mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a failed setup should panic
 
     use super::*;
-    use crate::{AreaId, SemanticMap};
+    use crate::SemanticMap;
 
     fn load(w: &Warehouse) -> SemanticMap {
         let text = w.toml().unwrap();
@@ -447,39 +425,6 @@ mod tests {
                 assert!(m.route(a, b).is_ok(), "{w:?}: no route {a:?} → {b:?}");
                 assert!(!m.boundaries.is_empty());
             }
-        }
-    }
-
-    #[test]
-    fn robots_crossing_a_junction_in_opposite_directions_use_different_halves() {
-        for two_lane in [false, true] {
-            let w = Warehouse {
-                aisles: 3,
-                aisle_length_m: 3.2,
-                stations_per_aisle_end: 1,
-                two_lane,
-            };
-            let m = load(&w);
-            let id = |n: &str| m.area_by_name(n).unwrap_or_else(|| panic!("no area {n}"));
-            let names = |a: AreaId, b: AreaId| -> Vec<String> {
-                let r = m.route(a, b).unwrap();
-                r.areas.iter().map(|&x| m.area(x).name.clone()).collect()
-            };
-            let east = names(id("N0_0"), id("N2_0"));
-            let west = names(id("N2_0"), id("N0_0"));
-            // Through the middle junction the eastbound route keeps to the south half, the
-            // westbound one to the north half; neither holds the junction as a whole.
-            assert!(
-                east.contains(&"J1s".to_string()) && !east.contains(&"J1n".to_string()),
-                "{east:?}"
-            );
-            assert!(
-                west.contains(&"J1n".to_string()) && !west.contains(&"J1s".to_string()),
-                "{west:?}"
-            );
-            assert!(!east.contains(&"J1".to_string()) && !west.contains(&"J1".to_string()));
-            // The halves are sub-areas of the junction: holding one excludes the whole.
-            assert_eq!(m.area(id("J1s")).parent, Some(id("J1")), "{w:?}");
         }
     }
 

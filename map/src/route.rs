@@ -266,7 +266,7 @@ segment = [[3, 1], [3, 2]]
         assert!(m.conflicts(n("C"), n("L1")) && !m.conflicts(n("L0"), n("L1")));
     }
 
-    /// Three docks on one junction (its south half), in a row: from the first dock to the third, the detour into
+    /// Three docks on one junction, in a row: from the first dock to the third, the detour into
     /// the middle dock and out again (as long, its legs on one line) is never taken, and no
     /// route enters an area twice.
     #[test]
@@ -282,7 +282,7 @@ segment = [[3, 1], [3, 2]]
         let m = SemanticMap::from_toml_str(&text, "generated").unwrap();
         let n = |s| m.area_by_name(s).unwrap();
         let r = m.route(n("S0_0"), n("S0_2")).unwrap();
-        assert_eq!(r.areas, vec![n("S0_0"), n("K0s"), n("S0_2")]);
+        assert_eq!(r.areas, vec![n("S0_0"), n("K0"), n("S0_2")]);
         for a in m.stations() {
             for b in m.stations() {
                 let r = m.route(a, b).unwrap();
