@@ -240,10 +240,9 @@ pub fn waiting_for(
     speed_mps: f64,
     v_max_mps: f64,
 ) -> Option<AreaId> {
-    let at_exit = at_closed_exit(map, holding, position, speed_mps, v_max_mps);
-    let slow = speed_mps.abs() < WAIT_SPEED_FRACTION * v_max_mps;
     let next = *holding.route.get(holding.held_to + 1)?;
-    (at_exit || (holding.held_to == holding.k && slow)).then_some(next)
+    let placed = holding.held_to == holding.k || near_closed_exit(map, holding, position);
+    (placed && slow(speed_mps, v_max_mps)).then_some(next)
 }
 
 /// Whether a robot that does not hold its route to the goal is slower than
@@ -260,13 +259,22 @@ pub fn at_closed_exit(
     speed_mps: f64,
     v_max_mps: f64,
 ) -> bool {
+    near_closed_exit(map, holding, position) && slow(speed_mps, v_max_mps)
+}
+
+/// Within [`WAIT_ZONE_M`] of the exit of the last held area, when there is one to wait for.
+fn near_closed_exit(map: &SemanticMap, holding: Holding<'_>, position: Vec2) -> bool {
     let h = holding.held_to;
     let (Some(_), Some(&exit)) = (holding.route.get(h + 1), holding.interfaces.get(h)) else {
         return false;
     };
     let seg = map.interface(exit).segment;
-    let near = claimnav_map::geometry::distance_to_segment(position, seg[0], seg[1]) <= WAIT_ZONE_M;
-    near && speed_mps.abs() < WAIT_SPEED_FRACTION * v_max_mps
+    claimnav_map::geometry::distance_to_segment(position, seg[0], seg[1]) <= WAIT_ZONE_M
+}
+
+/// Slower than [`WAIT_SPEED_FRACTION`] of the top speed.
+fn slow(speed_mps: f64, v_max_mps: f64) -> bool {
+    speed_mps.abs() < WAIT_SPEED_FRACTION * v_max_mps
 }
 
 #[cfg(test)]

@@ -194,9 +194,10 @@ impl<'m> Fleet<'m> {
     }
 
     /// Whether robot `i` is on its way but holds nothing beyond the area it is in, so cannot
-    /// move on until it is granted more: the time it spends so is what earns it a
-    /// [`Fleet::nudge`] after [`NUDGE_AFTER_S`], wherever in the area it stands (the rule of
-    /// the lifelong verifier, the in-process runner and the coordinator process alike).
+    /// move on until it is granted more. The coordinator process nudges ([`Fleet::nudge`]) a
+    /// robot stuck for [`NUDGE_AFTER_S`] wherever it stands, and the lifelong verifier's
+    /// adversary may nudge any stuck robot; the in-process runner nudges only a stuck robot
+    /// that has stood that long at the exit it may not cross (docs/tasks.md).
     pub fn stuck(&self, i: usize) -> bool {
         !self.is_idle(i) && !self.claims.can_move(i)
     }

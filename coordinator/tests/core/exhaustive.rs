@@ -64,7 +64,7 @@ fn two_lane_corridor_four_robots() {
     );
 }
 
-/// Junctions split into a south and a north half (S2–S4, xl, generated maps): every
+/// Junctions split into a south and a north half (as on S2–S4 and xl): every
 /// start/goal combination, every interleaving, safe and deadlock-free.
 #[test]
 fn split_junctions_every_instance_and_interleaving_is_safe_and_deadlock_free() {
