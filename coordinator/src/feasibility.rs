@@ -11,8 +11,19 @@
 //! schedule; nobody else ever enters the area `x` now occupies, and the areas it left or no
 //! longer passes through only got freer. So [`schedule_exists`] first applies all such moves (the order does not matter: each
 //! only shrinks what others are blocked by), and searches (depth-first, memoised) only over the
-//! remaining moves into contested areas. The search has a state budget; past it the answer is
-//! [`Feasibility::Unknown`], which every caller treats as "not shown feasible".
+//! remaining moves into contested areas.
+//!
+//! **Dead states are not expanded.** Call a set `P` of robots *stuck* when each robot in it is
+//! at its goal or waits for its next area on a robot in `P`. No robot of `P` ever moves again:
+//! the first to move would need its next area free, but the robot of `P` it waits on has not
+//! moved. So a state where `P` (the largest such set) holds a robot short of its goal, or where
+//! a robot at its goal sits on an area another robot has still to enter, has no schedule
+//! ([`dead`]). This only holds while no two robots occupy overlapping areas (true of every state
+//! a move leads to, and checked), so a state with shared holds is searched without it. It is
+//! what lets the search refute, within its budget, what it otherwise could only enumerate: on a
+//! large fleet the robots not involved in a conflict move in every order before the search
+//! gives up. The search has a state budget; past it the answer is [`Feasibility::Unknown`],
+//! which every caller treats as "not shown feasible".
 
 use std::collections::HashSet;
 
@@ -36,13 +47,80 @@ pub const DEFAULT_BUDGET_STATES: usize = 20_000;
 
 /// Which robot occupies each area bit (of the exclusive sets of current areas).
 fn occupancy(map: &SemanticMap, table: &RouteTable, pos: &[usize]) -> Vec<Option<u32>> {
+    occupancy_checked(map, table, pos).0
+}
+
+/// [`occupancy`], and whether two robots' areas overlap (shared holds): then a bit shows only
+/// one of them.
+fn occupancy_checked(
+    map: &SemanticMap,
+    table: &RouteTable,
+    pos: &[usize],
+) -> (Vec<Option<u32>>, bool) {
     let mut occ = vec![None; table.n_areas()];
+    let mut overlap = false;
     for (j, &k) in pos.iter().enumerate() {
         for a in map.exclusive_areas(table.route(j)[k]).iter().copied() {
+            overlap |= occ[a.index()].is_some();
             occ[a.index()] = Some(j as u32);
         }
     }
-    occ
+    (occ, overlap)
+}
+
+/// Whether the state `pos` (with occupancy `occ`, no two robots overlapping) provably has no
+/// schedule: some robots wait on each other for good (module doc), and one of them is short
+/// of its goal or sits at its goal on an area another robot has still to enter.
+fn dead(map: &SemanticMap, table: &RouteTable, pos: &[usize], occ: &[Option<u32>]) -> bool {
+    let n = pos.len();
+    let at_goal = |j: usize| pos[j] == table.last(j);
+    // Who robot j waits on: the occupants of its next area (none: it can move).
+    let waits_on: Vec<Vec<u32>> = (0..n)
+        .map(|j| {
+            if at_goal(j) {
+                return Vec::new();
+            }
+            let mut w: Vec<u32> = map
+                .exclusive_set(table.route(j)[pos[j] + 1])
+                .iter()
+                .filter_map(|a| occ[a.index()].filter(|&o| o as usize != j))
+                .collect();
+            w.sort_unstable();
+            w.dedup();
+            w
+        })
+        .collect();
+    // The largest stuck set: start from every robot that cannot move now, drop those that wait
+    // on nobody in the set, until none is dropped.
+    let mut stuck: Vec<bool> = (0..n)
+        .map(|j| at_goal(j) || !waits_on[j].is_empty())
+        .collect();
+    loop {
+        let mut dropped = false;
+        for j in 0..n {
+            if stuck[j] && !at_goal(j) && !waits_on[j].iter().any(|&l| stuck[l as usize]) {
+                stuck[j] = false;
+                dropped = true;
+            }
+        }
+        if !dropped {
+            break;
+        }
+    }
+    if (0..n).any(|j| stuck[j] && !at_goal(j)) {
+        return true;
+    }
+    // A robot at its goal stays: whoever has still to enter an area meeting its own never can.
+    (0..n).filter(|&j| at_goal(j)).any(|j| {
+        let here = map.exclusive_set(table.route(j)[pos[j]]);
+        (0..n).any(|l| {
+            l != j
+                && !at_goal(l)
+                && table
+                    .remaining(l, pos[l] + 1)
+                    .is_some_and(|ahead| ahead.intersects(here))
+        })
+    })
 }
 
 fn free_of_others(
@@ -107,6 +185,160 @@ fn free_closure(map: &SemanticMap, table: &RouteTable, pos: &mut [usize]) {
     }
 }
 
+/// Pairs of robots, each at a route index, already searched alone: whether they can both
+/// reach their goals (the same pair at the same indices recurs across the search's states).
+#[derive(Default)]
+struct PairMemo(std::collections::HashMap<(u32, u32, u32, u32), bool>);
+
+impl PairMemo {
+    /// Whether robot `x` and some other robot, alone from `pos`, cannot both reach their
+    /// goals: then neither can the fleet (a schedule of all robots, the others' moves left
+    /// out, is one of the two; fewer robots are only fewer obstacles). Only sound when no two
+    /// robots overlap at `pos`.
+    fn refutes(&mut self, map: &SemanticMap, table: &RouteTable, pos: &[usize], x: usize) -> bool {
+        let Some(rx) = table.remaining(x, pos[x]) else {
+            return false;
+        };
+        (0..pos.len()).any(|y| {
+            if y == x
+                || !table
+                    .remaining(y, pos[y])
+                    .is_some_and(|ry| ry.intersects(rx))
+            {
+                return false;
+            }
+            let ((a, ka), (b, kb)) = if x < y {
+                ((x, pos[x]), (y, pos[y]))
+            } else {
+                ((y, pos[y]), (x, pos[x]))
+            };
+            let key = (a as u32, ka as u32, b as u32, kb as u32);
+            !*self
+                .0
+                .entry(key)
+                .or_insert_with(|| pair_feasible(map, table, (a, ka), (b, kb)))
+        })
+    }
+}
+
+/// Breadth-first over the two robots' joint positions, with the move rule of the search.
+fn pair_feasible(
+    map: &SemanticMap,
+    table: &RouteTable,
+    (j, kj): (usize, usize),
+    (l, kl): (usize, usize),
+) -> bool {
+    let (rj, rl) = (&table.route(j)[kj..], &table.route(l)[kl..]);
+    let width = rl.len();
+    let mut seen = vec![false; rj.len() * width];
+    seen[0] = true;
+    let mut stack = vec![(0usize, 0usize)];
+    while let Some((a, b)) = stack.pop() {
+        if a + 1 == rj.len() && b + 1 == width {
+            return true;
+        }
+        let forward = [
+            (a + 1 < rj.len() && !map.conflicts(rj[a + 1], rl[b])).then_some((a + 1, b)),
+            (b + 1 < width && !map.conflicts(rl[b + 1], rj[a])).then_some((a, b + 1)),
+        ];
+        for (a, b) in forward.into_iter().flatten() {
+            if !std::mem::replace(&mut seen[a * width + b], true) {
+                stack.push((a, b));
+            }
+        }
+    }
+    false
+}
+
+/// Robots that may move from `s` (not at their goals, next area free of others).
+fn movable(map: &SemanticMap, table: &RouteTable, s: &[usize], occ: &[Option<u32>]) -> Vec<usize> {
+    (0..s.len())
+        .filter(|&j| s[j] < table.last(j) && free_of_others(map, occ, j, table.route(j)[s[j] + 1]))
+        .collect()
+}
+
+/// Whether state `t` is shown to have no schedule: [`dead`], or (with `pairs`) a pair with a
+/// robot that moved since `parent` (every pair without one: the others stand where they stood
+/// there). Never for a state with shared holds.
+fn refuted(
+    map: &SemanticMap,
+    table: &RouteTable,
+    pairs: Option<&mut PairMemo>,
+    parent: Option<&[usize]>,
+    t: &[usize],
+) -> bool {
+    let (occ, overlap) = occupancy_checked(map, table, t);
+    if overlap {
+        return false;
+    }
+    if dead(map, table, t, &occ) {
+        return true;
+    }
+    let Some(pairs) = pairs else {
+        return false;
+    };
+    (0..t.len())
+        .filter(|&x| parent.is_none_or(|p| p[x] != t[x]))
+        .any(|x| pairs.refutes(map, table, t, x))
+}
+
+/// A number for state `s` and walk `w`: which moves walk `w` tries first from `s`.
+fn state_hash(s: &[usize], w: u64) -> u64 {
+    s.iter().fold(0xcbf2_9ce4_8422_2325 ^ w, |h, &k| {
+        (h ^ k as u64).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// Walk `w` from `start`: in each state, tries the moves in an order that depends on the state
+/// and `w` alone and takes the first that is not refuted, until every robot is at its goal
+/// (`Ok(steps)`) or no move is left or `max_steps` moves were tried (`Err(steps)`). Every state
+/// it stands in is reached by the search's own moves, so a walk that arrives is a schedule.
+///
+/// Because a walk's next move depends only on the state it stands in, a walk that arrives from
+/// `s` arrives, in fewer steps, from every state on its way: when `s` is shown feasible, so is
+/// the state its first move leads to, and the policy's progress fallback (which grants a single
+/// step into a state shown feasible) finds that step.
+fn walk(
+    map: &SemanticMap,
+    table: &RouteTable,
+    pairs: &mut PairMemo,
+    start: &[usize],
+    w: u64,
+    max_steps: usize,
+) -> Result<usize, usize> {
+    let mut s = start.to_vec();
+    let mut steps = 0;
+    'step: while steps < max_steps {
+        let mut order = movable(map, table, &s, &occupancy(map, table, &s));
+        let h = state_hash(&s, w);
+        order.sort_by_key(|&j| (h ^ j as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        for j in order {
+            let mut t = s.clone();
+            t[j] += 1;
+            free_closure(map, table, &mut t);
+            steps += 1;
+            if (0..t.len()).all(|x| t[x] == table.last(x)) {
+                return Ok(steps);
+            }
+            if !refuted(map, table, Some(pairs), Some(&s), &t) {
+                s = t;
+                continue 'step;
+            }
+        }
+        break;
+    }
+    Err(steps)
+}
+
+/// Searches with at least this budget first take [`WALKS`] walks, each of at most
+/// `budget / (2 · WALKS)` moves tried (counted against the budget): the depth-first order fixes
+/// which robot moves first and can spend any budget on the orders of robots a conflict does not
+/// involve, where a walk that avoids refuted states mostly arrives at once (30 robots on xl:
+/// 245 of 256 searches that ran out of 20 000 states arrive by a walk). Each walk has its own
+/// share, so a walk that arrives from a state arrives from the states on its way (see [`walk`]).
+const WALK_AFTER_BUDGET: usize = 1024;
+const WALKS: u64 = 8;
+
 /// Whether, from `positions` (one route index per robot), every robot can reach its goal.
 pub fn schedule_exists(
     map: &SemanticMap,
@@ -120,20 +352,30 @@ pub fn schedule_exists(
     if done(&start) {
         return Feasibility::Feasible;
     }
+    let mut pairs = PairMemo::default();
+    let mut spent = 0;
+    if budget_states >= WALK_AFTER_BUDGET {
+        let share = budget_states / (2 * WALKS as usize);
+        for w in 0..WALKS {
+            match walk(map, table, &mut pairs, &start, w, share) {
+                Ok(_) => return Feasibility::Feasible,
+                Err(steps) => spent += steps,
+            }
+        }
+    }
+    // Then depth-first, memoised, not expanding refuted states (with pairs only where walks
+    // ran: a cheap search never pays for them).
     let key = |p: &[usize]| p.iter().map(|&k| k as u32).collect::<Vec<u32>>();
     let mut visited: HashSet<Vec<u32>> = HashSet::new();
     visited.insert(key(&start));
+    let use_pairs = budget_states >= WALK_AFTER_BUDGET;
+    if refuted(map, table, use_pairs.then_some(&mut pairs), None, &start) {
+        return Feasibility::Infeasible;
+    }
     let mut stack = vec![start];
     while let Some(s) = stack.pop() {
         let occ = occupancy(map, table, &s);
-        for j in 0..s.len() {
-            if s[j] == table.last(j) {
-                continue;
-            }
-            let next = table.route(j)[s[j] + 1];
-            if !free_of_others(map, &occ, j, next) {
-                continue;
-            }
+        for j in movable(map, table, &s, &occ) {
             let mut t = s.clone();
             t[j] += 1;
             free_closure(map, table, &mut t);
@@ -141,10 +383,12 @@ pub fn schedule_exists(
                 return Feasibility::Feasible;
             }
             if visited.insert(key(&t)) {
-                if visited.len() > budget_states {
+                if spent + visited.len() > budget_states {
                     return Feasibility::Unknown;
                 }
-                stack.push(t);
+                if !refuted(map, table, use_pairs.then_some(&mut pairs), Some(&s), &t) {
+                    stack.push(t);
+                }
             }
         }
     }

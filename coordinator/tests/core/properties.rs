@@ -20,8 +20,13 @@ fn grid_map(cols: usize, rows: usize, mask: u16) -> Option<SemanticMap> {
 
 /// Brute force: breadth-first over every joint position, no pruning.
 fn brute_force_feasible(map: &SemanticMap, table: &RouteTable) -> bool {
+    brute_force_feasible_from(map, table, &vec![0; table.len()])
+}
+
+/// [`brute_force_feasible`] from the route indices `start`.
+fn brute_force_feasible_from(map: &SemanticMap, table: &RouteTable, start: &[usize]) -> bool {
     let n = table.len();
-    let start = vec![0usize; n];
+    let start = start.to_vec();
     let mut seen = HashSet::from([start.clone()]);
     let mut queue = VecDeque::from([start]);
     while let Some(s) = queue.pop_front() {
@@ -44,6 +49,17 @@ fn brute_force_feasible(map: &SemanticMap, table: &RouteTable) -> bool {
         }
     }
     false
+}
+
+thread_local! {
+    /// The maps the mid-route property draws from (loaded once per test thread).
+    static MAPS: std::rc::Rc<Vec<SemanticMap>> = std::rc::Rc::new(
+        ["tests/maps/t_junction.toml", "tests/maps/dead_end.toml", "tests/maps/two_lane.toml",
+         "tests/maps/single_lane.toml", "tests/maps/split_junction.toml", "scenarios/s2.toml",
+         "scenarios/s3.toml", "scenarios/s4.toml"]
+            .map(crate::load)
+            .into(),
+    );
 }
 
 proptest! {
@@ -96,5 +112,35 @@ proptest! {
         let pruned = schedule_exists(&map, &table, &vec![0; robots], 1_000_000);
         prop_assert_ne!(pruned, Feasibility::Unknown);
         prop_assert_eq!(pruned == Feasibility::Feasible, brute_force_feasible(&map, &table));
+    }
+
+    /// The same from robots part-way along their routes (where the coordinator asks: from what
+    /// each robot holds), on the scenario and test maps with up to five robots: the walks, the
+    /// refuted states and the pairs decide exactly what brute force decides, with the small
+    /// budget of partial claims and the large one.
+    #[test]
+    fn schedule_search_from_mid_route_agrees_with_brute_force(which in 0usize..8, robots in 2usize..=5, seed in any::<u64>(), budget in prop::sample::select(vec![8usize, 20_000, 1_000_000])) {
+        let map = &MAPS.with(|m| m.clone())[which];
+        let mut rng = fastrand::Rng::with_seed(seed);
+        let drawn = instance::draw(&instance::wait_areas(map), robots, &mut rng);
+        prop_assume!(drawn.is_some());
+        let (s, g) = drawn.unwrap();
+        let routes: Vec<_> = s.iter().zip(&g).map(|(a, b)| map.route(*a, *b).map(|r| r.areas)).collect::<Result<_, _>>().unwrap();
+        let table = RouteTable::new(map, routes);
+        // Each robot somewhere on its route, no two in conflicting areas.
+        let mut pos: Vec<usize> = Vec::new();
+        for j in 0..robots {
+            let free: Vec<usize> = (0..=table.last(j))
+                .filter(|&k| (0..j).all(|l| !map.conflicts(table.route(j)[k], table.route(l)[pos[l]])))
+                .collect();
+            prop_assume!(!free.is_empty());
+            pos.push(free[rng.usize(..free.len())]);
+        }
+        let truth = brute_force_feasible_from(map, &table, &pos);
+        match schedule_exists(map, &table, &pos, budget) {
+            Feasibility::Feasible => prop_assert!(truth, "feasible, brute force says not: {pos:?}"),
+            Feasibility::Infeasible => prop_assert!(!truth, "infeasible, brute force found one: {pos:?}"),
+            Feasibility::Unknown => prop_assert!(budget < 1_000_000, "undecided with a large budget"),
+        }
     }
 }
