@@ -19,11 +19,14 @@
 //! moved. So a state where `P` (the largest such set) holds a robot short of its goal, or where
 //! a robot at its goal sits on an area another robot has still to enter, has no schedule
 //! ([`dead`]). This only holds while no two robots occupy overlapping areas (true of every state
-//! a move leads to, and checked), so a state with shared holds is searched without it. It is
-//! what lets the search refute, within its budget, what it otherwise could only enumerate: on a
-//! large fleet the robots not involved in a conflict move in every order before the search
-//! gives up. The search has a state budget; past it the answer is [`Feasibility::Unknown`],
-//! which every caller treats as "not shown feasible".
+//! a move leads to, and checked), so a state with shared holds is searched without it. Nor can
+//! the fleet get home when two of its robots cannot even alone ([`PairMemo`]).
+//!
+//! **Three passes.** A quick depth-first pass of [`QUICK_STATES`] decides most searches. A
+//! search with a large budget it leaves open takes [`WALKS`] walks (each move the first one, in
+//! an order set by the state alone, that is not refuted), then a depth-first search that also
+//! refutes states by pairs. The search has a state budget; past it the answer is
+//! [`Feasibility::Unknown`], which every caller treats as "not shown feasible".
 
 use std::collections::HashSet;
 
@@ -74,31 +77,24 @@ fn occupancy_checked(
 fn dead(map: &SemanticMap, table: &RouteTable, pos: &[usize], occ: &[Option<u32>]) -> bool {
     let n = pos.len();
     let at_goal = |j: usize| pos[j] == table.last(j);
-    // Who robot j waits on: the occupants of its next area (none: it can move).
-    let waits_on: Vec<Vec<u32>> = (0..n)
-        .map(|j| {
-            if at_goal(j) {
-                return Vec::new();
-            }
-            let mut w: Vec<u32> = map
-                .exclusive_set(table.route(j)[pos[j] + 1])
-                .iter()
-                .filter_map(|a| occ[a.index()].filter(|&o| o as usize != j))
-                .collect();
-            w.sort_unstable();
-            w.dedup();
-            w
-        })
-        .collect();
+    // The robots that robot j (short of its goal) waits on: the occupants of its next area.
+    let waits_on = |j: usize| {
+        map.exclusive_areas(table.route(j)[pos[j] + 1])
+            .iter()
+            .filter_map(move |a| occ[a.index()].filter(|&o| o as usize != j))
+    };
     // The largest stuck set: start from every robot that cannot move now, drop those that wait
     // on nobody in the set, until none is dropped.
     let mut stuck: Vec<bool> = (0..n)
-        .map(|j| at_goal(j) || !waits_on[j].is_empty())
+        .map(|j| at_goal(j) || waits_on(j).next().is_some())
         .collect();
+    if !stuck.iter().any(|&x| x) {
+        return false;
+    }
     loop {
         let mut dropped = false;
         for j in 0..n {
-            if stuck[j] && !at_goal(j) && !waits_on[j].iter().any(|&l| stuck[l as usize]) {
+            if stuck[j] && !at_goal(j) && !waits_on(j).any(|l| stuck[l as usize]) {
                 stuck[j] = false;
                 dropped = true;
             }
@@ -266,12 +262,12 @@ fn refuted(
     pairs: Option<&mut PairMemo>,
     parent: Option<&[usize]>,
     t: &[usize],
+    (occ, overlap): (&[Option<u32>], bool),
 ) -> bool {
-    let (occ, overlap) = occupancy_checked(map, table, t);
     if overlap {
         return false;
     }
-    if dead(map, table, t, &occ) {
+    if dead(map, table, t, occ) {
         return true;
     }
     let Some(pairs) = pairs else {
@@ -320,7 +316,8 @@ fn walk(
             if (0..t.len()).all(|x| t[x] == table.last(x)) {
                 return Ok(steps);
             }
-            if !refuted(map, table, Some(pairs), Some(&s), &t) {
+            let (occ, overlap) = occupancy_checked(map, table, &t);
+            if !refuted(map, table, Some(pairs), Some(&s), &t, (&occ, overlap)) {
                 s = t;
                 continue 'step;
             }
@@ -330,12 +327,13 @@ fn walk(
     Err(steps)
 }
 
-/// Searches with at least this budget first take [`WALKS`] walks, each of at most
-/// `budget / (2 · WALKS)` moves tried (counted against the budget): the depth-first order fixes
-/// which robot moves first and can spend any budget on the orders of robots a conflict does not
-/// involve, where a walk that avoids refuted states mostly arrives at once (30 robots on xl:
-/// 245 of 256 searches that ran out of 20 000 states arrive by a walk). Each walk has its own
-/// share, so a walk that arrives from a state arrives from the states on its way (see [`walk`]).
+/// Searches with at least this budget that the quick pass leaves undecided take [`WALKS`]
+/// walks, each of at most `budget / (2 · WALKS)` moves tried (counted against the budget), before
+/// the full depth-first search: the depth-first order fixes which robot moves first and can
+/// spend any budget on the orders of robots a conflict does not involve, where a walk that
+/// avoids refuted states mostly arrives at once (30 robots on xl: 245 of 256 searches that ran
+/// out of 20 000 states arrive by a walk). Each walk has its own share, so a walk that arrives
+/// from a state arrives from the states on its way (see [`walk`]).
 const WALK_AFTER_BUDGET: usize = 1024;
 const WALKS: u64 = 8;
 
@@ -346,14 +344,18 @@ pub fn schedule_exists(
     positions: &[usize],
     budget_states: usize,
 ) -> Feasibility {
-    let done = |p: &[usize]| p.iter().enumerate().all(|(j, &k)| k == table.last(j));
     let mut start = positions.to_vec();
     free_closure(map, table, &mut start);
-    if done(&start) {
+    if (0..start.len()).all(|j| start[j] == table.last(j)) {
         return Feasibility::Feasible;
     }
+    // Most searches end within a few hundred states: those never pay for pairs or walks.
+    let quick = depth_first(map, table, &start, budget_states.min(QUICK_STATES), None);
+    if quick != Feasibility::Unknown || budget_states <= QUICK_STATES {
+        return quick;
+    }
     let mut pairs = PairMemo::default();
-    let mut spent = 0;
+    let mut spent = QUICK_STATES;
     if budget_states >= WALK_AFTER_BUDGET {
         let share = budget_states / (2 * WALKS as usize);
         for w in 0..WALKS {
@@ -363,18 +365,45 @@ pub fn schedule_exists(
             }
         }
     }
-    // Then depth-first, memoised, not expanding refuted states (with pairs only where walks
-    // ran: a cheap search never pays for them).
+    depth_first(
+        map,
+        table,
+        &start,
+        budget_states.saturating_sub(spent),
+        Some(&mut pairs),
+    )
+}
+
+/// States the first, cheap depth-first pass may visit (refuting dead states only).
+const QUICK_STATES: usize = 256;
+
+/// Depth-first from `start` (after its free moves), memoised, not expanding refuted states
+/// (with `pairs`, also those a pair refutes), within `budget_states`.
+fn depth_first(
+    map: &SemanticMap,
+    table: &RouteTable,
+    start: &[usize],
+    budget_states: usize,
+    mut pairs: Option<&mut PairMemo>,
+) -> Feasibility {
+    let done = |p: &[usize]| p.iter().enumerate().all(|(j, &k)| k == table.last(j));
     let key = |p: &[usize]| p.iter().map(|&k| k as u32).collect::<Vec<u32>>();
     let mut visited: HashSet<Vec<u32>> = HashSet::new();
-    visited.insert(key(&start));
-    let use_pairs = budget_states >= WALK_AFTER_BUDGET;
-    if refuted(map, table, use_pairs.then_some(&mut pairs), None, &start) {
+    visited.insert(key(start));
+    let (occ, overlap) = occupancy_checked(map, table, start);
+    if refuted(
+        map,
+        table,
+        pairs.as_deref_mut(),
+        None,
+        start,
+        (&occ, overlap),
+    ) {
         return Feasibility::Infeasible;
     }
-    let mut stack = vec![start];
-    while let Some(s) = stack.pop() {
-        let occ = occupancy(map, table, &s);
+    // Each state with its occupancy (worked out once, for the refutation and the moves).
+    let mut stack = vec![(start.to_vec(), occ)];
+    while let Some((s, occ)) = stack.pop() {
         for j in movable(map, table, &s, &occ) {
             let mut t = s.clone();
             t[j] += 1;
@@ -383,11 +412,19 @@ pub fn schedule_exists(
                 return Feasibility::Feasible;
             }
             if visited.insert(key(&t)) {
-                if spent + visited.len() > budget_states {
+                if visited.len() > budget_states {
                     return Feasibility::Unknown;
                 }
-                if !refuted(map, table, use_pairs.then_some(&mut pairs), Some(&s), &t) {
-                    stack.push(t);
+                let (occ, overlap) = occupancy_checked(map, table, &t);
+                if !refuted(
+                    map,
+                    table,
+                    pairs.as_deref_mut(),
+                    Some(&s),
+                    &t,
+                    (&occ, overlap),
+                ) {
+                    stack.push((t, occ));
                 }
             }
         }
