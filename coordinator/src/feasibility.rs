@@ -349,9 +349,16 @@ pub fn schedule_exists(
     if (0..start.len()).all(|j| start[j] == table.last(j)) {
         return Feasibility::Feasible;
     }
+    // A search with a small budget (a partial claim's) is depth-first alone: refuting dead
+    // states would leave it more budget for live ones and show more partial claims safe, and
+    // more partial claims make the fleet slower (docs/BENCHMARKS.md: xl's lifelong fleet did
+    // 333 tasks in 600 s instead of 370 when all searches refuted).
+    if budget_states <= QUICK_STATES {
+        return depth_first(map, table, &start, budget_states, Refute::Nothing);
+    }
     // Most searches end within a few hundred states: those never pay for pairs or walks.
-    let quick = depth_first(map, table, &start, budget_states.min(QUICK_STATES), None);
-    if quick != Feasibility::Unknown || budget_states <= QUICK_STATES {
+    let quick = depth_first(map, table, &start, QUICK_STATES, Refute::Dead);
+    if quick != Feasibility::Unknown {
         return quick;
     }
     let mut pairs = PairMemo::default();
@@ -370,8 +377,15 @@ pub fn schedule_exists(
         table,
         &start,
         budget_states.saturating_sub(spent),
-        Some(&mut pairs),
+        Refute::DeadAndPairs(&mut pairs),
     )
+}
+
+/// Which states a depth-first pass does not expand.
+enum Refute<'p> {
+    Nothing,
+    Dead,
+    DeadAndPairs(&'p mut PairMemo),
 }
 
 /// States the first, cheap depth-first pass may visit (refuting dead states only).
@@ -384,21 +398,22 @@ fn depth_first(
     table: &RouteTable,
     start: &[usize],
     budget_states: usize,
-    mut pairs: Option<&mut PairMemo>,
+    mut refute: Refute<'_>,
 ) -> Feasibility {
+    let mut refuted_here = |parent: Option<&[usize]>, t: &[usize], occ: &[Option<u32>], overlap| {
+        let pairs = match &mut refute {
+            Refute::Nothing => return false,
+            Refute::Dead => None,
+            Refute::DeadAndPairs(p) => Some(&mut **p),
+        };
+        refuted(map, table, pairs, parent, t, (occ, overlap))
+    };
     let done = |p: &[usize]| p.iter().enumerate().all(|(j, &k)| k == table.last(j));
     let key = |p: &[usize]| p.iter().map(|&k| k as u32).collect::<Vec<u32>>();
     let mut visited: HashSet<Vec<u32>> = HashSet::new();
     visited.insert(key(start));
     let (occ, overlap) = occupancy_checked(map, table, start);
-    if refuted(
-        map,
-        table,
-        pairs.as_deref_mut(),
-        None,
-        start,
-        (&occ, overlap),
-    ) {
+    if refuted_here(None, start, &occ, overlap) {
         return Feasibility::Infeasible;
     }
     // Each state with its occupancy (worked out once, for the refutation and the moves).
@@ -416,14 +431,7 @@ fn depth_first(
                     return Feasibility::Unknown;
                 }
                 let (occ, overlap) = occupancy_checked(map, table, &t);
-                if !refuted(
-                    map,
-                    table,
-                    pairs.as_deref_mut(),
-                    Some(&s),
-                    &t,
-                    (&occ, overlap),
-                ) {
+                if !refuted_here(Some(&s), &t, &occ, overlap) {
                     stack.push((t, occ));
                 }
             }
