@@ -22,7 +22,9 @@
 //! a move leads to, and checked), so a state with shared holds is searched without it. Nor can
 //! the fleet get home when two of its robots cannot even alone ([`PairMemo`]).
 //!
-//! **Three passes.** A quick depth-first pass of [`QUICK_STATES`] decides most searches. A
+//! **Three passes.** A search within [`QUICK_STATES`] (a partial claim's) is depth-first alone,
+//! refuting nothing, as it always was. Otherwise a quick depth-first pass of [`QUICK_STATES`]
+//! refuting dead states decides most searches. A
 //! search with a large budget it leaves open takes [`WALKS`] walks (each move the first one, in
 //! an order set by the state alone, that is not refuted), then a depth-first search that also
 //! refutes states by pairs. The search has a state budget; past it the answer is
