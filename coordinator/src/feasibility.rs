@@ -248,6 +248,11 @@ fn pair_feasible(
     false
 }
 
+/// Whether every robot stands at its goal.
+fn all_home(table: &RouteTable, p: &[usize]) -> bool {
+    p.iter().enumerate().all(|(j, &k)| k == table.last(j))
+}
+
 /// Robots that may move from `s` (not at their goals, next area free of others).
 fn movable(map: &SemanticMap, table: &RouteTable, s: &[usize], occ: &[Option<u32>]) -> Vec<usize> {
     (0..s.len())
@@ -315,7 +320,7 @@ fn walk(
             t[j] += 1;
             free_closure(map, table, &mut t);
             steps += 1;
-            if (0..t.len()).all(|x| t[x] == table.last(x)) {
+            if all_home(table, &t) {
                 return Ok(steps);
             }
             let (occ, overlap) = occupancy_checked(map, table, &t);
@@ -348,13 +353,12 @@ pub fn schedule_exists(
 ) -> Feasibility {
     let mut start = positions.to_vec();
     free_closure(map, table, &mut start);
-    if (0..start.len()).all(|j| start[j] == table.last(j)) {
+    if all_home(table, &start) {
         return Feasibility::Feasible;
     }
-    // A search with a small budget (a partial claim's) is depth-first alone: refuting dead
-    // states would leave it more budget for live ones and show more partial claims safe, and
-    // more partial claims make the fleet slower (docs/BENCHMARKS.md: xl's lifelong fleet did
-    // 333 tasks in 600 s instead of 370 when all searches refuted).
+    // A search with a small budget (a partial claim's) is depth-first alone, as before:
+    // refuting dead states there acts as a larger partial budget, and a larger one slowed S3
+    // in issue 11's measurement (docs/BENCHMARKS.md).
     if budget_states <= QUICK_STATES {
         return depth_first(map, table, &start, budget_states, Refute::Nothing);
     }
@@ -410,7 +414,6 @@ fn depth_first(
         };
         refuted(map, table, pairs, parent, t, (occ, overlap))
     };
-    let done = |p: &[usize]| p.iter().enumerate().all(|(j, &k)| k == table.last(j));
     let key = |p: &[usize]| p.iter().map(|&k| k as u32).collect::<Vec<u32>>();
     let mut visited: HashSet<Vec<u32>> = HashSet::new();
     visited.insert(key(start));
@@ -425,7 +428,7 @@ fn depth_first(
             let mut t = s.clone();
             t[j] += 1;
             free_closure(map, table, &mut t);
-            if done(&t) {
+            if all_home(table, &t) {
                 return Feasibility::Feasible;
             }
             if visited.insert(key(&t)) {
