@@ -383,9 +383,10 @@ fn a_run_survives_dropped_duplicated_and_reordered_messages() {
 
 /// Same-direction following over processes: on S4 robots follow others (the independent
 /// monitor sees shared holds and accepts them as the sharing rule allows, no double grant),
-/// with and without a fifth of every message dropped (a follower that lost its leader's plan
-/// keeps behind where it last heard of it); the same run is the in-process run; with sharing
-/// off nothing is shared.
+/// with and without a fifth of every message dropped; the same run is the in-process run, and
+/// in lockstep the lossy run is too (a follower hears of its leader from the leader's progress,
+/// which is resent until answered, so a lost message delays a step and changes nothing);
+/// with sharing off nothing is shared.
 #[test]
 fn robots_follow_each_other_over_processes_under_message_loss() {
     let base = reproducible("run", "s4", "3");
@@ -404,6 +405,10 @@ fn robots_follow_each_other_over_processes_under_message_loss() {
     assert_eq!(
         clean["arrival_s"], sim["arrival_s"],
         "the in-process run, step for step"
+    );
+    assert_eq!(
+        lossy["arrival_s"], clean["arrival_s"],
+        "the lossy run, step for step"
     );
     let off = run_json(&[&base[..], &["--sharing", "off"]].concat());
     assert_success(&off, "sharing off");

@@ -8,7 +8,7 @@
 //! | `claimnav/<fleet>/robot/<id>/cmd` | [`Command`](crate::msg::Command) | agent → sim |
 //! | `claimnav/<fleet>/robot/<id>/progress` | [`Progress`](crate::msg::Progress) | agent → coordinator |
 //! | `claimnav/<fleet>/robot/<id>/grant` | [`Grant`](crate::msg::Grant) | coordinator → agent |
-//! | `claimnav/<fleet>/robot/<id>/plan` | [`Plan`](crate::msg::Plan) | agent → coordinator (passed on to followers in their grants), anyone watching |
+//! | `claimnav/<fleet>/robot/<id>/plan` | [`Plan`](crate::msg::Plan) | agent → the recorder, anyone watching |
 //! | `claimnav/<fleet>/robot/<id>/route` | [`Route`](crate::msg::Route) | coordinator → agent, monitor (lifelong runs) |
 //! | `claimnav/<fleet>/robot/<id>/report` | [`AgentReport`](crate::msg::AgentReport) | agent → sim |
 //! | `claimnav/<fleet>/finished` | [`Finished`](crate::msg::Finished) | sim → all |

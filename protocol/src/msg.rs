@@ -256,8 +256,11 @@ impl Command {
 /// in its route of the area it is in, having left every earlier one), what it holds (up to
 /// `held_to`, from the newest grant it has), and whether it has arrived. Resent until the
 /// step's grant comes, and repeated while the agent waits for its next pose, so that a
-/// restarted coordinator learns what every robot holds before it grants anything.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// restarted coordinator learns what every robot holds before it grants anything. It carries
+/// where the robot was measured, which the coordinator passes on to a robot following it
+/// ([`Grant::leader`]): a report is resent until answered, so a follower's word of its leader
+/// does not depend on any message that may be lost.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Progress {
     pub step: u64,
     pub robot: u32,
@@ -266,6 +269,8 @@ pub struct Progress {
     pub k: u32,
     pub held_to: u32,
     pub arrived: bool,
+    /// `[x_m, y_m]`: where the robot was measured at `step` (the pose this report answers).
+    pub at_m: [f64; 2],
     /// The version of the route `k` and `held_to` index ([`Route::version`]; 0: the setup's).
     pub route_version: u32,
     /// The epoch of the newest grant the agent has (the setup's before the first): what a
@@ -274,10 +279,16 @@ pub struct Progress {
 }
 
 impl Progress {
-    /// Refused: a robot beyond a fleet of `robots`, or an area index after what it holds, or
+    /// Refused: a non-finite position, a robot beyond a fleet of `robots`, an area index after what it holds, or
     /// a holding beyond `last_index` (the last index of the robot's route; `None`: a route the
     /// receiver does not know, so only the order of `k` and `held_to` is checked).
     pub fn validate(&self, robots: usize, last_index: Option<usize>) -> Result<(), String> {
+        if !self.at_m.iter().all(|x| x.is_finite()) {
+            return Err(format!(
+                "progress of robot {} at a non-finite position",
+                self.robot
+            ));
+        }
         if self.robot as usize >= robots {
             return Err(format!(
                 "progress of robot {} (the fleet has {robots})",
@@ -378,8 +389,9 @@ pub struct Grant {
 }
 
 /// The robot a grant's holder follows, and where that robot was measured in the newest of its
-/// [`Plan`]s the coordinator has heard (`None`: none yet). The coordinator passes it on because
-/// agents hear only the coordinator and the sim.
+/// [`Progress`] reports the coordinator had decided before this grant's step (`None`: none
+/// yet): in lockstep, the leader's position of the step before. The coordinator passes it on
+/// because agents hear only the coordinator and the sim.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Leader {
     pub robot: u32,
@@ -431,9 +443,8 @@ pub const PLAN_MAX_POSITIONS: usize = 64;
 
 /// An agent's plan, sent every control step it acts (not once parked): where the robot was
 /// measured (its pose and speed at `step`) and the positions its MPC predicts for the next
-/// stages. The coordinator passes the measured position on to a robot following it
-/// ([`Grant::leader`]), which keeps behind it (a robot never backs up, so a plan of any age is
-/// a safe bound); the predictions are for whoever watches.
+/// stages, for whoever watches (the recorder, the live view). A follower's word of its leader
+/// comes from the leader's [`Progress`], not from here.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Plan {
     pub robot: u32,

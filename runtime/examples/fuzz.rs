@@ -51,6 +51,7 @@ fn samples() -> Vec<Vec<u8>> {
             k: 2,
             held_to: 3,
             arrived: false,
+            at_m: [1.5, -2.0],
             route_version: 1,
             epoch: Epoch { run: 7, restart: 1 },
         }),
@@ -454,6 +455,7 @@ impl Fields {
                 k: p.u(len),
                 held_to: p.u(len),
                 arrived: p.rng.bool(),
+                at_m: p.pair(),
                 route_version: p.u(2),
                 epoch: p.epoch(ours),
             })

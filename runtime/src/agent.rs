@@ -462,8 +462,8 @@ async fn drive(cfg: AgentConfig) -> Result<AgentReport> {
         heartbeat.reset();
         let command = core.act(&pose, prepare_s)?;
         send_command(&bus, base.as_mut(), id, &command).await?;
-        // Every step it acts: the coordinator passes its position on to a follower, and the
-        // recorder shows its plan.
+        // Every step it acts: for the recorder and the live view (a follower hears of this
+        // robot's position from its progress, through the coordinator).
         if let Some(plan) = core.take_plan() {
             bus.put(&keys.robot(id, RobotTopic::Plan), &plan).await?;
         }
@@ -755,6 +755,7 @@ impl AgentCore {
             k: self.k as u32,
             held_to: held_to as u32,
             arrived: self.arrived,
+            at_m: [pose.x_m, pose.y_m],
             route_version: self.route_version,
             epoch: self.epoch,
         };

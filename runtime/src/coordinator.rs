@@ -20,8 +20,7 @@ use claimnav_protocol::PROTOCOL_VERSION;
 use claimnav_protocol::codec::encode;
 use claimnav_protocol::keys::RobotTopic;
 use claimnav_protocol::msg::{
-    CoordinatorReport, Epoch, Grant, Leader, Method, Plan, Pose, Progress, RobotEnd, Role, Setup,
-    Task,
+    CoordinatorReport, Epoch, Grant, Leader, Method, Pose, Progress, RobotEnd, Role, Setup, Task,
 };
 use claimnav_protocol::task_api::{TaskReply, TaskRequest};
 
@@ -47,33 +46,6 @@ pub struct CoordinatorConfig {
     /// so no robot waits for another's report. Off (lockstep): a step is decided once every
     /// live robot has reported it, its crossings in robot order, the same run every time.
     pub realtime: bool,
-}
-
-/// Keeps the newest measured position of each robot's plans; a plan that does not decode,
-/// does not validate, names no robot of the run or comes on another robot's key is refused.
-fn hear_plan(
-    keys: &claimnav_protocol::keys::Keys,
-    s: &zenoh::sample::Sample,
-    heard: &mut [Option<(u64, [f64; 2])>],
-    rejected: &mut crate::transport::Rejections,
-) {
-    let from = keys.parse_robot(s.key_expr().as_str()).map(|(r, _)| r);
-    let plan = decode_sample::<Plan>(s)
-        .map_err(|e| format!("{e:#}"))
-        .and_then(|p| p.validate().map(|()| p));
-    match plan {
-        Ok(p) if from == Some(p.robot) && (p.robot as usize) < heard.len() => {
-            let slot = &mut heard[p.robot as usize];
-            if slot.is_none_or(|(step, _)| p.step >= step) {
-                *slot = Some((p.step, [p.pose[0], p.pose[1]]));
-            }
-        }
-        Ok(p) => rejected.note(
-            "coordinator",
-            format_args!("plan of robot {} on the key of {from:?}", p.robot),
-        ),
-        Err(why) => rejected.note("coordinator", why),
-    }
 }
 
 /// Builds the run's setup: the map, and the instance drawn exactly as the in-process runner
@@ -215,12 +187,9 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         }
         None => None,
     };
-    // With sharing on: every agent's plan, for where a robot's followers must keep behind it
-    // (agents hear only the coordinator and the sim, so the coordinator passes it on).
-    let plan_sub = match setup.sharing {
-        true => Some(bus.subscribe_robots(RobotTopic::Plan, n).await?),
-        false => None,
-    };
+    // Where each robot was measured in its newest report decided before the step being
+    // granted, for where its followers must keep behind it (agents hear only the coordinator
+    // and the sim, so the coordinator passes it on): in lockstep, the step before.
     let mut heard: Vec<Option<(u64, [f64; 2])>> = vec![None; n];
     // Until the claims are rebuilt: where the sim shows each robot (for one whose agent is gone).
     let mut pose_sub = Some(bus.subscribe_robots(RobotTopic::Pose, n).await?);
@@ -378,16 +347,6 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     && let Some(slot) = poses.get_mut(p.robot as usize)
                 {
                     *slot = Some(p);
-                }
-            }
-            s = async {
-                match plan_sub.as_ref() {
-                    Some(sub) => sub.recv_async().await.ok(),
-                    None => std::future::pending().await,
-                }
-            }, if plan_sub.is_some() => {
-                if let Some(s) = s {
-                    hear_plan(&keys, &s, &mut heard, &mut rejected);
                 }
             }
             _ = hello_tick.tick(), if next_step == 0 => {
@@ -609,13 +568,6 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
         let Some(claims) = claims.as_mut() else {
             continue;
         };
-        // Plans sent before the reports of a step came in on the same links first: take them
-        // all, so that a step's grants carry each leader's position of the step before.
-        if let Some(sub) = plan_sub.as_ref() {
-            while let Ok(Some(s)) = sub.try_recv() {
-                hear_plan(&keys, &s, &mut heard, &mut rejected);
-            }
-        }
         // What to decide now, in order: (step, its reports).
         let mut batches: Vec<(u64, BTreeMap<u32, Progress>)> = Vec::new();
         if cfg.realtime {
@@ -748,6 +700,14 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     "granted: areas k..=held_to of its route (the claim policy's update after this step's crossings)"
                 );
                 bus.put(&keys.robot(robot, RobotTopic::Grant), &g).await?;
+            }
+            // The step's positions are for the next step's grants: a follower acts on its
+            // leader's position of the step before, as in the in-process runner.
+            for (&robot, p) in &reports {
+                let slot = &mut heard[robot as usize];
+                if slot.is_none_or(|(s, _)| p.step >= s) {
+                    *slot = Some((p.step, p.at_m));
+                }
             }
             next_step = next_step.max(step + 1);
         }
@@ -1013,6 +973,7 @@ mod tests {
             k,
             held_to,
             arrived: false,
+            at_m: [0.0, 0.0],
             route_version: 0,
             epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
         }

@@ -94,6 +94,7 @@ pub async fn run(
                     k: 1,
                     held_to: 1,
                     arrived: false,
+                    at_m: [0.0, 0.0],
                     route_version: 0,
                     epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
                 };
@@ -109,6 +110,7 @@ pub async fn run(
                     k: 10_000,
                     held_to: 10_000,
                     arrived: true,
+                    at_m: [0.0, 0.0],
                     route_version: 0,
                     epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
                 };

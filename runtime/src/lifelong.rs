@@ -543,6 +543,7 @@ mod tests {
             k: 3,
             held_to: 3,
             arrived: true,
+            at_m: [0.0, 0.0],
             route_version: 1,
             epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
         };
