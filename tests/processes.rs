@@ -928,22 +928,32 @@ fn a_run_is_refused_without_its_safety_monitor() {
 }
 
 /// `claimnav run --lifelong` over processes: the coordinator's dispatcher keeps every robot
-/// busy, routes travel to the agents versioned, and the independent monitor checks every
-/// step's grants against the routes they index.
+/// busy, routes travel to the agents versioned, the independent monitor checks every step's
+/// grants against the routes they index, and the run is the in-process run (`sim`), task for
+/// task: the same core decides both, nudges and dwells included.
 #[test]
 fn a_lifelong_fleet_over_processes_keeps_doing_tasks_safely() {
-    let v = run_json(&[
-        "run",
-        "--scenario",
-        "s2",
-        "--lifelong",
-        "--duration-s",
-        "90",
-        "--seed",
-        "2",
-        "--dwell-s",
-        "1",
-    ]);
+    let args = |command| {
+        [
+            command,
+            "--scenario",
+            "s2",
+            "--lifelong",
+            "--duration-s",
+            "90",
+            "--seed",
+            "2",
+            "--dwell-s",
+            "1",
+            "--mpc-time-cap-s",
+            "30",
+        ]
+    };
+    let v = run_json(&args("run"));
+    let sim = run_json(&args("sim"));
+    for key in ["tasks_done_by_robot", "task_latency_s", "nudges"] {
+        assert_eq!(v[key], sim[key], "{key}: over processes and in process");
+    }
     let at = "s2 lifelong 90 s over processes";
     assert_safe(&v, at);
     assert_eq!(v["success"], true, "{at}: {v}");

@@ -271,6 +271,9 @@ pub struct Progress {
     pub arrived: bool,
     /// `[x_m, y_m]`: where the robot was measured at `step` (the pose this report answers).
     pub at_m: [f64; 2],
+    /// Its measured speed at `step`: a lifelong coordinator nudges a robot that has stood at
+    /// the closed exit of what it holds for a while, as the in-process runner does.
+    pub v_mps: f64,
     /// The version of the route `k` and `held_to` index ([`Route::version`]; 0: the setup's).
     pub route_version: u32,
     /// The epoch of the newest grant the agent has (the setup's before the first): what a
@@ -279,13 +282,13 @@ pub struct Progress {
 }
 
 impl Progress {
-    /// Refused: a non-finite position, a robot beyond a fleet of `robots`, an area index after what it holds, or
+    /// Refused: a non-finite position or speed, a robot beyond a fleet of `robots`, an area index after what it holds, or
     /// a holding beyond `last_index` (the last index of the robot's route; `None`: a route the
     /// receiver does not know, so only the order of `k` and `held_to` is checked).
     pub fn validate(&self, robots: usize, last_index: Option<usize>) -> Result<(), String> {
-        if !self.at_m.iter().all(|x| x.is_finite()) {
+        if !self.at_m.iter().all(|x| x.is_finite()) || !self.v_mps.is_finite() {
             return Err(format!(
-                "progress of robot {} at a non-finite position",
+                "progress of robot {} at a non-finite position or speed",
                 self.robot
             ));
         }

@@ -269,7 +269,9 @@ pub fn run_lifelong_observed(
 
     for tick in 0..max_ticks {
         if tick % ticks_per_control == 0 {
-            let now = world.time_s();
+            // The control step's time as the coordinator process reckons it (step × period),
+            // not the sim's sum of ticks: a dwell then ends at the same step in both.
+            let now = (tick / ticks_per_control) as f64 * control_dt_s;
             observe(now);
             control_steps += 1;
             measured_before.clone_from(&measured_now);

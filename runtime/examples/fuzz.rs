@@ -52,6 +52,7 @@ fn samples() -> Vec<Vec<u8>> {
             held_to: 3,
             arrived: false,
             at_m: [1.5, -2.0],
+            v_mps: 0.2,
             route_version: 1,
             epoch: Epoch { run: 7, restart: 1 },
         }),
@@ -456,6 +457,7 @@ impl Fields {
                 held_to: p.u(len),
                 arrived: p.rng.bool(),
                 at_m: p.pair(),
+                v_mps: p.f(),
                 route_version: p.u(2),
                 epoch: p.epoch(ours),
             })

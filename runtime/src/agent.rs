@@ -756,6 +756,7 @@ impl AgentCore {
             held_to: held_to as u32,
             arrived: self.arrived,
             at_m: [pose.x_m, pose.y_m],
+            v_mps: pose.v_mps,
             route_version: self.route_version,
             epoch: self.epoch,
         };

@@ -974,6 +974,7 @@ mod tests {
             held_to,
             arrived: false,
             at_m: [0.0, 0.0],
+            v_mps: 0.0,
             route_version: 0,
             epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
         }

@@ -95,6 +95,7 @@ pub async fn run(
                     held_to: 1,
                     arrived: false,
                     at_m: [0.0, 0.0],
+                    v_mps: 0.0,
                     route_version: 0,
                     epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
                 };
@@ -111,6 +112,7 @@ pub async fn run(
                     held_to: 10_000,
                     arrived: true,
                     at_m: [0.0, 0.0],
+                    v_mps: 0.0,
                     route_version: 0,
                     epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
                 };

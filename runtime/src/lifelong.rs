@@ -47,7 +47,9 @@ pub struct Life<'m> {
     taken: Vec<bool>,
     /// Its agent's newest report (of its current route) says it stands parked at the end.
     arrived: Vec<bool>,
-    /// Time spent unable to move on (for a nudge), s.
+    /// Where its newest report measured it: (step, `[x_m, y_m]`, speed m/s).
+    measured: Vec<Option<(u64, [f64; 2], f64)>>,
+    /// Time spent stopped at the closed exit of what it holds (for a nudge), s.
     waited_s: Vec<f64>,
     gone: Vec<bool>,
     latencies: VecDeque<f64>,
@@ -89,6 +91,7 @@ impl<'m> Life<'m> {
             version: vec![0; n],
             taken: vec![true; n],
             arrived: vec![false; n],
+            measured: vec![None; n],
             waited_s: vec![0.0; n],
             gone: vec![false; n],
             latencies: VecDeque::new(),
@@ -153,9 +156,13 @@ impl<'m> Life<'m> {
         !self.taken[i]
     }
 
-    /// A report heard: whether the robot has taken its route, and stands parked at its end.
+    /// A report heard: where the robot was, whether it has taken its route, and stands parked
+    /// at its end.
     pub fn heard(&mut self, p: &Progress) {
         let i = p.robot as usize;
+        if self.measured[i].is_none_or(|(step, ..)| p.step >= step) {
+            self.measured[i] = Some((p.step, p.at_m, p.v_mps));
+        }
         if self.current(p) {
             self.taken[i] = true;
             self.arrived[i] = p.arrived;
@@ -165,6 +172,28 @@ impl<'m> Life<'m> {
     /// A crossing applied: the fleet moves.
     pub fn crossed(&mut self, now_s: f64) {
         self.last_progress_s = now_s;
+    }
+
+    /// Whether robot `i`, where its newest report measured it, is stopped or braking at the
+    /// exit of the last area it holds (no report yet: no).
+    fn at_closed_exit(&self, i: usize) -> bool {
+        let Some((_, at, v_mps)) = self.measured[i] else {
+            return false;
+        };
+        let (route, interfaces) = self.fleet.route(i);
+        let holding = claimnav_agent::Holding {
+            route,
+            interfaces,
+            k: self.fleet.claims().k(i),
+            held_to: self.fleet.claims().held_to(i),
+        };
+        claimnav_agent::config::at_closed_exit(
+            self.map,
+            holding,
+            claimnav_map::Vec2::new(at[0], at[1]),
+            v_mps,
+            claimnav_agent::MpcParams::default().v_max_mps,
+        )
     }
 
     /// After a step's crossings: tasks due are submitted, the dispatcher moves every robot's
@@ -206,15 +235,18 @@ impl<'m> Life<'m> {
             if self.dispatch.task_of(i).is_none() || self.dispatch.is_moving_out(i) {
                 self.figures.idle_steps += 1;
             }
-            self.waited_s[i] = if self.fleet.stuck(i) {
+            self.waited_s[i] = if self.at_closed_exit(i) {
                 self.waited_s[i] + periods * self.dt_s
             } else {
                 0.0
             };
         }
-        // The longest wait first: in robot order the policy already favours low ids.
+        // The in-process runner's rule (`claimnav_agent::config::at_closed_exit`): a robot that
+        // has stood at the closed exit of what it holds for NUDGE_AFTER_S and holds nothing
+        // ahead asks with the full search, the longest wait first (in robot order the policy
+        // already favours low ids).
         let mut asking: Vec<usize> = (0..n)
-            .filter(|&i| !self.gone[i] && self.waited_s[i] >= NUDGE_AFTER_S)
+            .filter(|&i| !self.gone[i] && self.waited_s[i] >= NUDGE_AFTER_S && self.fleet.stuck(i))
             .collect();
         asking.sort_by(|&a, &b| {
             self.waited_s[b]
@@ -544,6 +576,7 @@ mod tests {
             held_to: 3,
             arrived: true,
             at_m: [0.0, 0.0],
+            v_mps: 0.0,
             route_version: 1,
             epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
         };
