@@ -655,7 +655,11 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     Method::Never => k_never[i] = k_never[i].max(target),
                 }
             }
-            if let Some(l) = life.as_mut().filter(|_| new_step) {
+            // The run's time is [0, max_time_s): the sim's clock (a sum of ticks) may still
+            // be a hair short of the limit at the step that reaches it, whose poses then come;
+            // nothing is dispatched or done in that step, as in the in-process runner.
+            let in_time = now_s < setup.max_time_s;
+            if let Some(l) = life.as_mut().filter(|_| new_step && in_time) {
                 for j in l.after_step(now_s, 1.0) {
                     last[j] = l.last(j);
                     bus.put(&keys.robot(j as u32, RobotTopic::Route), &l.route_msg(j))
