@@ -248,7 +248,7 @@ pub fn waiting_for(
 /// Whether a robot that does not hold its route to the goal is slower than
 /// [`WAIT_SPEED_FRACTION`] of its top speed within [`WAIT_ZONE_M`] of the exit of its last held
 /// area: stopped or braking at an interface it may not cross yet. The lifelong runner and the
-/// lifelong coordinator process nudge a robot that has been so for `NUDGE_AFTER_S` (1 s) and
+/// lifelong coordinator process nudge a robot that has been so for `NUDGE_AFTER_S` (0.2 s) and
 /// holds nothing ahead; a robot standing deeper in its area (at a station's centre) is not
 /// nudged (nudging those too, as the coordinator process did until protocol 8, cost xl's 30
 /// robots more than half their tasks in 600 s, or a stall, tried on top of `ea41dd4`:

@@ -865,7 +865,7 @@ pub struct VerifyArgs {
     pub tasks_per_robot: usize,
     #[arg(long, value_enum, default_value_t = PolicyArg::Claimnav)]
     pub policy: PolicyArg,
-    /// Claim horizon N_ch.
+    /// Claim horizon N_ch (a lifelong fleet's is capped at 2: `lifelong::LIFELONG_N_CH`).
     #[arg(long, default_value_t = 4)]
     pub n_ch: usize,
     /// Semantic horizon N_h.

@@ -32,8 +32,23 @@ pub use dispatch::{Change, Dispatcher, Task, TaskRejection, TaskSpec, TaskState,
 
 /// How long a robot waits at the end of its claims before it asks with the full schedule
 /// search ([`Fleet::nudge`]), s: the rule of both lifelong runs, in process and over
-/// processes.
-pub const NUDGE_AFTER_S: f64 = 1.0;
+/// processes. One control period (0.2 s): a robot asks as soon as it has slowed at an exit it
+/// may not cross, and a refused request is not searched again until the fleet's state changes
+/// ([`Fleet::version`]). Until stop 37 it was 1 s: S4's lifelong runs waited 0.6 points more
+/// of their time (docs/BENCHMARKS.md, "Lifelong operation"). When a robot asks changes nothing
+/// the verifier checks: its adversary may nudge any stuck robot at any moment.
+pub const NUDGE_AFTER_S: f64 = 0.2;
+
+/// The claim horizon for non-conflict areas of a lifelong fleet: [`ClaimParams::n_ch`] is
+/// capped at this ([`Fleet::new`]). A non-conflict area is one no other robot's route *known
+/// now* needs; in a lifelong fleet routes keep coming, and a robot given a new task after the
+/// grant can find such an area held by a robot that reaches it only later (the "early" waits
+/// of the wait breakdown). With 2 instead of 4, S4's lifelong fleet does more tasks and waits
+/// less (docs/BENCHMARKS.md, "Lifelong operation"). As safe and live as 4: a robot that claims
+/// fewer free areas ends its claims in an area no other route needs, from which the areas it no
+/// longer claims are free moves ([`crate::feasibility`]), so every schedule of the longer claim
+/// is still there; the lifelong verifier runs with the cap, as every lifelong run does.
+pub const LIFELONG_N_CH: usize = 2;
 
 /// No crossing and no task change for this long while tasks are open is a stall, s.
 pub const STALL_AFTER_S: f64 = 30.0;
@@ -125,7 +140,8 @@ pub struct Fleet<'m> {
 }
 
 impl<'m> Fleet<'m> {
-    /// Every robot idle in its start area. Start areas must not conflict pairwise.
+    /// Every robot idle in its start area. Start areas must not conflict pairwise. The claim
+    /// horizon `params.n_ch` is capped at [`LIFELONG_N_CH`].
     pub fn new(
         map: &'m SemanticMap,
         starts: &[AreaId],
@@ -142,6 +158,10 @@ impl<'m> Fleet<'m> {
                 area_b: map.area(starts[b]).name.clone(),
             });
         }
+        let params = ClaimParams {
+            n_ch: params.n_ch.min(LIFELONG_N_CH),
+            ..params
+        };
         let ctx = Ctx::new(map, starts.iter().map(|&s| vec![s]).collect(), params);
         let claims = Claims::new(&ctx);
         // Parking places are the stations (every area a robot can wait in, on a map that marks
