@@ -127,6 +127,47 @@ fn a_goal_another_robot_is_bound_for_is_refused_and_the_fleet_is_unchanged() {
     assert_eq!(err, Refusal::NoSchedule);
 }
 
+/// A lifelong fleet claims free areas at most `LIFELONG_N_CH` ahead, where one instance with
+/// the same route and parameters claims `N_ch` ahead: the routes a lifelong fleet will be given
+/// are not known when it grants.
+#[test]
+fn a_lifelong_fleet_claims_free_areas_at_most_two_ahead() {
+    use claimnav_coordinator::lifelong::LIFELONG_N_CH;
+    use claimnav_coordinator::{Claims, Ctx, update};
+    let map = load("scenarios/s4.toml");
+    let id = |n: &str| map.area_by_name(n).unwrap();
+    let params = ClaimParams::default();
+    assert!(
+        params.n_ch > LIFELONG_N_CH,
+        "the cap must bind for this test"
+    );
+    let mut fleet = Fleet::new(&map, &[id("N0")], params).unwrap();
+    fleet.assign(0, id("S4"), |_| true).unwrap();
+    let route = fleet.route(0).0.to_vec();
+    assert!(route.len() > params.n_ch + 1, "a route longer than N_ch");
+    // Alone, every area is free: one instance claims N_ch ahead.
+    let ctx = Ctx::new(&map, vec![route.clone()], params);
+    let mut one = Claims::new(&ctx);
+    update(&ctx, &mut one);
+    assert_eq!(one.held_to(0), params.n_ch);
+    // A lifelong fleet: at most LIFELONG_N_CH ahead, or through to the first area it may wait
+    // in (nobody stops in a junction), whichever is further.
+    let bound = |k: usize| {
+        let wait = (k + 1..route.len())
+            .find(|&t| map.area(route[t]).wait_allowed)
+            .unwrap();
+        (k + LIFELONG_N_CH).max(wait)
+    };
+    assert_eq!(fleet.claims().held_to(0), bound(0));
+    assert!(fleet.claims().held_to(0) < one.held_to(0));
+    while fleet.claims().held_to(0) + params.n_ch < route.len() {
+        fleet.cross(0).unwrap();
+        let (k, held_to) = (fleet.claims().k(0), fleet.claims().held_to(0));
+        assert!(held_to > k, "at index {k}: it keeps claiming");
+        assert!(held_to <= bound(k), "at index {k}: holds to {held_to}");
+    }
+}
+
 /// A closed area: a new route goes around it, a route under way is changed only beyond what
 /// its robot holds, and a task for a closed station is refused.
 #[test]
