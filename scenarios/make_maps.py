@@ -107,6 +107,8 @@ class Map:
                 lines.append(f"one_way = {pt(a['one_way'])}")
             if a.get("single_robot"):
                 lines.append("single_robot = true")
+            if a.get("capacity", 1) != 1:
+                lines.append(f"capacity = {a['capacity']}")
             lines.append("")
         for i, (a, b) in enumerate(self.links):
             s, t = self.shared_edge(a, b)
@@ -211,13 +213,21 @@ hold one half each, a robot turning holds both.""")
     return m
 
 
-def single_lane_small():
-    m = Map("single-lane-small", """A single-lane corridor (0.8 m wide) of four cells between two halls, with a pocket north of
+def single_lane_small(capacity=False):
+    """The single-lane map; with `capacity` its middle cells and west hall get room for several."""
+    if capacity:
+        m = Map("capacity-small", """The single-lane map's corridor with its middle cells two robots wide as a whole
+(`capacity = 2`: two robots may be in one at once, merging into it or going the same way, never
+passing each other head-on) and a hall for three at its west end, for exhaustive verification of
+areas with room for several robots.""")
+    else:
+        m = Map("single-lane-small", """A single-lane corridor (0.8 m wide) of four cells between two halls, with a pocket north of
 its second cell and one south of its third, for exhaustive verification with same-direction
 following: several robots go one way, one the other.""")
-    m.area("W", -1.2, -0.4, 0.0, 1.2, station=True)
+    room = (lambda k: k) if capacity else (lambda k: 1)
+    m.area("W", -1.2, -0.4, 0.0, 1.2, station=True, capacity=room(3))
     for k in range(4):
-        m.area(f"L{k}", 1.2 * k, 0.0, 1.2 * (k + 1), LANE)
+        m.area(f"L{k}", 1.2 * k, 0.0, 1.2 * (k + 1), LANE, capacity=room(2 if k in (1, 2) else 1))
     m.area("E", 4.8, -0.4, 6.0, 1.2, station=True)
     m.area("PN", 1.2, LANE, 2.4, 2 * LANE, station=True)
     m.area("PS", 2.4, -LANE, 3.6, 0.0, station=True)
@@ -347,6 +357,7 @@ def main():
         "tests/maps/two_lane.toml": two_lane_small(),
         "tests/maps/single_lane.toml": single_lane_small(),
         "tests/maps/split_junction.toml": split_junction_small(),
+        "tests/maps/capacity.toml": single_lane_small(capacity=True),
     }
     for path, m in out.items():
         full = os.path.join(root, path)

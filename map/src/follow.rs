@@ -27,6 +27,15 @@ pub fn leads(
         && same_way(lead, k, follow, t)
 }
 
+/// Whether route `a` through its area `a[q]` and route `b` through `b[t]` pass it head-on: one
+/// goes on into the area the other comes from.
+pub fn head_on(a: &[AreaId], q: usize, b: &[AreaId], t: usize) -> bool {
+    let before = |r: &[AreaId], i: usize| i.checked_sub(1).map(|p| r[p]);
+    let after = |r: &[AreaId], i: usize| r.get(i + 1).copied();
+    let meets = |x: Option<AreaId>, y: Option<AreaId>| x.is_some() && x == y;
+    meets(after(a, q), before(b, t)) || meets(before(a, q), after(b, t))
+}
+
 /// Whether route `a` passes its area `a[q]` the way route `b` passes `b[t]`: the same area, from
 /// the same area, to the same area (or `b` ends there).
 pub fn same_way(a: &[AreaId], q: usize, b: &[AreaId], t: usize) -> bool {

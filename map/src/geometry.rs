@@ -70,6 +70,32 @@ pub fn signed_area(poly: &[Vec2]) -> f64 {
         * 0.5
 }
 
+/// The narrowest width of convex polygon `poly`, m: over its edges, the farthest any vertex
+/// lies from that edge's line, the least of those (0 for fewer than three vertices).
+pub fn min_width(poly: &[Vec2]) -> f64 {
+    if poly.len() < 3 {
+        return 0.0;
+    }
+    (0..poly.len())
+        .map(|e| {
+            let (a, b) = (poly[e], poly[(e + 1) % poly.len()]);
+            poly.iter()
+                .map(|&p| distance_to_line(p, a, b))
+                .fold(0.0, f64::max)
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Distance from `p` to the line through `a` and `b` (to `a` if they coincide), m.
+fn distance_to_line(p: Vec2, a: Vec2, b: Vec2) -> f64 {
+    let d = b - a;
+    let len = d.norm();
+    if len < 1e-12 {
+        return p.distance(a);
+    }
+    (d.x * (p.y - a.y) - d.y * (p.x - a.x)).abs() / len
+}
+
 /// Area centroid of a simple polygon (falls back to the vertex mean for degenerate input).
 pub fn centroid(poly: &[Vec2]) -> Vec2 {
     let a = signed_area(poly);

@@ -72,6 +72,15 @@ pub struct Area {
     /// more than the area itself (sub-areas, a `single_robot` zone) or with two interfaces to
     /// one neighbour.
     pub follow: bool,
+    /// How many robots may hold the area at once (`capacity = k` in the map file; 1 unless it
+    /// says more): a hall, a wide station, a corridor cell two robots wide. Its holders come in
+    /// one way or merge into it from different sides, and none leaves it into the area another
+    /// comes from (never head-on, nor one in and one out through a door). Above 1 only on an
+    /// area with no sub- or super-area, in no `single_robot` zone, that fits two robots side by
+    /// side ([`load`]); robots holding it together keep apart by their controllers (each keeps
+    /// off the others' discs), not by the claims. Such an area is not followed through
+    /// (`follow` is false).
+    pub capacity: u32,
     /// Interfaces that join this area to its neighbours, ascending.
     pub interfaces: Vec<InterfaceId>,
     /// 1-based line of the element in the map file.

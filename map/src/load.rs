@@ -109,6 +109,7 @@ struct RawArea {
     one_way: Option<[f64; 2]>,
     single_robot: Option<bool>,
     follow: Option<bool>,
+    capacity: Option<u32>,
 }
 
 #[derive(Deserialize)]
@@ -346,6 +347,8 @@ fn build(raw: RawMap, lines: &Lines) -> Result<SemanticMap, Vec<Diagnostic>> {
             single_robot: a.single_robot.unwrap_or(false),
             // Settled once nesting and interfaces are known (see `settle_following`).
             follow: a.follow.unwrap_or(true),
+            // Checked once nesting is known (see `settle_capacity`).
+            capacity: a.capacity.unwrap_or(1),
             interfaces: Vec::new(),
             line,
         });
@@ -733,6 +736,7 @@ fn build(raw: RawMap, lines: &Lines) -> Result<SemanticMap, Vec<Diagnostic>> {
 
     let requested: Vec<Option<bool>> = raw.area.iter().map(|a| a.get_ref().follow).collect();
     settle_following(&mut areas, &interfaces, &requested, &mut d);
+    settle_capacity(&mut areas, &requested, &mut d);
 
     if !d.list.is_empty() {
         d.list.sort_by_key(|x| x.line);
@@ -758,17 +762,7 @@ fn settle_following(
     for i in 0..areas.len() {
         let why_not = {
             let a = &areas[i];
-            let mut zone = Some(i);
-            let mut in_zone = false;
-            let mut steps = 0;
-            while let Some(z) = zone {
-                in_zone |= areas[z].single_robot;
-                zone = areas[z].parent.map(AreaId::index);
-                steps += 1;
-                if steps > areas.len() {
-                    break; // a nesting cycle, reported elsewhere
-                }
-            }
+            let in_zone = in_single_robot_zone(areas, i);
             let has_children = areas.iter().any(|b| b.parent.map(AreaId::index) == Some(i));
             let mut neighbours: Vec<AreaId> = a
                 .interfaces
@@ -797,6 +791,78 @@ fn settle_following(
                 format!("follow = true, but robots cannot share this area: {why} (drop `follow`)"),
             ),
             (req, why) => a.follow = req.unwrap_or(true) && why.is_none(),
+        }
+    }
+}
+
+/// Whether area `i` or one of its super-areas is a `single_robot` zone.
+fn in_single_robot_zone(areas: &[Area], i: usize) -> bool {
+    let mut zone = Some(i);
+    let mut steps = 0;
+    while let Some(z) = zone {
+        if areas[z].single_robot {
+            return true;
+        }
+        zone = areas[z].parent.map(AreaId::index);
+        steps += 1;
+        if steps > areas.len() {
+            break; // a nesting cycle, reported elsewhere
+        }
+    }
+    false
+}
+
+/// The most robots one area may declare room for.
+pub const MAX_CAPACITY: u32 = 16;
+
+/// Which areas hold more than one robot (`capacity = k`, k ≥ 2). Robots holding one together
+/// keep apart by their controllers, so the area must be one whose holding excludes nothing
+/// else (no sub-areas, no super-area, in no `single_robot` zone: the claims then count its
+/// holders alone) and must fit two robots' soft discs side by side across its narrowest width
+/// and `k` of them (as squares) in its area. Such an area is not followed through: a `follow =
+/// true` there is an error, and `follow` is set false.
+fn settle_capacity(areas: &mut [Area], requested_follow: &[Option<bool>], d: &mut Diags) {
+    let r = crate::robot::SOFT_RADIUS_M;
+    for i in 0..areas.len() {
+        let k = areas[i].capacity;
+        if k == 1 {
+            continue;
+        }
+        let a = &areas[i];
+        let width = geometry::min_width(&a.polygon);
+        let area_m2 = geometry::signed_area(&a.polygon).abs();
+        let why_not = if k == 0 {
+            Some("no robot could ever enter it (capacity must be at least 1)".to_string())
+        } else if k > MAX_CAPACITY {
+            Some(format!("at most {MAX_CAPACITY} robots may share one area"))
+        } else if a.parent.is_some() {
+            Some("it is a sub-area (its holders would be counted against its super-area)".into())
+        } else if areas.iter().any(|b| b.parent.map(AreaId::index) == Some(i)) {
+            Some("it has sub-areas".into())
+        } else if in_single_robot_zone(areas, i) {
+            Some("it is a single_robot zone".into())
+        } else if width < 4.0 * r {
+            Some(format!(
+                "it is {width:.2} m across at its narrowest, and two robots side by side need {:.2} m",
+                4.0 * r
+            ))
+        } else if area_m2 < f64::from(k) * (2.0 * r).powi(2) {
+            Some(format!(
+                "its {area_m2:.2} m² cannot hold {k} robots ({:.2} m² each)",
+                (2.0 * r).powi(2)
+            ))
+        } else if requested_follow.get(i).copied().flatten() == Some(true) {
+            Some("robots holding it together keep off each other's discs, so it is not followed through (drop `follow`)".into())
+        } else {
+            None
+        };
+        match why_not {
+            Some(why) => d.at(
+                a.line,
+                format!("area \"{}\"", a.name),
+                format!("capacity = {k}, but {why}"),
+            ),
+            None => areas[i].follow = false,
         }
     }
 }
@@ -861,6 +927,47 @@ segment = [[1, 0], [1, 1]]
         assert!(
             err.starts_with("two.toml:3: area \"A\": follow = true, but robots cannot share this area: it has sub-areas"),
             "{err}"
+        );
+    }
+
+    /// `capacity = k` loads on a leaf area wide enough for two robots side by side (and not
+    /// followed through); a narrow one, a nested one or `follow = true` beside it is an error
+    /// naming its line and why.
+    #[test]
+    fn capacity_needs_a_lone_area_two_robots_wide() {
+        let wide = TWO.replacen("id = \"B\"", "id = \"B\"\ncapacity = 2", 1);
+        let m = SemanticMap::from_toml_str(&wide, "two.toml").unwrap();
+        assert_eq!(
+            (m.area(AreaId(0)).capacity, m.area(AreaId(1)).capacity),
+            (1, 2)
+        );
+        assert!(m.area(AreaId(0)).follow && !m.area(AreaId(1)).follow);
+        let err = |text: &str| {
+            SemanticMap::from_toml_str(text, "two.toml")
+                .unwrap_err()
+                .to_string()
+        };
+        let narrow = wide.replace(
+            "[[1, 0], [2, 0], [2, 1], [1, 1]]",
+            "[[1, 0], [1.7, 0], [1.7, 1], [1, 1]]",
+        );
+        let e = err(&narrow);
+        assert!(
+            e.starts_with("two.toml:6: area \"B\": capacity = 2, but it is 0.70 m across at its narrowest, and two robots side by side need 0.76 m"),
+            "{e}"
+        );
+        let crowded = TWO.replacen("id = \"B\"", "id = \"B\"\ncapacity = 7", 1);
+        assert!(err(&crowded).contains("capacity = 7, but its 1.00 m² cannot hold 7 robots"));
+        let zero = TWO.replacen("id = \"B\"", "id = \"B\"\ncapacity = 0", 1);
+        assert!(err(&zero).contains("capacity = 0, but no robot could ever enter it"));
+        let nested = format!(
+            "{wide}[[area]]\nid = \"B1\"\nparent = \"B\"\npolygon = [[1, 0], [1.5, 0], [1.5, 1], [1, 1]]\n"
+        );
+        assert!(err(&nested).contains("area \"B\": capacity = 2, but it has sub-areas"));
+        let follow = wide.replacen("capacity = 2", "capacity = 2\nfollow = true", 1);
+        assert!(
+            err(&follow)
+                .contains("capacity = 2, but robots holding it together keep off each other")
         );
     }
 
