@@ -3,7 +3,12 @@
 //! The discrete model: every robot sits in one area of its route; a move advances one robot by
 //! one index into an area that conflicts (counting sub-/super-areas and single-robot zones) with
 //! no other robot's current area; a robot at its goal stays there. A *schedule* is a sequence of
-//! moves that brings every robot to its goal.
+//! moves that brings every robot to its goal. The model is exclusive even where robots may
+//! share an area (a follower behind its leader, several robots in an area with room for them):
+//! a state may start with two robots in one area, but no move puts a robot where another is.
+//! Every schedule of the model is then one the fleet can drive, sharing or not; a schedule that
+//! needs two robots to pass inside an area is not found, so the policy may refuse a claim it
+//! could have granted, never grant one that traps a robot.
 //!
 //! **Free moves never hurt.** Let area `p_x[f]` meet no other robot's remaining route, and every
 //! area of `p_x` between the current one and it be unoccupied. Moving `x` straight to `p_x[f]`
@@ -137,7 +142,10 @@ fn free_of_others(
 /// A worklist: after a robot moves, only robots whose routes touch what it freed are retried.
 fn free_closure(map: &SemanticMap, table: &RouteTable, pos: &mut [usize]) {
     let mut cov = Coverage::build(map, table, pos);
-    let mut occ = occupancy(map, table, pos);
+    // With two robots in one area (a robot and its follower, or several in an area with room
+    // for them) a bit shows one of them: the one leaving must not clear it for the other, so
+    // the occupancy is then rebuilt after each move.
+    let (mut occ, overlap) = occupancy_checked(map, table, pos);
     let mut queue: std::collections::VecDeque<usize> = (0..pos.len()).collect();
     let mut queued = vec![true; pos.len()];
     while let Some(j) = queue.pop_front() {
@@ -155,16 +163,21 @@ fn free_closure(map: &SemanticMap, table: &RouteTable, pos: &mut [usize]) {
         if to == from {
             continue;
         }
-        for a in map.exclusive_areas(route[from]).iter().copied() {
-            occ[a.index()] = None;
-        }
-        for a in map.exclusive_areas(route[to]).iter().copied() {
-            occ[a.index()] = Some(j as u32);
+        if !overlap {
+            for a in map.exclusive_areas(route[from]).iter().copied() {
+                occ[a.index()] = None;
+            }
+            for a in map.exclusive_areas(route[to]).iter().copied() {
+                occ[a.index()] = Some(j as u32);
+            }
         }
         // What j no longer needs (its old area and everything before `to`): wake who touches it.
         let (old, new) = (table.remaining(j, from), table.remaining(j, to));
         cov.advance(table, j, from, to);
         pos[j] = to;
+        if overlap {
+            occ = occupancy(map, table, pos);
+        }
         if let Some(old) = old {
             for b in old.iter().filter(|b| !new.is_some_and(|n| n.contains(*b))) {
                 for &l in table.touching(b) {

@@ -58,6 +58,7 @@ pub fn groups_at(ctx: &Ctx<'_>, positions: &[usize]) -> Vec<Vec<usize>> {
         held_to: k.clone(),
         owner: vec![None; ctx.map.areas.len()],
         follower: vec![None; ctx.map.areas.len()],
+        guests: Vec::new(),
         dirty: vec![false; k.len()],
         k,
     };

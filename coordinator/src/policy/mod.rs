@@ -170,6 +170,18 @@ impl<'m> Ctx<'m> {
             params,
         }
     }
+
+    /// How many robots may hold area bit `a` at once: the map's `capacity` with sharing on in
+    /// claimnav's policy, else 1 (the paper's rule). Above 1 only on an area whose holding
+    /// excludes nothing else (the loader's rule), so its bit is held through it alone.
+    #[inline]
+    pub fn capacity(&self, a: AreaId) -> u32 {
+        if self.params.sharing && self.params.variant == PolicyVariant::Claimnav {
+            self.map.area(a).capacity
+        } else {
+            1
+        }
+    }
 }
 
 /// The dynamic claim state: positions and holdings of every robot. Cheap to clone (the verifier
@@ -183,6 +195,9 @@ pub struct Claims {
     /// A second holder of an area bit: a robot following the owner through it
     /// ([`Claims::can_follow`]). Only ever set where the owner is set.
     follower: Vec<Option<u32>>,
+    /// The holders of areas with room for more than one robot ([`Ctx::capacity`]), as (area,
+    /// robot) pairs: such an area's bit has no owner or follower. Empty on most maps.
+    guests: Vec<(u32, u32)>,
     /// Coverage of the actual remaining routes `p_j[k_j..]`.
     cov: Coverage,
     /// Robots whose step 2/3 outcome may have changed since the last update: the crossing robot
@@ -420,6 +435,75 @@ mod tests {
         assert_eq!(c.blocked_by(&ctx, &[]), vec![Blocked::No; 4]);
         // Stuck robot 2 is in nobody's way.
         assert_eq!(c.blocked_by(&ctx, &[2]), vec![Blocked::No; 4]);
+    }
+
+    /// Two robots merging into a cell with room for two hold it at once; a third may not join
+    /// them, nor a robot that would pass one of them head-on while there is room; counted
+    /// against the capacity, two holders are safe, three or a head-on pair a violation; with
+    /// sharing off the cell is held by one robot at a time.
+    #[test]
+    fn an_area_with_room_for_two_is_held_by_two_merging_never_by_three_nor_head_on() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/maps/capacity.toml");
+        let m = SemanticMap::load(path).unwrap();
+        let l1 = m.area_by_name("L1").unwrap();
+        // Robots 0 and 2 east from the hall, robot 1 east from the pocket north of L1, robot 3
+        // from the pocket south of L2 west to the hall (through L1 the other way).
+        let ctx = ctx_for(&m, &[("W", "E"), ("PN", "E"), ("W", "E"), ("PS", "W")]);
+        let at = |name: &str, i: usize| {
+            let a = m.area_by_name(name).unwrap();
+            ctx.table.route(i).iter().position(|&b| b == a).unwrap()
+        };
+        // Robot 0 in L0 holding L1; robot 1 in PN holding L1 (merging into it, both on east).
+        let two = Claims::restore(
+            &ctx,
+            &[at("L0", 0), 0, 0, 0],
+            &[at("L1", 0), at("L1", 1), 0, 0],
+        )
+        .unwrap();
+        assert_eq!(two.holders(&ctx, l1).collect::<Vec<_>>(), vec![0, 1]);
+        assert_eq!(two.co_holders(&ctx, 0), vec![1]);
+        assert_eq!(two.shared_areas(), 1);
+        assert!(two.safety_violation(&ctx).is_none());
+        assert!(!two.claimable(&ctx, 2, l1), "no room for a third");
+        let one = Claims::restore(
+            &ctx,
+            &[at("L0", 0), 0, 0, 0],
+            &[at("L1", 0), 0, 0, at("L2", 3)],
+        )
+        .unwrap();
+        assert!(one.claimable(&ctx, 1, l1), "room for one more, merging");
+        assert!(
+            !one.claimable(&ctx, 3, l1),
+            "room, but head-on with robot 0"
+        );
+        let head_on = Claims::restore(
+            &ctx,
+            &[at("L0", 0), 0, 0, 0],
+            &[at("L1", 0), 0, 0, at("L1", 3)],
+        );
+        assert!(
+            matches!(head_on, Err(RestoreError::Overlap { .. })),
+            "{head_on:?}"
+        );
+        let three = Claims::restore(
+            &ctx,
+            &[at("L0", 0), 0, 0, 0],
+            &[at("L1", 0), at("L1", 1), at("L1", 2), 0],
+        );
+        assert!(
+            matches!(three, Err(RestoreError::Overlap { .. })),
+            "{three:?}"
+        );
+        let off_params = ClaimParams {
+            sharing: false,
+            ..ClaimParams::default()
+        };
+        let off = Ctx::new(
+            &m,
+            (0..2).map(|i| ctx.table.route(i).to_vec()).collect(),
+            off_params,
+        );
+        assert!(Claims::restore(&off, &[at("L0", 0), 0], &[at("L1", 0), at("L1", 1)]).is_err());
     }
 
     /// A restarted coordinator rebuilds the holdings robots report, exactly; and refuses

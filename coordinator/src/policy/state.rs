@@ -15,6 +15,7 @@ impl Claims {
             held_to: vec![0; n],
             owner: vec![None; ctx.map.areas.len()],
             follower: vec![None; ctx.map.areas.len()],
+            guests: Vec::new(),
             cov: Coverage::build(ctx.map, &ctx.table, &vec![0; n]),
             dirty: vec![true; n],
         };
@@ -82,12 +83,26 @@ impl Claims {
             held_to: held_to.to_vec(),
             owner: vec![None; ctx.map.areas.len()],
             follower: vec![None; ctx.map.areas.len()],
+            guests: Vec::new(),
             cov: Coverage::build(ctx.map, &ctx.table, k),
             dirty: vec![true; n],
         };
         for i in 0..n {
             for &a in &ctx.table.route(i)[k[i]..=held_to[i]] {
                 if let Some(j) = ctx.map.exclusive_set(a).iter().find_map(|b| {
+                    if ctx.capacity(b) > 1 {
+                        // Room for `capacity` holders: one more than that never fits.
+                        // Room for `capacity` holders, none passing another head-on.
+                        let others: Vec<u32> =
+                            c.guests_of(b).filter(|&g| g as usize != i).collect();
+                        return others
+                            .iter()
+                            .copied()
+                            .find(|&g| c.head_on(ctx, i, g as usize, b))
+                            .or_else(|| {
+                                (others.len() >= ctx.capacity(b) as usize).then(|| others[0])
+                            });
+                    }
                     let (o, f) = (c.owner[b.index()], c.follower[b.index()]);
                     // A third holder never fits; a second only as a follower (checked below).
                     f.or(o.filter(|_| !ctx.params.sharing))
@@ -161,15 +176,19 @@ impl Claims {
             .collect()
     }
 
-    /// The robots holding `area` itself or any area its holding excludes (at most two: a robot
-    /// and the one following it).
+    /// The robots holding `area` itself or any area its holding excludes (at most two, a robot
+    /// and the one following it, except in an area with room for more).
     pub fn holders(&self, ctx: &Ctx<'_>, area: AreaId) -> impl Iterator<Item = usize> {
         let mut out: Vec<usize> = ctx
             .map
             .exclusive_areas(area)
             .iter()
-            .flat_map(|a| [self.owner[a.index()], self.follower[a.index()]])
-            .flatten()
+            .flat_map(|a| {
+                [self.owner[a.index()], self.follower[a.index()]]
+                    .into_iter()
+                    .flatten()
+                    .chain(self.guests_of(*a))
+            })
             .map(|o| o as usize)
             .collect();
         out.sort_unstable();
@@ -177,15 +196,55 @@ impl Claims {
         out.into_iter()
     }
 
-    /// Areas held by two robots at once (one following the other).
+    /// The robots holding area `a` as one of several it has room for.
+    fn guests_of(&self, a: AreaId) -> impl Iterator<Item = u32> + '_ {
+        self.guests
+            .iter()
+            .filter(move |&&(b, _)| b == a.0)
+            .map(|&(_, r)| r)
+    }
+
+    /// Areas held by two or more robots at once: one following the other, or several in an
+    /// area with room for them.
     pub fn shared_areas(&self) -> usize {
-        self.follower.iter().filter(|f| f.is_some()).count()
+        let mut crowded: Vec<u32> = self
+            .guests
+            .iter()
+            .map(|&(a, _)| a)
+            .filter(|&a| self.guests_of(AreaId(a)).nth(1).is_some())
+            .collect();
+        crowded.sort_unstable();
+        crowded.dedup();
+        self.follower.iter().filter(|f| f.is_some()).count() + crowded.len()
+    }
+
+    /// The robots robot `j` holds an area with room for several together with: its controller
+    /// keeps apart from each (whichever way they go), as they do from it.
+    pub fn co_holders(&self, ctx: &Ctx<'_>, j: usize) -> Vec<usize> {
+        let mut out: Vec<usize> = self
+            .held(ctx, j)
+            .iter()
+            .filter(|a| ctx.capacity(**a) > 1)
+            .flat_map(|a| self.guests_of(*a))
+            .map(|g| g as usize)
+            .filter(|&g| g != j)
+            .collect();
+        out.sort_unstable();
+        out.dedup();
+        out
     }
 
     #[inline]
     pub(super) fn take(&mut self, ctx: &Ctx<'_>, i: usize, area: AreaId) {
         let me = Some(i as u32);
         for a in ctx.map.exclusive_areas(area).iter().copied() {
+            if ctx.capacity(a) > 1 {
+                // Only ever an area with room left (`claimable`).
+                if !self.guests.contains(&(a.0, i as u32)) {
+                    self.guests.push((a.0, i as u32));
+                }
+                continue;
+            }
             let (o, f) = (&mut self.owner[a.index()], &mut self.follower[a.index()]);
             if o.is_none() || *o == me {
                 *o = me;
@@ -202,6 +261,10 @@ impl Claims {
     fn release(&mut self, ctx: &Ctx<'_>, i: usize, area: AreaId) {
         let me = Some(i as u32);
         for a in ctx.map.exclusive_areas(area).iter().copied() {
+            if ctx.capacity(a) > 1 {
+                self.guests.retain(|&g| g != (a.0, i as u32));
+                continue;
+            }
             let (o, f) = (&mut self.owner[a.index()], &mut self.follower[a.index()]);
             if *o == me {
                 *o = f.take();
@@ -214,6 +277,14 @@ impl Claims {
     #[inline]
     pub(super) fn claimable(&self, ctx: &Ctx<'_>, i: usize, area: AreaId) -> bool {
         ctx.map.exclusive_set(area).iter().all(|a| {
+            let room = ctx.capacity(a) as usize;
+            if room > 1 {
+                return self.guests_of(a).any(|g| g as usize == i)
+                    || (self.guests_of(a).count() < room
+                        && self
+                            .guests_of(a)
+                            .all(|g| !self.head_on(ctx, i, g as usize, a)));
+            }
             self.owner[a.index()].is_none_or(|o| o as usize == i)
                 && self.follower[a.index()].is_none_or(|o| o as usize == i)
         })
@@ -264,6 +335,21 @@ impl Claims {
             ctx.table.route(j),
             t,
         )
+    }
+
+    /// Whether robots `i` and `j` pass area `a` (next in `i`'s run from where it is, held by
+    /// `j`) head-on: one leaves it into the area the other comes from. Robots that hold an area
+    /// with room for several together never do: they come in one way or merge, and never have
+    /// to pass each other face to face (nor at its door, one coming in as the other goes out).
+    fn head_on(&self, ctx: &Ctx<'_>, i: usize, j: usize, a: AreaId) -> bool {
+        let (ri, rj) = (ctx.table.route(i), ctx.table.route(j));
+        let (Some(ti), Some(tj)) = (
+            (self.k[i]..ri.len()).find(|&t| ri[t] == a),
+            (self.k[j]..=self.held_to[j]).find(|&t| rj[t] == a),
+        ) else {
+            return false;
+        };
+        claimnav_map::follow::head_on(ri, ti, rj, tj)
     }
 
     /// Whether robot `i` holds robot `j`'s route area `t` and passes it the way `j` would: from
@@ -362,7 +448,9 @@ impl Claims {
     /// sub-/super-areas and single-robot zones) only when it is one area in both their runs,
     /// it allows following, sharing is on, and one of them is in it, holds past it and passes
     /// it the way the other does (same area before, same area after): never head-on, never
-    /// more than two, and the one behind cannot claim past the one ahead.
+    /// more than two, and the one behind cannot claim past the one ahead. An area with room
+    /// for `k` robots ([`Ctx::capacity`]) may be held by any `k` of which none leaves it into
+    /// the area another comes from.
     pub fn safety_violation(&self, ctx: &Ctx<'_>) -> Option<SafetyViolation> {
         let n = self.n_robots();
         let sets: Vec<claimnav_map::AreaSet> = (0..n).map(|i| self.held_set(ctx, i)).collect();
@@ -378,7 +466,18 @@ impl Claims {
         for i in 0..n {
             for j in i + 1..n {
                 for a in sets[i].intersection(&sets[j]).iter() {
-                    let why = if holders[a.index()] > 2 {
+                    let room = ctx.capacity(a);
+                    let why = if room > 1 {
+                        // Any of them, coming in one way or merging: the controllers keep them
+                        // apart, and none has to pass another face to face.
+                        if u32::from(holders[a.index()]) > room {
+                            Some("more robots hold it than it has room for")
+                        } else {
+                            self.head_on(ctx, i, j, a).then_some(
+                                "they pass it head-on, one leaving it where the other comes from",
+                            )
+                        }
+                    } else if holders[a.index()] > 2 {
                         Some("more than two robots hold it")
                     } else if !(ctx.params.sharing
                         && ctx.params.variant == PolicyVariant::Claimnav

@@ -5,6 +5,29 @@ use claimnav_coordinator::{ClaimParams, instance, verify};
 
 use crate::load;
 
+/// With sharing off no state explored has an area held by two robots, and it stays safe and
+/// deadlock-free.
+fn nothing_shared_with_sharing_off(rel: &str, robots: usize) {
+    let map = load(rel);
+    let off = verify::verify_exhaustive(
+        &map,
+        &instance::wait_areas(&map),
+        robots,
+        ClaimParams {
+            sharing: false,
+            ..ClaimParams::default()
+        },
+        &verify::Progress::default(),
+    );
+    assert!(off.instances > 0, "{rel}: no feasible instance");
+    assert_eq!(
+        (off.safety_violations, off.deadlocks, off.shared_states),
+        (0, 0, 0),
+        "{rel}, sharing off: {:?}",
+        off.counterexample
+    );
+}
+
 fn exhaustive_clean(rel: &str, robots: usize) -> verify::VerifyReport {
     let map = load(rel);
     let candidates = instance::wait_areas(&map);
@@ -117,21 +140,7 @@ fn single_lane_with_following_every_instance_and_interleaving_is_safe_and_deadlo
             assert!(r.shared_states > 0, "sharing was never exercised");
         }
     }
-    let map = load("tests/maps/single_lane.toml");
-    let off = verify::verify_exhaustive(
-        &map,
-        &instance::wait_areas(&map),
-        3,
-        ClaimParams {
-            sharing: false,
-            ..ClaimParams::default()
-        },
-        &verify::Progress::default(),
-    );
-    assert_eq!(
-        (off.safety_violations, off.deadlocks, off.shared_states),
-        (0, 0, 0)
-    );
+    nothing_shared_with_sharing_off("tests/maps/single_lane.toml", 3);
 }
 
 #[test]
@@ -162,4 +171,21 @@ fn scenario_maps_random_interleavings_are_safe_and_deadlock_free() {
             r.counterexample
         );
     }
+}
+
+/// Areas with room for several robots: robots merge into the two cells of the corridor that
+/// are two robots wide and gather in the hall for three, never more in one area than it has
+/// room for, never two in one passing it head-on, and nobody deadlocks, for every start/goal
+/// combination and every interleaving; with sharing off every area is held by one robot at a
+/// time again.
+#[test]
+fn areas_with_room_for_several_every_instance_and_interleaving_is_safe_and_deadlock_free() {
+    for robots in 2..=4 {
+        let r = exhaustive_clean("tests/maps/capacity.toml", robots);
+        assert!(
+            r.shared_states > 0,
+            "{robots} robots: no area was ever shared"
+        );
+    }
+    nothing_shared_with_sharing_off("tests/maps/capacity.toml", 3);
 }
