@@ -12,5 +12,5 @@ pub mod mpc;
 pub use config::{ControllerConfig, Holding, configure};
 pub use mpc::{
     GroupMpc, Mpc, MpcError, MpcInput, MpcOutput, MpcParams, MpcStatus, StepDetail, Wall,
-    disc_wall, leader_wall,
+    co_holder_wall, disc_wall, leader_wall,
 };

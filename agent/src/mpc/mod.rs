@@ -37,7 +37,7 @@ use nominal::*;
 use scp::*;
 use walls::*;
 
-pub use walls::{disc_wall, leader_wall};
+pub use walls::{CO_HOLDER_MARGIN_M, co_holder_wall, disc_wall, leader_wall};
 
 /// MPC parameters; defaults are the paper's Table I.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

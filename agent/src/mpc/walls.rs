@@ -72,6 +72,23 @@ pub fn leader_wall(follower: Vec2, leader: Vec2) -> Wall {
     disc_wall(leader, (r + FOLLOW_MARGIN_M).min(now).max(r))
 }
 
+/// How much further than touching a robot keeps from one it holds an area with room for
+/// several together with, m: the other's disc is widened by this where it can be (the other
+/// moves too, and each robot plans around where the other was last measured).
+pub const CO_HOLDER_MARGIN_M: f64 = 0.07;
+
+/// The wall robot `other` makes for a robot now at `me` that holds an area with room for
+/// several together with it: the other's disc, widened by [`CO_HOLDER_MARGIN_M`] but never so
+/// far that `me` is already inside it (as [`leader_wall`]). Unlike a leader, the other may come
+/// towards `me`: what keeps two robots that meet head-on apart is that each keeps to the right
+/// of its way through such an area (the reference path, `config::KEEP_RIGHT_M`) and plans, every
+/// control period, around where the other was last measured.
+pub fn co_holder_wall(me: Vec2, other: Vec2) -> Wall {
+    let r = claimnav_map::robot::RADIUS_M;
+    let now = me.distance(other) - r - 0.005;
+    disc_wall(other, (r + CO_HOLDER_MARGIN_M).min(now).max(r))
+}
+
 /// The wall a stopped robot at `c` makes for others: the octagon around its disc of radius `r`.
 pub fn disc_wall(c: Vec2, r: f64) -> Wall {
     let rv = r / (std::f64::consts::PI / 8.0).cos();
