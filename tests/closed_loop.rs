@@ -2,7 +2,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test code
 
-use claimnav_runner::{RunConfig, run};
+use claimnav_runner::{RunConfig, RunResult, run};
 use claimnav_tests::scenario;
 
 /// Every robot reaches its goal, nobody collides, no solve is infeasible, and no robot's disc is
@@ -169,29 +169,24 @@ fn each_robot_is_measured_against_itself_driving_alone() {
     }
 }
 
-/// Same-direction following on a single lane: robot 1 starts in the lane ahead of robot 0 and
-/// both go east; robot 2 comes out of the north pocket and goes west. With sharing robot 0
-/// follows robot 1 into a cell it still occupies (its MPC keeps behind robot 1's disc), nobody
-/// touches anybody, every robot stays in what it holds, and robot 0 is home no later than with
-/// every cell held by one robot at a time (here 14.8 s against 17.6 s).
-#[test]
-fn a_robot_follows_another_down_a_lane_without_touching_it() {
+/// One instance on a test map (start and goal areas by name), run with the claim policy (areas
+/// shared as the map and the rules allow) and with every area held by one robot at a time, the
+/// same seed. Both must bring every robot home without a collision, an infeasible solve, a
+/// robot outside what it holds or a wall touched; with sharing robots 0 and 1 must hold an area
+/// together yet never touch (centres at least 2 r apart), and robot 0 be home no later than
+/// without. Returns the run with sharing.
+fn shared_against_exclusive(map: &str, starts: &[&str], goals: &[&str], seed: u64) -> RunResult {
     use claimnav_coordinator::instance;
     use claimnav_runner::{Method, run_instance};
-    let map = claimnav_tests::test_map("single_lane.toml");
-    let id = |n: &str| map.area_by_name(n).unwrap();
-    let (starts, goals) = (["W", "L0", "PN"], ["E", "PS", "W"]);
-    let inst = instance::check(
-        &map,
-        &starts.iter().map(|n| id(n)).collect::<Vec<_>>(),
-        &goals.iter().map(|n| id(n)).collect::<Vec<_>>(),
-        20_000,
-    )
-    .expect("a feasible instance");
+    let map = claimnav_tests::test_map(map);
+    let ids =
+        |names: &[&str]| -> Vec<_> { names.iter().map(|n| map.area_by_name(n).unwrap()).collect() };
+    let inst =
+        instance::check(&map, &ids(starts), &ids(goals), 20_000).expect("a feasible instance");
     let drawn = instance::Drawn::of(&map, inst).unwrap();
     let cfg = |method| RunConfig {
         method,
-        ..RunConfig::new(starts.len(), 1)
+        ..RunConfig::new(starts.len(), seed)
     };
     let shared = run_instance(&map, &drawn, &cfg(Method::Claim)).unwrap();
     let exclusive = run_instance(&map, &drawn, &cfg(Method::Exclusive)).unwrap();
@@ -215,16 +210,10 @@ fn a_robot_follows_another_down_a_lane_without_touching_it() {
     }
     assert!(
         shared.shared_holds.unwrap() > 0,
-        "robot 0 never followed robot 1"
+        "robots 0 and 1 never held an area together"
     );
     assert_eq!(exclusive.shared_holds, Some(0));
-    assert!(shared.t_mpc_follower_ms.is_some());
-    // The closest the two eastbound robots came: never touching (2 r = 0.30 m).
-    let gap = shared.trajectories[0]
-        .iter()
-        .zip(&shared.trajectories[1])
-        .map(|(a, b)| a.distance(*b))
-        .fold(f64::INFINITY, f64::min);
+    let gap = closest_m(&shared, 0, 1);
     assert!(gap >= 2.0 * claimnav_map::robot::RADIUS_M, "gap {gap:.3} m");
     let (a, b) = (
         shared.arrival_s[0].unwrap(),
@@ -232,9 +221,41 @@ fn a_robot_follows_another_down_a_lane_without_touching_it() {
     );
     assert!(
         a <= b,
-        "following made robot 0 later: {a:.1} s against {b:.1} s"
+        "sharing made robot 0 later: {a:.1} s against {b:.1} s"
     );
-    eprintln!("follower home at {a:.1} s (exclusive {b:.1} s), closest {gap:.3} m");
+    eprintln!("robot 0 home at {a:.1} s (exclusive {b:.1} s), closest {gap:.3} m");
+    shared
+}
+
+/// The closest robots `a` and `b` came in a run, centre to centre (m).
+fn closest_m(r: &RunResult, a: usize, b: usize) -> f64 {
+    r.trajectories[a]
+        .iter()
+        .zip(&r.trajectories[b])
+        .map(|(p, q)| p.distance(*q))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Same-direction following on a single lane: robot 1 starts in the lane ahead of robot 0 and
+/// both go east; robot 2 comes out of the north pocket and goes west. With sharing robot 0
+/// follows robot 1 into a cell it still occupies (its MPC keeps behind robot 1's disc), nobody
+/// touches anybody, every robot stays in what it holds, and robot 0 is home no later than with
+/// every cell held by one robot at a time (here 14.8 s against 15.2 s).
+#[test]
+fn a_robot_follows_another_down_a_lane_without_touching_it() {
+    let shared =
+        shared_against_exclusive("single_lane.toml", &["W", "L0", "PN"], &["E", "PS", "W"], 1);
+    assert!(shared.t_mpc_follower_ms.is_some());
+}
+
+/// An area with room for two: robot 0 comes down the corridor from the hall and robot 1 out of
+/// the north pocket, and both go on east through the corridor's two-robot cells. With sharing
+/// they hold a cell together (each keeps off the other's disc), nobody touches anybody, every
+/// robot stays in what it holds, and robot 0 is home no later than with every cell held by one
+/// robot at a time (here 9.8 s against 10.4 s).
+#[test]
+fn two_robots_merging_into_an_area_with_room_for_two_hold_it_together_without_touching() {
+    shared_against_exclusive("capacity.toml", &["W", "PN"], &["PS", "E"], 24);
 }
 
 /// A fleet that never finishes: random stations as robots become free, for five minutes of

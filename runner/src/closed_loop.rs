@@ -13,7 +13,8 @@ use std::collections::BTreeMap;
 
 use claimnav_agent::config::{StepInput, advance_index, has_crossed};
 use claimnav_agent::{
-    GroupMpc, Holding, Mpc, MpcInput, MpcOutput, MpcParams, MpcStatus, disc_wall, leader_wall,
+    GroupMpc, Holding, Mpc, MpcInput, MpcOutput, MpcParams, MpcStatus, Wall, co_holder_wall,
+    disc_wall, leader_wall,
 };
 use claimnav_coordinator::policy::groups_at;
 use claimnav_coordinator::{Blocked, ClaimParams, Claims, Ctx, instance, update};
@@ -129,6 +130,29 @@ pub(crate) fn prepare(
         step,
         prepare_s: started.elapsed().as_secs_f64(),
     })
+}
+
+/// The walls robot `i`, now at `here`, keeps off at every stage of its plan: the robots it
+/// follows ([`leader_wall`]) and those it holds an area with room for several together with
+/// ([`co_holder_wall`]), each where it was measured the step before (what robot `i` would have
+/// heard of it over the network by now).
+pub(crate) fn neighbour_walls(
+    ctx: &Ctx<'_>,
+    claims: &Claims,
+    i: usize,
+    here: Vec2,
+    measured_before: &[Vec2],
+) -> Vec<Wall> {
+    let leaders = claims.leaders(ctx, i);
+    let leader_walls = leaders
+        .iter()
+        .map(|&l| leader_wall(here, measured_before[l]));
+    let others = claims
+        .co_holders(ctx, i)
+        .into_iter()
+        .filter(|o| !leaders.contains(o))
+        .map(|o| co_holder_wall(here, measured_before[o]));
+    leader_walls.chain(others).collect()
 }
 
 /// Sends robot `i` the command of `out`, stamped `now`, and counts an infeasible or
@@ -528,11 +552,8 @@ fn run_drawn(
                             // follower over the network has heard of it by now.
                             let here = Vec2::new(p.step.state[0], p.step.state[1]);
                             measured_now[i] = here;
-                            p.step.leaders = claims
-                                .leaders(&ctx, i)
-                                .into_iter()
-                                .map(|l| leader_wall(here, measured_before[l]))
-                                .collect();
+                            p.step.leaders =
+                                neighbour_walls(&ctx, &claims, i, here, &measured_before);
                         }
                         Some((i, p))
                     })

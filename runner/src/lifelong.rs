@@ -11,8 +11,8 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+use claimnav_agent::Mpc;
 use claimnav_agent::config::has_crossed;
-use claimnav_agent::{Mpc, leader_wall};
 use claimnav_coordinator::lifelong::{Dispatcher, Fleet, TaskState, source};
 use claimnav_coordinator::{ClaimParams, instance};
 use claimnav_map::geometry::disc_in_union;
@@ -20,7 +20,7 @@ use claimnav_map::{AreaId, SemanticMap, Vec2, robot};
 use claimnav_sim::{Command, Pose2, World};
 use serde::Serialize;
 
-use crate::closed_loop::{RunConfig, RunError, act, prepare};
+use crate::closed_loop::{RunConfig, RunError, act, neighbour_walls, prepare};
 use crate::result::{Histogram, Method, Spread, Stats};
 use crate::waits::{AreaWait, ByCause, WaitLog, cause};
 
@@ -435,12 +435,8 @@ pub fn run_lifelong_observed(
                 };
                 let here = Vec2::new(p.step.state[0], p.step.state[1]);
                 measured_now[i] = here;
-                p.step.leaders = fleet
-                    .claims()
-                    .leaders(fleet.ctx(), i)
-                    .into_iter()
-                    .map(|l| leader_wall(here, measured_before[l]))
-                    .collect();
+                p.step.leaders =
+                    neighbour_walls(fleet.ctx(), fleet.claims(), i, here, &measured_before);
                 let started = Instant::now();
                 let out = mpcs[i].step(&p.input())?;
                 if out.subproblems > 0 {

@@ -52,6 +52,19 @@ pub struct CoordinatorConfig {
 /// draws it ([`instance::draw_feasible`]).
 pub fn build_setup(cfg: &CoordinatorConfig, epoch: Epoch) -> Result<(SemanticMap, Setup)> {
     let map = SemanticMap::from_toml_str(&cfg.map_toml, &cfg.map_source)?;
+    let sharing = cfg.claims.sharing && cfg.method == Method::Claim;
+    if let Some(a) = map.areas.iter().find(|a| a.capacity > 1)
+        && sharing
+    {
+        // Robots holding such an area together keep apart by each other's positions, which
+        // the in-process runner gives every controller and the wire does not carry yet.
+        return Err(Error::Argument(format!(
+            "{}:{}: area \"{}\" has capacity = {}: areas with room for several robots are driven \
+             in process (`claimnav sim`, `claimnav bench`); over processes run with `--sharing off` \
+             (every area held by one robot at a time)",
+            cfg.map_source, a.line, a.name, a.capacity
+        )));
+    }
     let tasks = match &cfg.lifelong {
         Some(plan) => lifelong_starts(&map, cfg, plan)?,
         None => drawn_tasks(&map, cfg)?,
@@ -66,7 +79,7 @@ pub fn build_setup(cfg: &CoordinatorConfig, epoch: Epoch) -> Result<(SemanticMap
         tasks,
         dt_control_s: cfg.dt_control_s,
         max_time_s: cfg.max_time_s,
-        sharing: cfg.claims.sharing && cfg.method == Method::Claim,
+        sharing,
         lifelong: cfg.lifelong.is_some(),
     };
     Ok((map, setup))
@@ -982,6 +995,39 @@ mod tests {
             route_version: 0,
             epoch: claimnav_protocol::msg::Epoch { run: 1, restart: 0 },
         }
+    }
+
+    /// A map with an area for several robots is refused over processes with sharing on (the
+    /// error names the file, the line and the area), and runs with sharing off.
+    #[test]
+    fn an_area_with_room_for_several_is_refused_over_processes_unless_sharing_is_off() {
+        let cfg = |sharing| CoordinatorConfig {
+            transport: Transport::default(),
+            fleet: "test".into(),
+            map_toml: include_str!("../../tests/maps/capacity.toml").into(),
+            map_source: "capacity.toml".into(),
+            robots: 2,
+            seed: 24,
+            method: Method::Claim,
+            max_time_s: 60.0,
+            dt_control_s: 0.2,
+            claims: ClaimParams {
+                sharing,
+                ..ClaimParams::default()
+            },
+            lifelong: None,
+            realtime: false,
+        };
+        let epoch = Epoch { run: 1, restart: 0 };
+        let e = build_setup(&cfg(true), epoch).unwrap_err().to_string();
+        assert!(
+            e.contains("capacity.toml:")
+                && e.contains("area \"W\" has capacity = 3")
+                && e.contains("--sharing off"),
+            "{e}"
+        );
+        let (_, setup) = build_setup(&cfg(false), epoch).unwrap();
+        assert!(!setup.sharing);
     }
 
     /// A fresh coordinator keeps its run; a restarted one takes the robots' run with the next
