@@ -22,11 +22,12 @@ echo
 echo "### Exhaustive: every start/goal combination, every interleaving"
 echo
 header
-for m in t_junction dead_end two_lane single_lane split_junction; do
+for m in t_junction dead_end two_lane single_lane capacity split_junction; do
   for r in 2 3 4; do
     row "$m" --map "tests/maps/$m.toml" --robots "$r" --exhaustive
   done
 done
+row capacity --map tests/maps/capacity.toml --robots 3 --exhaustive --sharing off
 row s1 --scenario s1 --robots 2 --exhaustive
 row s1 --scenario s1 --robots 3 --exhaustive
 row "s1 (stations)" --scenario s1 --robots 4 --exhaustive --stations-only
