@@ -62,6 +62,10 @@ mod tests {
                 robot: 1,
                 heard: Some((39, [2.5, -1.0])),
             }),
+            co_holders: vec![crate::msg::Leader {
+                robot: 3,
+                heard: None,
+            }],
             route_version: 2,
             decision: 1,
         };

@@ -18,4 +18,4 @@ pub mod ros;
 pub mod task_api;
 
 /// Bumped on any incompatible change of a message or a key; sent in [`msg::Hello`].
-pub const PROTOCOL_VERSION: u16 = 8;
+pub const PROTOCOL_VERSION: u16 = 9;

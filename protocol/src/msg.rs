@@ -364,8 +364,11 @@ impl Route {
     }
 }
 
+/// Most robots a [`Grant`] may name as its holder's co-holders (an area holds at most 16).
+pub const GRANT_MAX_CO_HOLDERS: usize = 64;
+
 /// The coordinator's grant to one robot: it may drive in `route[k..=held_to]`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Grant {
     pub epoch: Epoch,
     /// Increases with every grant the coordinator sends this robot in an epoch.
@@ -381,6 +384,10 @@ pub struct Grant {
     /// (same-direction following), and where it was last measured: the robot must keep behind
     /// it, and must not enter that area before it knows where the leader is.
     pub leader: Option<Leader>,
+    /// The robots holding an area with room for several (`capacity`) together with this one,
+    /// each with where it was last measured, as for the leader: the robot keeps off each one's
+    /// disc, and does not move before it knows where each is.
+    pub co_holders: Vec<Leader>,
     /// The version of the route `k` and `held_to` index ([`Route`]; 0: the setup's).
     pub route_version: u32,
     /// The coordinator's state this grant reads: the one after its `decision`-th change in
@@ -391,10 +398,10 @@ pub struct Grant {
     pub decision: u64,
 }
 
-/// The robot a grant's holder follows, and where that robot was measured in the newest of its
-/// [`Progress`] reports the coordinator had decided before this grant's step (`None`: none
-/// yet): in lockstep, the leader's position of the step before. The coordinator passes it on
-/// because agents hear only the coordinator and the sim.
+/// The robot a grant's holder follows (or holds an area for several with), and where that robot
+/// was measured in the newest of its [`Progress`] reports the coordinator had decided before
+/// this grant's step (`None`: none yet): in lockstep, its position of the step before. The
+/// coordinator passes it on because agents hear only the coordinator and the sim.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Leader {
     pub robot: u32,
@@ -403,8 +410,9 @@ pub struct Leader {
 }
 
 impl Grant {
-    /// Refused: decision 0, a holding that ends before the area the robot is in, a leader position that
-    /// is not finite, or a leader that is the robot itself.
+    /// Refused: decision 0, a holding that ends before the area the robot is in, a leader or
+    /// co-holder position that is not finite, the robot itself as its leader or co-holder, a
+    /// co-holder named twice or also as the leader, or more than [`GRANT_MAX_CO_HOLDERS`].
     pub fn validate(&self) -> Result<(), String> {
         if self.decision == 0 {
             return Err(format!(
@@ -417,6 +425,35 @@ impl Grant {
                 "grant of robot {} held to {} before its area {}",
                 self.robot, self.held_to, self.k
             ));
+        }
+        if self.co_holders.len() > GRANT_MAX_CO_HOLDERS {
+            return Err(format!(
+                "grant of robot {} naming {} co-holders (at most {GRANT_MAX_CO_HOLDERS})",
+                self.robot,
+                self.co_holders.len()
+            ));
+        }
+        for (n, c) in self.co_holders.iter().enumerate() {
+            let why = if c.robot == self.robot {
+                Some("itself")
+            } else if self.co_holders[..n].iter().any(|o| o.robot == c.robot) {
+                Some("twice")
+            } else if self.leader.is_some_and(|l| l.robot == c.robot) {
+                Some("its leader")
+            } else if c
+                .heard
+                .is_some_and(|(_, p)| !p.iter().all(|x| x.is_finite()))
+            {
+                Some("at a non-finite position")
+            } else {
+                None
+            };
+            if let Some(why) = why {
+                return Err(format!(
+                    "grant of robot {} naming robot {} a co-holder: {why}",
+                    self.robot, c.robot
+                ));
+            }
         }
         match self.leader {
             Some(l) if l.robot == self.robot => Err(format!(
@@ -784,9 +821,53 @@ mod tests {
             held_to: 2,
             progress_seen: 0,
             leader: None,
+            co_holders: Vec::new(),
             route_version: 0,
             decision: 1,
         };
         assert!(g.validate().unwrap_err().contains("before its area"));
+        // Co-holders: never the robot itself, nobody twice, not its leader, positions finite.
+        let ok = Grant {
+            held_to: 3,
+            co_holders: vec![
+                Leader {
+                    robot: 1,
+                    heard: Some((0, [1.0, 2.0])),
+                },
+                Leader {
+                    robot: 2,
+                    heard: None,
+                },
+            ],
+            ..g.clone()
+        };
+        assert_eq!(ok.validate(), Ok(()));
+        let named = |robot: u32, heard: Option<(u64, [f64; 2])>| {
+            let mut bad = ok.clone();
+            bad.co_holders.push(Leader { robot, heard });
+            bad.validate().unwrap_err()
+        };
+        assert!(named(0, None).contains("robot 0 a co-holder: itself"));
+        assert!(named(1, None).contains("robot 1 a co-holder: twice"));
+        assert!(named(3, Some((0, [f64::NAN, 0.0]))).contains("non-finite"));
+        let led = Grant {
+            leader: Some(Leader {
+                robot: 2,
+                heard: None,
+            }),
+            ..ok.clone()
+        };
+        assert!(
+            led.validate()
+                .unwrap_err()
+                .contains("robot 2 a co-holder: its leader")
+        );
+        let crowd = Grant {
+            co_holders: (1..=65)
+                .map(|robot| Leader { robot, heard: None })
+                .collect(),
+            ..ok
+        };
+        assert!(crowd.validate().unwrap_err().contains("65 co-holders"));
     }
 }
