@@ -30,6 +30,10 @@ fn samples() -> Vec<Vec<u8>> {
             robot: 3,
             heard: Some((10, [1.0, 2.0])),
         }),
+        co_holders: vec![Leader {
+            robot: 1,
+            heard: None,
+        }],
         route_version: 1,
         decision: 1,
     };
@@ -375,6 +379,12 @@ impl Fields {
                         heard: p.rng.bool().then(|| (p.step(now), p.pair())),
                     }),
                 };
+                let co_holders = (0..p.rng.usize(0..3))
+                    .map(|_| Leader {
+                        robot: p.u(n),
+                        heard: p.rng.bool().then(|| (p.step(now), p.pair())),
+                    })
+                    .collect();
                 let g = round_trip(&Grant {
                     epoch: p.epoch(ours),
                     seq: p.step(now),
@@ -384,12 +394,13 @@ impl Fields {
                     held_to: p.u(len),
                     progress_seen: p.step(now),
                     leader,
+                    co_holders,
                     route_version: p.u(2),
                     decision: p.step(now),
                 });
                 let before = format!("{:?}", self.agent);
                 let invalid = g.validate().is_err();
-                let r = self.agent.receive_grant(g);
+                let r = self.agent.receive_grant(g.clone());
                 if invalid && r.is_ok() {
                     panic!("an invalid grant was taken: {g:?}");
                 }
@@ -578,6 +589,7 @@ impl Fields {
                 held_to: p.k,
                 progress_seen: p.seq,
                 leader: None,
+                co_holders: Vec::new(),
                 route_version: p.route_version,
                 decision: 1,
             };

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use crate::error::{Error, Result};
 use claimnav_agent::config::{StepInput, advance_index};
-use claimnav_agent::{Holding, Mpc, MpcParams, MpcStatus, StepDetail, leader_wall};
+use claimnav_agent::{Holding, Mpc, MpcParams, MpcStatus, StepDetail, co_holder_wall, leader_wall};
 use claimnav_map::geometry::disc_in_union;
 use claimnav_map::{AreaId, InterfaceId, SemanticMap, Vec2, robot};
 use claimnav_protocol::PROTOCOL_VERSION;
@@ -652,8 +652,10 @@ impl AgentCore {
     }
 
     /// The newest grant, if it is of the route in hand.
-    fn current_grant(&self) -> Option<Grant> {
-        self.grant.filter(|g| g.route_version == self.route_version)
+    fn current_grant(&self) -> Option<&Grant> {
+        self.grant
+            .as_ref()
+            .filter(|g| g.route_version == self.route_version)
     }
 
     /// The last area the newest grant lets the robot drive in (its own area without one).
@@ -790,24 +792,30 @@ impl AgentCore {
                 self.last()
             ));
         }
-        if let Some(l) = g.leader {
-            let Some(slot) = self.leaders_at.get_mut(l.robot as usize) else {
-                return Err(format!(
-                    "grant naming robot {}, not in this run, its leader",
-                    l.robot
-                ));
-            };
-            // Where the leader was is kept: a newer grant may carry an older word of it.
+        let named = g.leader.iter().map(|l| (l, "its leader"));
+        let named = named.chain(g.co_holders.iter().map(|c| (c, "a co-holder")));
+        if let Some((l, what)) = named
+            .clone()
+            .find(|(l, _)| l.robot as usize >= self.leaders_at.len())
+        {
+            return Err(format!(
+                "grant naming robot {}, not in this run, {what}",
+                l.robot
+            ));
+        }
+        for (l, _) in named {
+            // Where a robot was is kept: a newer grant may carry an older word of it.
+            let slot = &mut self.leaders_at[l.robot as usize];
             if let Some(heard) = l.heard
                 && slot.is_none_or(|old| heard.0 >= old.0)
             {
                 *slot = Some(heard);
             }
         }
-        if self.grant.is_none_or(|old| g.newer_than(&old)) {
-            self.grant = Some(g);
+        if self.grant.as_ref().is_none_or(|old| g.newer_than(old)) {
             // A new coordinator of the run: earlier ones are not heard from here on.
             self.epoch = g.epoch;
+            self.grant = Some(g);
         }
         Ok(())
     }
@@ -848,12 +856,22 @@ impl AgentCore {
         let held_to = self.held_to();
         // Following: keep behind the leader where it was last heard of; without word of it,
         // stay out of the area we share with it (the last one we hold), or stop if inside.
-        let leader = self.current_grant().and_then(|g| g.leader).map(|l| l.robot);
-        let leader_at = leader.and_then(|l| {
+        let at = |l: u32| {
             let (_, p) = (*self.leaders_at.get(l as usize)?)?;
             Some(Vec2::new(p[0], p[1]))
-        });
+        };
+        let leader = self.current_grant().and_then(|g| g.leader).map(|l| l.robot);
+        let leader_at = leader.and_then(at);
+        // Robots holding an area for several with this one: keep off each one's disc; without
+        // word of one of them, stop (it knows where this robot is and keeps off it).
+        let co_holders: Option<Vec<Vec2>> = self
+            .current_grant()
+            .map_or(&[][..], |g| g.co_holders.as_slice())
+            .iter()
+            .map(|c| at(c.robot))
+            .collect();
         let (drive_to, held_back) = match (leader, leader_at) {
+            _ if co_holders.is_none() => (held_to, true),
             (Some(_), None) if held_to > self.k => (held_to - 1, false),
             (Some(_), None) => (held_to, true),
             _ => (held_to, false),
@@ -903,6 +921,12 @@ impl AgentCore {
             step.leaders = leader_at
                 .map(|l| leader_wall(here, l))
                 .into_iter()
+                .chain(
+                    co_holders
+                        .iter()
+                        .flatten()
+                        .map(|&c| co_holder_wall(here, c)),
+                )
                 .collect();
             let mpc_started = Instant::now();
             let out = self.mpc.step(&step.input())?;
@@ -1032,6 +1056,7 @@ mod tests {
             held_to,
             progress_seen: 0,
             leader: None,
+            co_holders: Vec::new(),
             route_version: 0,
             decision: 1,
         }

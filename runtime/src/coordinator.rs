@@ -48,23 +48,34 @@ pub struct CoordinatorConfig {
     pub realtime: bool,
 }
 
+/// Refuses a map with an area for several robots, shared (`sharing`), at wall-clock pace
+/// (`realtime`), naming the file, the line and the area. In lockstep every robot is told the
+/// same decision, and each grant names its co-holders where they were the step before; at
+/// wall-clock pace each is told a decision of its own, which has not been checked for such
+/// areas yet. `claimnav run` calls it before starting any process.
+pub fn refuse_unmeasured_sharing(
+    map: &SemanticMap,
+    map_source: &str,
+    sharing: bool,
+    realtime: bool,
+) -> Result<()> {
+    match map.areas.iter().find(|a| a.capacity > 1) {
+        Some(a) if sharing && realtime => Err(Error::Argument(format!(
+            "{map_source}:{}: area \"{}\" has capacity = {}: areas with room for several robots are \
+             driven in process or over processes in lockstep (without `--realtime` or `--ros`); at \
+             wall-clock pace run with `--sharing off` (every area held by one robot at a time)",
+            a.line, a.name, a.capacity
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// Builds the run's setup: the map, and the instance drawn exactly as the in-process runner
 /// draws it ([`instance::draw_feasible`]).
 pub fn build_setup(cfg: &CoordinatorConfig, epoch: Epoch) -> Result<(SemanticMap, Setup)> {
     let map = SemanticMap::from_toml_str(&cfg.map_toml, &cfg.map_source)?;
     let sharing = cfg.claims.sharing && cfg.method == Method::Claim;
-    if let Some(a) = map.areas.iter().find(|a| a.capacity > 1)
-        && sharing
-    {
-        // Robots holding such an area together keep apart by each other's positions, which
-        // the in-process runner gives every controller and the wire does not carry yet.
-        return Err(Error::Argument(format!(
-            "{}:{}: area \"{}\" has capacity = {}: areas with room for several robots are driven \
-             in process (`claimnav sim`, `claimnav bench`); over processes run with `--sharing off` \
-             (every area held by one robot at a time)",
-            cfg.map_source, a.line, a.name, a.capacity
-        )));
-    }
+    refuse_unmeasured_sharing(&map, &cfg.map_source, sharing, cfg.realtime)?;
     let tasks = match &cfg.lifelong {
         Some(plan) => lifelong_starts(&map, cfg, plan)?,
         None => drawn_tasks(&map, cfg)?,
@@ -261,16 +272,24 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                      step: u64,
                      p: &Progress| {
         let i = p.robot as usize;
-        let (k, held_to, leader) = match method {
-            Method::Claim => (
-                claims.k(i),
-                claims.held_to(i),
-                claims.leaders(ctx, i).first().map(|&l| Leader {
+        let (k, held_to, leader, co_holders) = match method {
+            Method::Claim => {
+                let leader = claims.leaders(ctx, i).first().map(|&l| Leader {
                     robot: l as u32,
                     heard: heard[l],
-                }),
-            ),
-            Method::Never => (k_never[i], last[i], None),
+                });
+                let co_holders = claims
+                    .co_holders(ctx, i)
+                    .into_iter()
+                    .filter(|&c| leader.is_none_or(|l| l.robot as usize != c))
+                    .map(|c| Leader {
+                        robot: c as u32,
+                        heard: heard[c],
+                    })
+                    .collect();
+                (claims.k(i), claims.held_to(i), leader, co_holders)
+            }
+            Method::Never => (k_never[i], last[i], None, Vec::new()),
         };
         Grant {
             epoch: epoch.get(),
@@ -281,6 +300,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             held_to: held_to as u32,
             progress_seen: p.seq,
             leader,
+            co_holders,
             route_version,
             decision,
         }
@@ -432,7 +452,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     false => p.step < next_step,
                 };
                 if answered {
-                    let g = match last_grant[i].filter(|g| g.step >= p.step) {
+                    let g = match last_grant[i].clone().filter(|g| g.step >= p.step) {
                         // The agent did not get our answer, or this is an older report come
                         // late: the last answer again (a new grant for a report come late
                         // would leave the one the agent waits for unsent for good, a gap in
@@ -445,7 +465,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                             let (v, cx, cl) = deciding(life.as_ref(), &ctx, claims, i);
                             let g = grant_now(v, decision.max(1), cx, &heard, cl, &k_never, &last, grant_seq[i], p.step, &p);
                             let g = told_share(cfg.realtime, &map, g, cx, &last_grant, |l| deciding(life.as_ref(), &ctx, claims, l).0);
-                            last_grant[i] = Some(g);
+                            last_grant[i] = Some(g.clone());
                             g
                         }
                         None => continue,
@@ -707,7 +727,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 let g = told_share(cfg.realtime, &map, g, cx, &last_grant, |l| {
                     deciding(life.as_ref(), &ctx, claims, l).0
                 });
-                last_grant[i] = Some(g);
+                last_grant[i] = Some(g.clone());
                 tracing::debug!(
                     robot,
                     step = g.step,
@@ -846,8 +866,7 @@ fn told_share(
     }
     let allowed = told
         .get(l)
-        .copied()
-        .flatten()
+        .and_then(Option::as_ref)
         .filter(|lt| lt.route_version == route_version(l))
         .is_some_and(|lt| {
             claimnav_map::follow::leads(
@@ -997,11 +1016,12 @@ mod tests {
         }
     }
 
-    /// A map with an area for several robots is refused over processes with sharing on (the
-    /// error names the file, the line and the area), and runs with sharing off.
+    /// A map with an area for several robots is refused at wall-clock pace with sharing on
+    /// (the error names the file, the line and the area), and runs with sharing off or in
+    /// lockstep.
     #[test]
-    fn an_area_with_room_for_several_is_refused_over_processes_unless_sharing_is_off() {
-        let cfg = |sharing| CoordinatorConfig {
+    fn an_area_with_room_for_several_is_refused_at_wall_clock_pace_unless_sharing_is_off() {
+        let cfg = |sharing, realtime| CoordinatorConfig {
             transport: Transport::default(),
             fleet: "test".into(),
             map_toml: include_str!("../../tests/maps/capacity.toml").into(),
@@ -1016,18 +1036,22 @@ mod tests {
                 ..ClaimParams::default()
             },
             lifelong: None,
-            realtime: false,
+            realtime,
         };
         let epoch = Epoch { run: 1, restart: 0 };
-        let e = build_setup(&cfg(true), epoch).unwrap_err().to_string();
+        let e = build_setup(&cfg(true, true), epoch)
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("capacity.toml:")
                 && e.contains("area \"W\" has capacity = 3")
                 && e.contains("--sharing off"),
             "{e}"
         );
-        let (_, setup) = build_setup(&cfg(false), epoch).unwrap();
+        let (_, setup) = build_setup(&cfg(false, true), epoch).unwrap();
         assert!(!setup.sharing);
+        let (_, setup) = build_setup(&cfg(true, false), epoch).unwrap();
+        assert!(setup.sharing);
     }
 
     /// A fresh coordinator keeps its run; a restarted one takes the robots' run with the next

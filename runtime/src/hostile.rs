@@ -63,6 +63,7 @@ pub async fn run(
                     held_to: 10_000,
                     progress_seen: 0,
                     leader: None,
+                    co_holders: Vec::new(),
                     route_version: 0,
                     decision: 1,
                 };
@@ -81,6 +82,7 @@ pub async fn run(
                     held_to: 10_000,
                     progress_seen: 0,
                     leader: None,
+                    co_holders: Vec::new(),
                     route_version: 0,
                     decision: 1,
                 };

@@ -421,7 +421,7 @@ async fn forge(
                     if last <= g.held_to {
                         continue;
                     }
-                    let f = Grant { seq: g.seq + 1_000, held_to: last, progress_seen: FORGED_PROGRESS_SEEN, ..*g };
+                    let f = Grant { seq: g.seq + 1_000, held_to: last, progress_seen: FORGED_PROGRESS_SEEN, ..g.clone() };
                     h.forged_held.insert((r, g.route_version), last);
                     if bus.put(&keys.robot(r, RobotTopic::Grant), &f).await.is_ok() {
                         grants += 1;

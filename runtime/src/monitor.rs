@@ -4,8 +4,9 @@
 //!   areas at once (an area's exclusive set: itself, its sub- and super-areas, its single-robot
 //!   zone) — unless one follows the other through that one area, as the run's sharing rule
 //!   allows ([`claimnav_map::follow::leads`]: the area allows it, the leader is in it and holds
-//!   past it, both pass it the same way) and no third robot holds it; such decisions are
-//!   counted as **shared holds** — and
+//!   past it, both pass it the same way) and no third robot holds it, or the area has room for
+//!   several (`capacity`) and no more hold it than that, none passing another head-on
+//!   ([`claimnav_map::follow::head_on`]); such decisions are counted as **shared holds** — and
 //! - each **physical overlap**: at a control step, two robots' discs overlapping (the step's
 //!   poses brought to one moment: at wall-clock pace each robot is observed at its own tick).
 //!
@@ -268,7 +269,10 @@ impl Replay {
     fn hear(&mut self, g: Grant) {
         let i = g.robot as usize;
         let key = (g.epoch.restart, g.seq);
-        if self.cur[i].is_some_and(|c| key <= (c.epoch.restart, c.seq)) {
+        if self.cur[i]
+            .as_ref()
+            .is_some_and(|c| key <= (c.epoch.restart, c.seq))
+        {
             return;
         }
         if self.waiting[i].insert(key, g).is_none() {
@@ -280,14 +284,15 @@ impl Replay {
     /// (the next `seq`, or the first of a later restart: a new coordinator counts from 1).
     fn head(&self, i: usize) -> Option<&Grant> {
         let (&(restart, seq), g) = self.waiting[i].first_key_value()?;
-        let next = match self.cur[i] {
+        let next = match &self.cur[i] {
             None => seq == 1,
             Some(c) if restart == c.epoch.restart => seq == c.seq + 1,
             Some(c) => restart > c.epoch.restart && seq == 1,
         };
         // A coordinator's decisions only go forward.
-        let forward =
-            self.cur[i].is_none_or(|c| restart > c.epoch.restart || g.decision >= c.decision);
+        let forward = self.cur[i]
+            .as_ref()
+            .is_none_or(|c| restart > c.epoch.restart || g.decision >= c.decision);
         (next && forward).then_some(g)
     }
 
@@ -345,7 +350,7 @@ impl Replay {
         // Robots whose agent went or came back: held as the replayed state says.
         for i in 0..n {
             if self.live[i] == dead.contains(&(i as u32)) {
-                let g = self.cur[i];
+                let g = self.cur[i].clone();
                 self.set(i, g, map, routes, dead, r);
             }
         }
@@ -373,7 +378,7 @@ impl Replay {
         }
         self.sets[i].clear();
         self.runs[i] = None;
-        self.cur[i] = g;
+        self.cur[i] = g.clone();
         self.live[i] = !dead.contains(&(i as u32));
         let Some(g) = g.filter(|_| self.live[i]) else {
             return;
@@ -414,6 +419,20 @@ impl Replay {
                 follow[t] == area && claimnav_map::follow::leads(map, lead, *k, *h, follow, t)
             })
         };
+        // Whether robots `a` and `b`, both holding `area`, pass it head-on (one leaving it into
+        // the area the other comes from).
+        let head_on = |a: usize, b: usize, area: AreaId| {
+            let (Some((ra, ka, ha)), Some((rb, kb, hb))) = (&self.runs[a], &self.runs[b]) else {
+                return true;
+            };
+            let (Some(ta), Some(tb)) = (
+                (*ka..=*ha).find(|&t| ra[t] == area),
+                (*kb..=*hb).find(|&t| rb[t] == area),
+            ) else {
+                return true;
+            };
+            claimnav_map::follow::head_on(ra, ta, rb, tb)
+        };
         let mut shared = false;
         for &a in changed {
             let mut others: Vec<usize> = self.sets[a]
@@ -425,20 +444,34 @@ impl Replay {
             others.dedup();
             for b in others {
                 let common = self.sets[a].intersection(&self.sets[b]);
-                let mut areas = common.iter();
-                let first = areas.next();
-                let legal = sharing
-                    && first.is_some_and(|area| {
-                        areas.next().is_none()
-                            && self.holders[area.index()].len() == 2
+                // Shared areas without room for several: one, held by a robot and the one it
+                // leads through it.
+                let mut single = common.iter().filter(|&area| map.area(area).capacity == 1);
+                let followed = match (single.next(), single.next()) {
+                    (None, _) => true,
+                    (Some(area), None) => {
+                        self.holders[area.index()].len() == 2
                             && (leads(a, b, area) || leads(b, a, area))
+                    }
+                    _ => false,
+                };
+                // Areas with room for several: no more holders than room, none passing
+                // another head-on.
+                let roomy = common
+                    .iter()
+                    .filter(|&area| map.area(area).capacity > 1)
+                    .all(|area| {
+                        self.holders[area.index()].len() <= map.area(area).capacity as usize
+                            && !head_on(a, b, area)
                     });
+                let first = common.iter().next();
+                let legal = sharing && first.is_some() && followed && roomy;
                 if legal {
                     shared = true;
                 } else if let Some(area) = first {
                     r.double_grants += 1;
                     if r.examples.len() < 5 {
-                        let step = |i: usize| self.cur[i].map_or(0, |g| g.step);
+                        let step = |i: usize| self.cur[i].as_ref().map_or(0, |g| g.step);
                         r.examples.push(format!(
                             "decision {at} (steps {} and {}): robots {a} and {b} both granted \"{}\"",
                             step(a),
@@ -499,6 +532,7 @@ mod tests {
             held_to,
             progress_seen: 0,
             leader: None,
+            co_holders: Vec::new(),
             route_version: 0,
             decision,
         }
@@ -516,8 +550,8 @@ mod tests {
         ];
         let mut replay = Replay::new(2, map.areas.len());
         let mut r = MonitorReport::default();
-        for &g in grants {
-            replay.hear(g);
+        for g in grants {
+            replay.hear(g.clone());
             replay.run(&map, &routes, &Default::default(), sharing, false, &mut r);
         }
         if flush {
@@ -591,6 +625,58 @@ mod tests {
         assert_eq!(replay(&meet, false, true, false).double_grants, 1);
     }
 
+    /// On the capacity map (two middle cells for two robots each), robots merging into `L1` —
+    /// one from `L0`, one out of the pocket `PN`, both going on to `L2` — are a shared hold; a
+    /// third merging too, two passing `L2` head-on, or the two merging with sharing off are
+    /// double grants.
+    #[test]
+    fn an_area_for_two_is_shared_by_two_merging_and_never_by_three_nor_head_on() {
+        let map = SemanticMap::from_toml_str(
+            include_str!("../../tests/maps/capacity.toml"),
+            "capacity.toml",
+        )
+        .unwrap();
+        let route = |names: &[&str]| -> Vec<AreaId> {
+            names.iter().map(|n| map.area_by_name(n).unwrap()).collect()
+        };
+        let check = |routes: &[Vec<AreaId>], grants: &[Grant], sharing: bool| {
+            let routes: Vec<_> = routes
+                .iter()
+                .map(|r| BTreeMap::from([(0, r.clone())]))
+                .collect();
+            let mut replay = Replay::new(routes.len(), map.areas.len());
+            let mut r = MonitorReport::default();
+            for g in grants {
+                replay.hear(g.clone());
+            }
+            replay.run(&map, &routes, &Default::default(), sharing, true, &mut r);
+            assert_eq!(r.grant_steps_checked, 1);
+            (r.double_grants, r.shared_hold_steps)
+        };
+        let east = route(&["W", "L0", "L1", "L2", "PS"]);
+        let out_of_pocket = route(&["PN", "L1", "L2", "L3", "E"]);
+        let behind = route(&["W", "L0", "L1", "L2", "L3", "E"]);
+        // Robot 0 in L1 holding L2, robot 1 in PN holding L1; robot 2 in L0, holding L1 or not.
+        let routes = [east.clone(), out_of_pocket, behind];
+        let merge = |robot_2_held_to| {
+            [
+                grant(0, 1, 1, 2, 3),
+                grant(1, 1, 1, 0, 1),
+                grant(2, 1, 1, 1, robot_2_held_to),
+            ]
+        };
+        assert_eq!(check(&routes, &merge(1), true), (0, 1));
+        assert_eq!(check(&routes, &merge(1), false).0, 1);
+        assert!(
+            check(&routes, &merge(2), true).0 >= 1,
+            "three in an area for two"
+        );
+        // Robot 1 comes west: in L3 holding L2, where robot 0 (in L1) goes on to PS.
+        let west = route(&["E", "L3", "L2", "L1", "PN"]);
+        let meet = [grant(0, 1, 1, 2, 3), grant(1, 1, 1, 1, 2)];
+        assert_eq!(check(&[east, west], &meet, true), (1, 0));
+    }
+
     /// At wall-clock pace each answer is a decision of its own. Robot 1, behind robot 0 on the
     /// corridor, is told A..=C at decision 3, after robot 0 left C at decision 2; heard in any
     /// order, that is no double grant, and nothing is checked before both robots' next grants
@@ -599,11 +685,16 @@ mod tests {
     #[test]
     fn decisions_are_compared_in_the_coordinators_order_not_the_wires() {
         // Robot 0 in B holding C, then (decision 2) in D; robot 1 in A, then A..=C.
-        let first = [grant(0, 1, 1, 1, 2), grant(1, 1, 1, 0, 0)];
+        let [a, b] = [grant(0, 1, 1, 1, 2), grant(1, 1, 1, 0, 0)];
         let left = grant(0, 2, 2, 3, 3);
         let took = grant(1, 2, 3, 0, 2);
-        let on_time = replay(&[first[0], first[1], left, took], true, false, false);
-        let late = replay(&[first[0], first[1], took, left], true, false, false);
+        let heard = |gs: &[&Grant]| {
+            let mut all = vec![a.clone(), b.clone()];
+            all.extend(gs.iter().map(|&g| g.clone()));
+            all
+        };
+        let on_time = replay(&heard(&[&left, &took]), true, false, false);
+        let late = replay(&heard(&[&took, &left]), true, false, false);
         for r in [&on_time, &late] {
             assert_eq!(r.double_grants, 0, "{:?}", r.examples);
         }
@@ -612,11 +703,11 @@ mod tests {
             (on_time.grant_steps_checked, late.grant_steps_checked),
             (2, 2)
         );
-        let flushed = replay(&[first[0], first[1], took, left], true, false, true);
+        let flushed = replay(&heard(&[&took, &left]), true, false, true);
         assert_eq!((flushed.grant_steps_checked, flushed.double_grants), (3, 0));
         // Robot 0's second grant comes after robot 1 was told C, still holding C: a double grant.
         let stayed = grant(0, 2, 4, 2, 2);
-        let r = replay(&[first[0], first[1], took, stayed], true, false, true);
+        let r = replay(&heard(&[&took, &stayed]), true, false, true);
         // Found at decision 3 and again at 4, where robot 0 is told C while robot 1 holds it.
         assert_eq!(r.double_grants, 2, "{:?}", r.examples);
         assert!(r.examples[0].contains("decision 3"), "{:?}", r.examples);

@@ -344,7 +344,7 @@ pub async fn run(
                             b.later(None, EventKind::Fault, format!("a new coordinator grants (epoch {}): the old one is gone", g.epoch));
                         }
                         b.epoch = Some(b.epoch.map_or(g.epoch, |e| if g.epoch.restart > e.restart { g.epoch } else { e }));
-                        let slot = b.grants[g.robot as usize].entry(g.step).or_insert(g);
+                        let slot = b.grants[g.robot as usize].entry(g.step).or_insert_with(|| g.clone());
                         if g.newer_than(slot) {
                             *slot = g;
                         }

@@ -82,6 +82,12 @@ pub fn run(a: RunArgs) -> Result<ExitCode> {
     if !(a.hostile.is_finite() && a.hostile >= 0.0) {
         bail!("--hostile must be a non-negative rate, not {}", a.hostile);
     }
+    claimnav_runtime::coordinator::refuse_unmeasured_sharing(
+        &src.map,
+        &src.label,
+        fleet.claims.sharing && a.method == crate::args::ProcessMethod::Claim,
+        a.realtime || a.ros,
+    )?;
     let l = launch::Launch {
         exe: std::env::current_exe().context("locating the claimnav binary")?,
         map_args: src.args.clone(),
