@@ -381,27 +381,24 @@ fn a_run_survives_dropped_duplicated_and_reordered_messages() {
     assert!(text(&bad.stderr).contains("drop=1.5"));
 }
 
-/// Same-direction following over processes: on S4 robots follow others (the independent
-/// monitor sees shared holds and accepts them as the sharing rule allows, no double grant),
-/// with and without a fifth of every message dropped; the same run is the in-process run, and
-/// in lockstep the lossy run is too (a follower hears of its leader from the leader's progress,
-/// which is resent until answered, so a lost message delays a step and changes nothing);
-/// with sharing off nothing is shared.
-#[test]
-fn robots_follow_each_other_over_processes_under_message_loss() {
-    let base = reproducible("run", "s4", "3");
-    let clean = run_json(&base);
-    let lossy = run_json(&[&base[..], &["--faults", "drop=0.2,seed=3"]].concat());
+/// `base`, a lockstep `claimnav run` (its first word `run`), clean and with a fifth of every
+/// message dropped: both succeed with shared holds (which the independent monitor accepted as
+/// the sharing rule allows: no double grant), more than `min_dropped` messages were dropped, and
+/// both are the in-process run (`claimnav sim`, the same flags) step for step; with
+/// `--sharing off` the run succeeds with nothing shared. Returns the clean, lossy and off runs.
+fn assert_shared_as_in_process(base: &[&str], min_dropped: u64) -> [serde_json::Value; 3] {
+    let clean = run_json(base);
+    let lossy = run_json(&[base, &["--faults", "drop=0.2,seed=3"]].concat());
     for (v, at) in [(&clean, "clean"), (&lossy, "20 % drop")] {
         assert_success(v, at);
         assert!(
             v["shared_holds"].as_u64().unwrap() > 0,
-            "{at}: nobody followed: {v}"
+            "{at}: no area was shared: {v}"
         );
-        assert_eq!(v["infeasible_solves"], 0, "{at}");
     }
-    assert!(lossy["transport"]["faults_dropped"].as_u64().unwrap() > 100);
-    let sim = run_json(&reproducible("sim", "s4", "3"));
+    assert!(lossy["transport"]["faults_dropped"].as_u64().unwrap() > min_dropped);
+    let sim = run_json(&[&["sim"][..], &base[1..]].concat());
+    assert_eq!(sim["success"], true);
     assert_eq!(
         clean["arrival_s"], sim["arrival_s"],
         "the in-process run, step for step"
@@ -410,9 +407,24 @@ fn robots_follow_each_other_over_processes_under_message_loss() {
         lossy["arrival_s"], clean["arrival_s"],
         "the lossy run, step for step"
     );
-    let off = run_json(&[&base[..], &["--sharing", "off"]].concat());
+    let off = run_json(&[base, &["--sharing", "off"]].concat());
     assert_success(&off, "sharing off");
     assert_eq!(off["shared_holds"], 0);
+    [clean, lossy, off]
+}
+
+/// Same-direction following over processes: on S4 robots follow others (the independent
+/// monitor sees shared holds and accepts them as the sharing rule allows, no double grant),
+/// with and without a fifth of every message dropped; the same run is the in-process run, and
+/// in lockstep the lossy run is too (a follower hears of its leader from the leader's progress,
+/// which is resent until answered, so a lost message delays a step and changes nothing);
+/// with sharing off nothing is shared.
+#[test]
+fn robots_follow_each_other_over_processes_under_message_loss() {
+    let [clean, lossy, _] = assert_shared_as_in_process(&reproducible("run", "s4", "3"), 100);
+    for v in [&clean, &lossy] {
+        assert_eq!(v["infeasible_solves"], 0, "{v}");
+    }
     // At wall-clock pace robots are told at decisions of their own: a follower is told the
     // shared area only once its leader was told what makes the share allowed, so the monitor,
     // which compares what was told, sees shares and no double grant, under loss too.
@@ -431,6 +443,49 @@ fn robots_follow_each_other_over_processes_under_message_loss() {
         wall["shared_holds"].as_u64().unwrap() > 0,
         "nobody followed: {wall}"
     );
+}
+
+/// Areas with room for several robots over processes, in lockstep: on the capacity map robot 0
+/// comes down the corridor from the hall and robot 1 out of the north pocket, and they hold a
+/// two-robot cell together, each keeping off the other where the grant says it was (grants name
+/// their co-holders). The independent monitor sees shared holds and no double grant, nobody
+/// touches anybody, and the run is the in-process run step for step, with a fifth of every
+/// message dropped too; with sharing off nothing is shared and robot 0 is home later. At
+/// wall-clock pace such a map with sharing on is refused before any process starts, naming the
+/// file, the line and the area, and runs with sharing off.
+#[test]
+fn robots_hold_an_area_with_room_for_two_together_over_processes() {
+    let base = [
+        "run",
+        "--map",
+        "tests/maps/capacity.toml",
+        "--robots",
+        "2",
+        "--seed",
+        "24",
+        "--mpc-time-cap-s",
+        "30",
+    ];
+    let [clean, _, off] = assert_shared_as_in_process(&base, 50);
+    let robot_0 = |v: &serde_json::Value| v["arrival_s"][0].as_f64().unwrap();
+    assert!(
+        robot_0(&clean) < robot_0(&off),
+        "robot 0 home in {} s shared against {} s off",
+        robot_0(&clean),
+        robot_0(&off)
+    );
+    let wall = claimnav(&[&base[..], &["--realtime"]].concat());
+    let err = text(&wall.stderr);
+    assert_eq!(wall.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("capacity.toml:")
+            && err.contains("area \"W\" has capacity = 3")
+            && err.contains("--sharing off"),
+        "{err}"
+    );
+    let wall_off = run_json(&[&base[..], &["--realtime", "--sharing", "off"]].concat());
+    assert_success(&wall_off, "wall clock, sharing off");
+    assert_eq!(wall_off["shared_holds"], 0);
 }
 
 /// The safety monitor sees what it must: nothing under the claim policy, and the overlapping
