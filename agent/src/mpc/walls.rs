@@ -67,9 +67,15 @@ pub const FOLLOW_MARGIN_M: f64 = claimnav_map::robot::FOOTPRINT_MARGIN_M;
 /// (speeds are never negative), so a plan that keeps off where the leader is now keeps off the
 /// leader: a stale position is only more cautious.
 pub fn leader_wall(follower: Vec2, leader: Vec2) -> Wall {
+    widened_disc_wall(follower, leader, FOLLOW_MARGIN_M)
+}
+
+/// The disc of the robot at `other`, widened by `margin_m` but never so far that the robot at
+/// `me` is already inside it (nor narrower than the disc itself).
+fn widened_disc_wall(me: Vec2, other: Vec2, margin_m: f64) -> Wall {
     let r = claimnav_map::robot::RADIUS_M;
-    let now = follower.distance(leader) - r - 0.005;
-    disc_wall(leader, (r + FOLLOW_MARGIN_M).min(now).max(r))
+    let now = me.distance(other) - r - 0.005;
+    disc_wall(other, (r + margin_m).min(now).max(r))
 }
 
 /// How much further than touching a robot keeps from one it holds an area with room for
@@ -84,9 +90,7 @@ pub const CO_HOLDER_MARGIN_M: f64 = 0.07;
 /// of its way through such an area (the reference path, `config::KEEP_RIGHT_M`) and plans, every
 /// control period, around where the other was last measured.
 pub fn co_holder_wall(me: Vec2, other: Vec2) -> Wall {
-    let r = claimnav_map::robot::RADIUS_M;
-    let now = me.distance(other) - r - 0.005;
-    disc_wall(other, (r + CO_HOLDER_MARGIN_M).min(now).max(r))
+    widened_disc_wall(me, other, CO_HOLDER_MARGIN_M)
 }
 
 /// The wall a stopped robot at `c` makes for others: the octagon around its disc of radius `r`.

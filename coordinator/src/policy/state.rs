@@ -91,17 +91,7 @@ impl Claims {
             for &a in &ctx.table.route(i)[k[i]..=held_to[i]] {
                 if let Some(j) = ctx.map.exclusive_set(a).iter().find_map(|b| {
                     if ctx.capacity(b) > 1 {
-                        // Room for `capacity` holders: one more than that never fits.
-                        // Room for `capacity` holders, none passing another head-on.
-                        let others: Vec<u32> =
-                            c.guests_of(b).filter(|&g| g as usize != i).collect();
-                        return others
-                            .iter()
-                            .copied()
-                            .find(|&g| c.head_on(ctx, i, g as usize, b))
-                            .or_else(|| {
-                                (others.len() >= ctx.capacity(b) as usize).then(|| others[0])
-                            });
+                        return c.crowding(ctx, i, b);
                     }
                     let (o, f) = (c.owner[b.index()], c.follower[b.index()]);
                     // A third holder never fits; a second only as a follower (checked below).
@@ -277,13 +267,8 @@ impl Claims {
     #[inline]
     pub(super) fn claimable(&self, ctx: &Ctx<'_>, i: usize, area: AreaId) -> bool {
         ctx.map.exclusive_set(area).iter().all(|a| {
-            let room = ctx.capacity(a) as usize;
-            if room > 1 {
-                return self.guests_of(a).any(|g| g as usize == i)
-                    || (self.guests_of(a).count() < room
-                        && self
-                            .guests_of(a)
-                            .all(|g| !self.head_on(ctx, i, g as usize, a)));
+            if ctx.capacity(a) > 1 {
+                return self.crowding(ctx, i, a).is_none();
             }
             self.owner[a.index()].is_none_or(|o| o as usize == i)
                 && self.follower[a.index()].is_none_or(|o| o as usize == i)
@@ -335,6 +320,20 @@ impl Claims {
             ctx.table.route(j),
             t,
         )
+    }
+
+    /// In area `a` with room for several ([`Ctx::capacity`]), a holder that keeps robot `i`
+    /// out: one it would pass head-on, or any when there is no room left. `None` when `i` fits
+    /// (or holds it already).
+    fn crowding(&self, ctx: &Ctx<'_>, i: usize, a: AreaId) -> Option<u32> {
+        if self.guests_of(a).any(|g| g as usize == i) {
+            return None;
+        }
+        let head_on = self
+            .guests_of(a)
+            .find(|&g| self.head_on(ctx, i, g as usize, a));
+        let full = self.guests_of(a).count() >= ctx.capacity(a) as usize;
+        head_on.or_else(|| self.guests_of(a).next().filter(|_| full))
     }
 
     /// Whether robots `i` and `j` pass area `a` (next in `i`'s run from where it is, held by
