@@ -287,12 +287,14 @@ impl ClaimAhead {
                 short_claims: near.short_claims,
                 claim_lead: near.claim_lead,
                 trap_filters: near.trap_filters,
+                ask_when_waiting: near.ask_when_waiting,
                 ..params
             },
             Self::Far => ClaimParams {
                 short_claims: false,
                 claim_lead: None,
                 trap_filters: true,
+                ask_when_waiting: false,
                 ..params
             },
         }

@@ -229,6 +229,7 @@ pub fn from_processes(map: &SemanticMap, o: &SimOutcome) -> RunResult {
         wait_s: vec![None; o.robots],
         waits: Vec::new(),
         shared_holds: None,
+        nudges: None,
         t_mpc_follower_ms: None,
     }
 }

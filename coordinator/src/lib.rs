@@ -6,6 +6,7 @@
 //! Depends on `claimnav-map` only; must never depend on `agent`, `sim` or a process shell. The
 //! coordinator *process* (Zenoh) is a thin shell around [`policy::update`].
 
+pub mod asking;
 pub mod feasibility;
 pub mod fleet;
 pub mod instance;

@@ -1,6 +1,9 @@
 //! The discrete verifier: robots advance area by area; a robot may cross into its next area only
 //! if it holds it; claims are recomputed after every crossing; an adversary picks which robot
-//! moves next (robots have arbitrary, changing speeds).
+//! moves next (robots have arbitrary, changing speeds) and, with
+//! [`ClaimParams::ask_when_waiting`], which robot that holds nothing ahead of its area asks for
+//! more with the full search ([`policy::nudge`]) at any moment (the closed loop asks once such a
+//! robot has stood at its exit for a while: when depends on speeds the model leaves free).
 //!
 //! - [`explore`] visits *every* reachable state of one instance (breadth-first, so the trace to a
 //!   violation is a shortest one) and reports any safety violation (an area, counting sub-/
@@ -28,13 +31,53 @@ pub enum ViolationKind {
     Deadlock,
 }
 
-/// One step of a trace: which robot crossed into which area, and what everybody holds after the
-/// claim update that followed.
+/// One step of a trace: which robot crossed into which area (or asked, standing in it), and
+/// what everybody holds after the claim update that followed.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TraceStep {
     pub robot: usize,
     pub entered: String,
+    /// The robot did not cross: it asked for more ([`policy::nudge`]) and was granted it.
+    pub asked: bool,
     pub holdings: Vec<Vec<String>>,
+}
+
+/// One move of the adversary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Move {
+    /// The robot crosses into its next area (it holds it).
+    Cross(usize),
+    /// The robot, holding nothing ahead of its area, asks with the full search.
+    Ask(usize),
+}
+
+/// The moves open in `c`: every crossing, then every request.
+fn open_moves(ctx: &Ctx<'_>, c: &Claims) -> Vec<Move> {
+    let n = c.n_robots();
+    let mut out: Vec<Move> = (0..n).filter(|&i| c.can_move(i)).map(Move::Cross).collect();
+    if ctx.params.ask_when_waiting {
+        out.extend(
+            (0..n)
+                .filter(|&i| !c.is_done(ctx, i) && !c.can_move(i))
+                .map(Move::Ask),
+        );
+    }
+    out
+}
+
+/// Applies `m` with the claim update after it: `None` when it changed nothing (a request
+/// refused, a crossing not possible), else the full searches that ran out of budget.
+fn apply(ctx: &Ctx<'_>, c: &mut Claims, m: Move) -> Option<usize> {
+    match m {
+        Move::Cross(i) => {
+            c.cross(ctx, i).ok()?;
+            Some(policy::update(ctx, c).undecided_checks)
+        }
+        Move::Ask(i) => {
+            let mut report = policy::UpdateReport::default();
+            policy::nudge_counted(ctx, c, i, &mut report).then_some(report.undecided_checks)
+        }
+    }
 }
 
 /// A failing instance with the shortest (exhaustive) or the found (random) trace to the failure.
@@ -59,7 +102,7 @@ pub struct RunOutcome {
     /// The policy's full-budget schedule searches that ran out of budget, over every update of
     /// the exploration ([`policy::UpdateReport::undecided_checks`]).
     pub undecided: usize,
-    pub violation: Option<(ViolationKind, String, Vec<usize>)>,
+    pub violation: Option<(ViolationKind, String, Vec<Move>)>,
 }
 
 fn holdings(ctx: &Ctx<'_>, c: &Claims) -> Vec<Vec<String>> {
@@ -123,43 +166,40 @@ pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
         };
     }
     let mut states = vec![init];
-    let mut parent: Vec<(usize, usize)> = vec![(usize::MAX, usize::MAX)];
+    let mut parent: Vec<(usize, Option<Move>)> = vec![(usize::MAX, None)];
     let mut index: HashMap<Vec<(u32, u32)>, usize> = HashMap::new();
     index.insert(states[0].key(), 0);
     let mut head = 0;
     let mut shared_states = usize::from(states[0].shared_areas() > 0);
     while head < states.len() {
         let cur = states[head].clone();
-        for i in 0..cur.n_robots() {
-            if !cur.can_move(i) {
-                continue;
-            }
+        for m in open_moves(ctx, &cur) {
             let mut next = cur.clone();
-            if next.cross(ctx, i).is_err() {
+            let Some(u) = apply(ctx, &mut next, m) else {
                 continue;
-            }
-            undecided += policy::update(ctx, &mut next).undecided_checks;
+            };
+            undecided += u;
             let key = next.key();
             if index.contains_key(&key) {
                 continue;
             }
             let id = states.len();
             index.insert(key, id);
-            parent.push((head, i));
+            parent.push((head, Some(m)));
             shared_states += usize::from(next.shared_areas() > 0);
             if let Some((k, d)) = check_state(ctx, &next) {
-                let mut moves = Vec::new();
+                let mut trace = Vec::new();
                 let mut s = id;
-                while parent[s].0 != usize::MAX {
-                    moves.push(parent[s].1);
-                    s = parent[s].0;
+                while let (p, Some(m)) = parent[s] {
+                    trace.push(m);
+                    s = p;
                 }
-                moves.reverse();
+                trace.reverse();
                 return RunOutcome {
                     states: states.len() + 1,
                     shared_states,
                     undecided,
-                    violation: Some((k, d, moves)),
+                    violation: Some((k, d, trace)),
                 };
             }
             states.push(next);
@@ -199,23 +239,35 @@ pub fn random_run(ctx: &Ctx<'_>, rng: &mut fastrand::Rng) -> RunOutcome {
                 violation: None,
             };
         }
-        let movable: Vec<usize> = (0..c.n_robots()).filter(|&i| c.can_move(i)).collect();
-        let i = movable[rng.usize(..movable.len())];
-        if c.cross(ctx, i).is_err() {
-            // Unreachable: `i` was movable. Report instead of looping.
-            return RunOutcome {
-                states,
-                shared_states,
-                undecided,
-                violation: Some((
-                    ViolationKind::Deadlock,
-                    format!("robot {i} could not cross"),
-                    moves,
-                )),
-            };
-        }
-        moves.push(i);
-        undecided += policy::update(ctx, &mut c).undecided_checks;
+        // A kind of move first (a crossing, a request), then which: every request is a
+        // schedule search, and a refused one changes nothing.
+        let (cross, ask): (Vec<Move>, Vec<Move>) = open_moves(ctx, &c)
+            .into_iter()
+            .partition(|m| matches!(m, Move::Cross(_)));
+        let kind = if ask.is_empty() || (!cross.is_empty() && rng.bool()) {
+            &cross
+        } else {
+            &ask
+        };
+        let m = kind[rng.usize(..kind.len())];
+        let Some(u) = apply(ctx, &mut c, m) else {
+            if let Move::Cross(i) = m {
+                // Unreachable: `i` was movable. Report instead of looping.
+                return RunOutcome {
+                    states,
+                    shared_states,
+                    undecided,
+                    violation: Some((
+                        ViolationKind::Deadlock,
+                        format!("robot {i} could not cross"),
+                        moves,
+                    )),
+                };
+            }
+            continue;
+        };
+        moves.push(m);
+        undecided += u;
         states += 1;
     }
 }
@@ -227,7 +279,7 @@ pub fn counterexample(
     params: ClaimParams,
     kind: ViolationKind,
     detail: String,
-    moves: &[usize],
+    moves: &[Move],
 ) -> Counterexample {
     let ctx = Ctx::new(map, inst.routes.clone(), params);
     let names = |v: &[AreaId]| {
@@ -239,14 +291,15 @@ pub fn counterexample(
     policy::update(&ctx, &mut c);
     let initial_holdings = holdings(&ctx, &c);
     let mut trace = Vec::new();
-    for &i in moves {
-        if c.cross(&ctx, i).is_err() {
+    for &m in moves {
+        if apply(&ctx, &mut c, m).is_none() {
             break;
         }
-        policy::update(&ctx, &mut c);
+        let (Move::Cross(i) | Move::Ask(i)) = m;
         trace.push(TraceStep {
             robot: i,
             entered: map.area(ctx.table.route(i)[c.k(i)]).name.clone(),
+            asked: matches!(m, Move::Ask(_)),
             holdings: holdings(&ctx, &c),
         });
     }

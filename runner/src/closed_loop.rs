@@ -16,8 +16,9 @@ use claimnav_agent::{
     GroupMpc, Holding, Mpc, MpcInput, MpcOutput, MpcParams, MpcStatus, Wall, co_holder_wall,
     disc_wall, leader_wall,
 };
-use claimnav_coordinator::policy::groups_at;
-use claimnav_coordinator::{Blocked, ClaimParams, Claims, Ctx, instance, update};
+use claimnav_coordinator::asking::ExitWaits;
+use claimnav_coordinator::policy::{self, groups_at};
+use claimnav_coordinator::{Blocked, ClaimParams, Claims, Ctx, instance, nudge, update};
 
 use crate::result::{Method, RunResult, Samples, Stats, Unfinished, mean};
 use crate::waits::{WaitLog, cause, waiting_for};
@@ -456,6 +457,10 @@ fn run_drawn(
     // Methods `never` and `joint`: each robot's area index, following its position.
     let mut k_phys = vec![0usize; n];
     let mut waits = WaitLog::new(n);
+    let mut exit_waits = ExitWaits::new(n);
+    // Bumped whenever the claims change: a refused request is not searched again before.
+    let mut claims_version = 0u64;
+    let mut nudges = 0u64;
     let mut shared_holds = 0usize;
     let mut t_mpc_follower: Vec<f64> = Vec::new();
     // Each robot's measured position (its controller's observation) at the previous control
@@ -499,6 +504,35 @@ fn run_drawn(
                     let wait = waiting_for(map, holding, pose.position(), v, cfg.mpc.v_max_mps)
                         .map(|a| (a, cause(&ctx, &claims, i)));
                     waits.observe(map, i, wait, control_dt_s);
+                    let at_exit = claimnav_agent::config::at_closed_exit(
+                        map,
+                        holding,
+                        pose.position(),
+                        v,
+                        cfg.mpc.v_max_mps,
+                    );
+                    exit_waits.observe(i, at_exit, control_dt_s);
+                }
+                if claim_params.ask_when_waiting {
+                    // A robot that has stood at the closed exit of what it holds asks with the
+                    // full search, as in lifelong operation (claimnav_coordinator::asking).
+                    let stuck = |i: usize| {
+                        arrival[i].is_none() && !claims.is_done(&ctx, i) && !claims.can_move(i)
+                    };
+                    for i in exit_waits.asking(stuck) {
+                        if !exit_waits.may_ask(i, claims_version) {
+                            continue;
+                        }
+                        let started = Instant::now();
+                        let granted = nudge(&ctx, &mut claims, i);
+                        claim_time_s[i] += started.elapsed().as_secs_f64();
+                        exit_waits.answered(i, granted, claims_version);
+                        if granted {
+                            claims_version += 1;
+                            nudges += 1;
+                            claim_groups = policy::groups(&ctx, &claims);
+                        }
+                    }
                 }
             }
             for (i, a) in arrival.iter().enumerate() {
@@ -673,6 +707,7 @@ fn run_drawn(
                     break;
                 }
                 claim_groups = update(&ctx, &mut claims).groups;
+                claims_version += 1;
                 claim_time_s[i] += started.elapsed().as_secs_f64();
             }
             if !disc_in_union(
@@ -792,6 +827,7 @@ fn run_drawn(
         wait_s,
         waits,
         shared_holds: cfg.method.uses_claims().then_some(shared_holds),
+        nudges: cfg.method.uses_claims().then_some(nudges),
         recording,
         start_m,
         end_m,

@@ -24,6 +24,7 @@ use crate::closed_loop::{RunConfig, RunError, act, neighbour_walls, prepare};
 use crate::result::{Histogram, Method, Spread, Stats};
 use crate::waits::{AreaWait, ByCause, WaitLog, cause};
 
+use claimnav_coordinator::asking::ExitWaits;
 pub use claimnav_coordinator::lifelong::NUDGE_AFTER_S;
 
 pub use claimnav_coordinator::lifelong::source::{Planned, Tasks};
@@ -260,7 +261,7 @@ pub fn run_lifelong_observed(
         cfg: *rc,
         times: BTreeMap::new(),
     };
-    let mut waited_s = vec![0.0; n];
+    let mut exit_waits = ExitWaits::new(n);
     let mut waits = WaitLog::new(n);
     let mut done_by_robot = vec![0u64; n];
     let mut nudges = 0u64;
@@ -364,7 +365,7 @@ pub fn run_lifelong_observed(
             // A robot that has waited at the end of its claims for NUDGE_AFTER_S asks for its
             // next area with the full schedule search (`policy::nudge`): in a fleet that never
             // drains, the progress fallback (when nobody can move) would never reach it.
-            for (i, waited) in waited_s.iter_mut().enumerate() {
+            for i in 0..n {
                 let (Ok(pose), Ok((v, _))) = (world.pose(i), world.velocity(i)) else {
                     continue;
                 };
@@ -391,17 +392,14 @@ pub fn run_lifelong_observed(
                     v,
                     rc.mpc.v_max_mps,
                 );
-                *waited = if at_exit { *waited + control_dt_s } else { 0.0 };
+                exit_waits.observe(i, at_exit, control_dt_s);
             }
-            // The longest wait first: in robot order the policy already favours low ids.
-            let mut asking: Vec<usize> = (0..n)
-                .filter(|&i| waited_s[i] >= NUDGE_AFTER_S && fleet.stuck(i))
-                .collect();
-            asking.sort_by(|&a, &b| waited_s[b].total_cmp(&waited_s[a]).then(a.cmp(&b)));
-            for i in asking {
-                if fleet.nudge(i) {
-                    nudges += 1;
-                    waited_s[i] = 0.0;
+            for i in exit_waits.asking(|i| fleet.stuck(i)) {
+                let version = fleet.version();
+                if exit_waits.may_ask(i, version) {
+                    let granted = fleet.nudge(i);
+                    exit_waits.answered(i, granted, version);
+                    nudges += u64::from(granted);
                 }
             }
             for i in 0..n {

@@ -295,6 +295,10 @@ pub struct RunResult {
     /// Control steps in which some area was held by two robots at once (one following the
     /// other); `None` where there are no claims or it was not measured.
     pub shared_holds: Option<usize>,
+    /// Requests granted to robots that had waited at the closed exit of what they held
+    /// ([`claimnav_coordinator::asking`]); `None` where there are no claims or it was not
+    /// measured.
+    pub nudges: Option<u64>,
     /// `t_mpc_ms` of the steps in which the robot followed another (its QP kept behind a
     /// leader); `None` when no robot followed.
     pub t_mpc_follower_ms: Option<Stats>,

@@ -14,6 +14,7 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use crate::error::{Error, Result};
+use claimnav_coordinator::asking::ExitWaits;
 use claimnav_coordinator::{Blocked, ClaimParams, Claims, Ctx, instance, update};
 use claimnav_map::{SemanticMap, robot};
 use claimnav_protocol::PROTOCOL_VERSION;
@@ -243,6 +244,20 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
     // The latest step each robot reported, and the step of its last report decided.
     let mut reported: Vec<Option<u64>> = vec![None; n];
     let mut decided_step: Vec<Option<u64>> = vec![None; n];
+    // A one-shot run's robots that stand at the closed exit of what they hold ask with the
+    // full search, as in process (claimnav_coordinator::asking); the claims' version for it.
+    let mut exit_waits = ExitWaits::new(n);
+    let mut ask_version = 0u64;
+    let interfaces: Vec<Vec<claimnav_map::InterfaceId>> = setup
+        .tasks
+        .iter()
+        .map(|t| {
+            t.interfaces
+                .iter()
+                .map(|&f| claimnav_map::InterfaceId(f))
+                .collect()
+        })
+        .collect();
     let mut next_step = 0u64;
     // The coordinator's changes of state this epoch (each grant names the one it reads).
     let mut decision = 0u64;
@@ -363,6 +378,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                         groups = update(&cut, &mut restored).groups;
                         ctx = cut;
                         last[i] = end;
+                        ask_version += 1;
                         let k = restored.k(i);
                         claims = Some(restored);
                         tracing::info!(robot = id, k, "agent back: its route is whole again");
@@ -636,11 +652,13 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             // duties move on once per step.
             let new_step = step >= next_step;
             decision += 1;
+            let mut seen_periods: Vec<(usize, u64)> = Vec::with_capacity(reports.len());
             for (&robot, p) in &reports {
                 let i = robot as usize;
                 let target = (p.k as usize).min(last[i]);
                 let periods = decided_step[i].map_or(1, |d| step.saturating_sub(d).max(1));
                 decided_step[i] = Some(step);
+                seen_periods.push((i, periods));
                 if let Some(l) = life.as_mut() {
                     if !l.current(p) {
                         continue;
@@ -678,6 +696,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                         Ok(Some(c)) => {
                             groups = c.groups;
                             updates += c.updates;
+                            ask_version += 1;
                         }
                         Ok(None) => {}
                         Err(why) => {
@@ -700,6 +719,43 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                 }
                 for st in l.take_statuses() {
                     put_json(&bus, &keys.task_status(st.task_id), &st).await;
+                }
+            }
+            if life.is_none()
+                && setup.method == Method::Claim
+                && cfg.claims.ask_when_waiting
+                && in_time
+            {
+                // The in-process runner's rule on what the robots reported: one that has stood
+                // at the closed exit of what it holds asks with the full search, the longest
+                // wait first. A robot whose agent is gone gets nothing new.
+                for &(i, periods) in &seen_periods {
+                    let p = &reports[&(i as u32)];
+                    let at_exit = crate::lifelong::stands_at_closed_exit(
+                        &map,
+                        ctx.table.route(i),
+                        &interfaces[i],
+                        (claims.k(i), claims.held_to(i)),
+                        p.at_m,
+                        p.v_mps,
+                    );
+                    exit_waits.observe(i, at_exit, periods as f64 * setup.dt_control_s);
+                }
+                let stuck = |i: usize| {
+                    !liveness.dead.contains(&(i as u32))
+                        && !claims.is_done(&ctx, i)
+                        && !claims.can_move(i)
+                };
+                for i in exit_waits.asking(stuck) {
+                    if exit_waits.may_ask(i, ask_version) {
+                        let granted = claimnav_coordinator::nudge(&ctx, claims, i);
+                        exit_waits.answered(i, granted, ask_version);
+                        if granted {
+                            ask_version += 1;
+                            updates += 1;
+                            groups = claimnav_coordinator::policy::groups(&ctx, claims);
+                        }
+                    }
                 }
             }
             step_ms.push(started.elapsed().as_secs_f64() * 1e3);

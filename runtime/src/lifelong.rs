@@ -6,10 +6,9 @@
 use std::collections::VecDeque;
 
 use claimnav_coordinator::ClaimParams;
+use claimnav_coordinator::asking::ExitWaits;
 use claimnav_coordinator::lifelong::source::{Source, Tasks};
-use claimnav_coordinator::lifelong::{
-    Dispatcher, Fleet, NUDGE_AFTER_S, STALL_AFTER_S, TaskSpec, TaskState,
-};
+use claimnav_coordinator::lifelong::{Dispatcher, Fleet, STALL_AFTER_S, TaskSpec, TaskState};
 use claimnav_map::{AreaId, SemanticMap};
 use claimnav_protocol::msg::{LATENCIES_KEPT, LifelongReport, Progress, Route};
 use claimnav_protocol::task_api::{TaskEntry, TaskReply, TaskRequest, TaskStateWord, TaskStatus};
@@ -32,6 +31,32 @@ fn word(s: TaskState) -> TaskStateWord {
     }
 }
 
+/// Whether a robot measured at `at` with speed `v_mps`, holding `route[k..=held_to]`, stands
+/// stopped or braking at the exit of the last area it holds: the in-process runner's rule
+/// (`claimnav_agent::config::at_closed_exit`), on what the robot reported.
+pub(crate) fn stands_at_closed_exit(
+    map: &SemanticMap,
+    route: &[AreaId],
+    interfaces: &[claimnav_map::InterfaceId],
+    (k, held_to): (usize, usize),
+    at: [f64; 2],
+    v_mps: f64,
+) -> bool {
+    let holding = claimnav_agent::Holding {
+        route,
+        interfaces,
+        k,
+        held_to,
+    };
+    claimnav_agent::config::at_closed_exit(
+        map,
+        holding,
+        claimnav_map::Vec2::new(at[0], at[1]),
+        v_mps,
+        claimnav_agent::MpcParams::default().v_max_mps,
+    )
+}
+
 /// The lifelong state of one coordinator.
 pub struct Life<'m> {
     map: &'m SemanticMap,
@@ -49,8 +74,8 @@ pub struct Life<'m> {
     arrived: Vec<bool>,
     /// Where its newest report measured it: (step, `[x_m, y_m]`, speed m/s).
     measured: Vec<Option<(u64, [f64; 2], f64)>>,
-    /// Time spent stopped at the closed exit of what it holds (for a nudge), s.
-    waited_s: Vec<f64>,
+    /// How long each robot has stood at the closed exit of what it holds (for a nudge).
+    exit_waits: ExitWaits,
     gone: Vec<bool>,
     latencies: VecDeque<f64>,
     last_progress_s: f64,
@@ -92,7 +117,7 @@ impl<'m> Life<'m> {
             taken: vec![true; n],
             arrived: vec![false; n],
             measured: vec![None; n],
-            waited_s: vec![0.0; n],
+            exit_waits: ExitWaits::new(n),
             gone: vec![false; n],
             latencies: VecDeque::new(),
             last_progress_s: 0.0,
@@ -181,18 +206,14 @@ impl<'m> Life<'m> {
             return false;
         };
         let (route, interfaces) = self.fleet.route(i);
-        let holding = claimnav_agent::Holding {
+        let c = self.fleet.claims();
+        stands_at_closed_exit(
+            self.map,
             route,
             interfaces,
-            k: self.fleet.claims().k(i),
-            held_to: self.fleet.claims().held_to(i),
-        };
-        claimnav_agent::config::at_closed_exit(
-            self.map,
-            holding,
-            claimnav_map::Vec2::new(at[0], at[1]),
+            (c.k(i), c.held_to(i)),
+            at,
             v_mps,
-            claimnav_agent::MpcParams::default().v_max_mps,
         )
     }
 
@@ -235,28 +256,21 @@ impl<'m> Life<'m> {
             if self.dispatch.task_of(i).is_none() || self.dispatch.is_moving_out(i) {
                 self.figures.idle_steps += 1;
             }
-            self.waited_s[i] = if self.at_closed_exit(i) {
-                self.waited_s[i] + periods * self.dt_s
-            } else {
-                0.0
-            };
+            let at_exit = self.at_closed_exit(i);
+            self.exit_waits.observe(i, at_exit, periods * self.dt_s);
         }
         // The in-process runner's rule (`claimnav_agent::config::at_closed_exit`): a robot that
         // has stood at the closed exit of what it holds for NUDGE_AFTER_S and holds nothing
         // ahead asks with the full search, the longest wait first (in robot order the policy
         // already favours low ids).
-        let mut asking: Vec<usize> = (0..n)
-            .filter(|&i| !self.gone[i] && self.waited_s[i] >= NUDGE_AFTER_S && self.fleet.stuck(i))
-            .collect();
-        asking.sort_by(|&a, &b| {
-            self.waited_s[b]
-                .total_cmp(&self.waited_s[a])
-                .then(a.cmp(&b))
-        });
-        for i in asking {
-            if self.fleet.nudge(i) {
-                self.figures.nudges += 1;
-                self.waited_s[i] = 0.0;
+        let gone = &self.gone;
+        let fleet = &self.fleet;
+        for i in self.exit_waits.asking(|i| !gone[i] && fleet.stuck(i)) {
+            let version = self.fleet.version();
+            if self.exit_waits.may_ask(i, version) {
+                let granted = self.fleet.nudge(i);
+                self.exit_waits.answered(i, granted, version);
+                self.figures.nudges += u64::from(granted);
             }
         }
         if self.dispatch.open() > 0

@@ -30,15 +30,8 @@ pub mod verify;
 
 pub use dispatch::{Change, Dispatcher, Task, TaskRejection, TaskSpec, TaskState, TickReport};
 
-/// How long a robot waits at the end of its claims before it asks with the full schedule
-/// search ([`Fleet::nudge`]), s: the rule of both lifelong runs, in process and over
-/// processes. 0.2 s, one control period at the default 5 Hz: a robot asks as soon as it has
-/// slowed at an exit it may not cross, and a refused request is not searched again until the
-/// fleet's state changes ([`Fleet::version`]). It was 1 s before `e4fc405`; over 16 seeds of S4
-/// the change is within the noise (0.4 points less waiting, 0.7 % fewer tasks:
-/// docs/BENCHMARKS.md, "Kept at `e4fc405`"). When a robot asks changes nothing the verifier
-/// checks: its adversary may nudge any stuck robot at any moment.
-pub const NUDGE_AFTER_S: f64 = 0.2;
+/// How long a robot waits at the end of its claims before it asks ([`Fleet::nudge`]).
+pub use crate::asking::NUDGE_AFTER_S;
 
 /// The claim horizon for non-conflict areas of a lifelong fleet: [`ClaimParams::n_ch`] is
 /// capped at this ([`Fleet::new`]). A non-conflict area is one no other robot's route *known

@@ -299,6 +299,7 @@ fn counterexample(
             TraceStep {
                 robot,
                 entered,
+                asked: matches!(m, Move::Nudge(_)),
                 holdings: holdings(&st),
             }
         })

@@ -136,6 +136,12 @@ pub struct ClaimParams {
     /// decides, which refuses every trap they refuse and lets robots into the many places they
     /// refuse needlessly (on a busy map `T` covers a robot's whole route).
     pub trap_filters: bool,
+    /// A robot that has stood at the closed exit of what it holds for
+    /// [`crate::asking::NUDGE_AFTER_S`] asks for more with the full search ([`nudge`]), in the
+    /// one-shot closed loop and coordinator as in lifelong operation; the verifier's adversary
+    /// may make any robot that holds nothing ahead ask at any moment. Off with
+    /// `--claim-ahead far` (the policy before issue 11). Lifelong fleets always ask.
+    pub ask_when_waiting: bool,
 }
 
 impl Default for ClaimParams {
@@ -150,6 +156,7 @@ impl Default for ClaimParams {
             short_claims: true,
             claim_lead: Some(0),
             trap_filters: false,
+            ask_when_waiting: true,
         }
     }
 }
@@ -341,27 +348,46 @@ pub fn update(ctx: &Ctx<'_>, c: &mut Claims) -> UpdateReport {
     report
 }
 
-/// Offers robot `i` one more area (the one after its claims) with the full schedule-search
-/// budget, as the progress fallback does when nobody can move: granted only if it is free of
-/// others' claims (or may be followed into) and a schedule still exists with it. A robot that
-/// has waited long asks this way, so that in a fleet that never drains (lifelong operation)
-/// some robot's moving on does not keep the fallback from ever reaching it. `true` when
-/// granted (and the policy has run on).
+/// Offers robot `i`, which holds nothing ahead of the area it is in and has waited there, more
+/// with the full schedule-search budget, as the progress fallback does when nobody can move:
+/// through to the nearest place to wait after its claims if every area up to it is free of
+/// others' claims (or may be followed into) and a schedule still exists with it, else the one
+/// area after its claims on the same terms. A robot that has waited long asks this way: in a
+/// fleet that never drains (lifelong operation) some robot's moving on keeps the fallback from
+/// ever reaching it, and in any fleet the partial claims' small search ([`Eval::schedule_ok`])
+/// often cannot show a safe claim that the full one finds (on S3 it halves the waits for an
+/// area nobody holds: docs/BENCHMARKS.md). `true` when granted (and the policy has run on).
+/// The grant is made on the fallback's terms, so it keeps what every grant keeps: nothing held
+/// by more robots than it allows, and a schedule for every robot (the verifiers' adversary may
+/// make any such robot ask at any moment).
 pub fn nudge(ctx: &Ctx<'_>, c: &mut Claims, i: usize) -> bool {
+    nudge_counted(ctx, c, i, &mut UpdateReport::default())
+}
+
+/// [`nudge`], counting its schedule searches (and the updates after a grant) into `report`.
+pub fn nudge_counted(ctx: &Ctx<'_>, c: &mut Claims, i: usize, report: &mut UpdateReport) -> bool {
     if ctx.params.variant != PolicyVariant::Claimnav || i >= c.n_robots() {
         return false;
     }
-    let t = c.held_to[i] + 1;
-    if t > ctx.table.last(i) || !c.claimable_at(ctx, i, t) {
+    let e = c.held_to[i];
+    if e >= ctx.table.last(i) {
         return false;
     }
     let eval = Eval { ctx };
-    let mut report = UpdateReport::default();
-    if !eval.schedule_ok(c, i, t, true, &mut report) {
-        return false;
-    }
-    c.grant(ctx, i, t, &mut report);
-    update(ctx, c);
+    let route = ctx.table.route(i);
+    // The nearest place to wait, if everything up to it can be had: one search.
+    let k_claim = eval.k_claim(c, i);
+    let wait_at = (e + 1..=k_claim).find(|&t| ctx.map.area(route[t]).wait_allowed);
+    let to = match wait_at {
+        Some(w) if eval.schedule_ok(c, i, w, true, report) => w,
+        Some(w) if w == e + 1 => return false,
+        _ if c.claimable_at(ctx, i, e + 1) && eval.schedule_ok(c, i, e + 1, true, report) => e + 1,
+        _ => return false,
+    };
+    c.grant(ctx, i, to, report);
+    let after = update(ctx, c);
+    report.schedule_checks += after.schedule_checks;
+    report.undecided_checks += after.undecided_checks;
     true
 }
 
@@ -508,6 +534,37 @@ mod tests {
 
     /// A restarted coordinator rebuilds the holdings robots report, exactly; and refuses
     /// holdings that overlap or do not fit the routes.
+    #[test]
+    fn a_robot_that_asks_is_granted_through_a_junction_to_the_nearest_place_to_wait() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/s1.toml");
+        let m = SemanticMap::load(path).unwrap();
+        // Robot 0 from W1 east through the junction J (no waiting there) to E2; robot 1 from S1
+        // to the station S3, away from it.
+        let ctx = ctx_for(&m, &[("W1", "E2"), ("S1", "S3")]);
+        let mut c = Claims::new(&ctx);
+        assert_eq!(
+            c.held_to(0),
+            0,
+            "holds only where it stands before any grant"
+        );
+        assert!(nudge(&ctx, &mut c, 0));
+        let held: Vec<&str> = c
+            .held(&ctx, 0)
+            .iter()
+            .map(|a| m.area(*a).name.as_str())
+            .collect();
+        // Through J, at least to E1, the first place after it to wait: never left in J alone.
+        assert!(held.starts_with(&["W1", "J", "E1"]), "{held:?}");
+        // A robot may not be granted what another holds: robot 1, from S1 to W1 through J,
+        // asks once robot 0 holds J and is refused, and nothing changes.
+        let ctx = ctx_for(&m, &[("W1", "E2"), ("S1", "W1")]);
+        let mut c = Claims::new(&ctx);
+        assert!(nudge(&ctx, &mut c, 0));
+        let key = c.key();
+        assert!(!nudge(&ctx, &mut c, 1), "{key:?}");
+        assert_eq!(c.key(), key);
+    }
+
     #[test]
     fn restore_rebuilds_reported_holdings_and_refuses_overlaps() {
         let m = map();

@@ -55,6 +55,48 @@ fn exhaustive_clean(rel: &str, robots: usize) -> verify::VerifyReport {
     r
 }
 
+/// The adversary also makes robots that hold nothing ahead ask with the full search at any
+/// moment (`ClaimParams::ask_when_waiting`, on by default): it reaches states the crossings
+/// alone do not (grants the update's small search did not make), and they are as safe and
+/// deadlock-free.
+#[test]
+fn robots_asking_at_any_moment_reach_more_states_all_safe_and_deadlock_free() {
+    for rel in [
+        "tests/maps/t_junction.toml",
+        "tests/maps/split_junction.toml",
+    ] {
+        let map = load(rel);
+        let run = |ask_when_waiting| {
+            verify::verify_exhaustive(
+                &map,
+                &instance::wait_areas(&map),
+                3,
+                ClaimParams {
+                    ask_when_waiting,
+                    ..ClaimParams::default()
+                },
+                &verify::Progress::default(),
+            )
+        };
+        let (asking, not) = (run(true), run(false));
+        for r in [&asking, &not] {
+            assert_eq!(
+                (r.safety_violations, r.deadlocks),
+                (0, 0),
+                "{rel}: {:?}",
+                r.counterexample
+            );
+        }
+        assert_eq!(asking.instances, not.instances, "{rel}");
+        assert!(
+            asking.states_explored > not.states_explored,
+            "{rel}: asking explored {} states, crossings alone {}",
+            asking.states_explored,
+            not.states_explored
+        );
+    }
+}
+
 #[test]
 fn t_junction_every_instance_and_interleaving_is_safe_and_deadlock_free() {
     for robots in 2..=4 {

@@ -216,7 +216,10 @@ fn only_same_direction_following_may_share_a_cell() {
 /// Progress on S3 does not rest on the schedule search's budget: with a budget of one state
 /// (every search that needs a second state gives up) the policy still completes every
 /// interleaving drawn, and no search of the policy's comes back undecided, as with the default
-/// budget. (On these maps the free-move closure decides every search at its first step.)
+/// budget. (On these maps the free-move closure decides every search at its first step.) A
+/// long-waiting robot's request (`ask_when_waiting`) is optional, as a partial claim is: with
+/// a budget of one it may run out and be refused, so the one-state runs are without requests;
+/// with the default budget, requests on, none runs out either.
 #[test]
 fn progress_on_s3_does_not_rest_on_the_search_budget() {
     let map = load("scenarios/s3.toml");
@@ -234,6 +237,7 @@ fn progress_on_s3_does_not_rest_on_the_search_budget() {
             let params = ClaimParams {
                 budget_states: budget,
                 partial_budget_states: budget.min(64),
+                ask_when_waiting: budget > 1,
                 ..Default::default()
             };
             let ctx = Ctx::new(&map, inst.routes.clone(), params);
