@@ -76,6 +76,13 @@
 //!    before the run, every grant keeps it, and the first move of any schedule is such a single
 //!    step: so some robot always gets one. This is what makes the progress requirement hold for
 //!    every interleaving, not only for most.
+//! 5. **A robot that has waited asks** ([`nudge`], [`crate::asking`]). A robot that has stood at
+//!    the closed exit of what it holds for a control period asks for more with the full
+//!    search, through to the nearest place to wait: the partial claims' small budget often
+//!    cannot show a claim safe that the full search can, and a robot is evaluated again only
+//!    when a crossing touches its route. Granted on the fallback's terms (claimable, a schedule
+//!    with it), so it keeps safety and progress; the verifier's adversary may make any robot
+//!    that holds nothing ahead ask at any moment ([`ClaimParams::ask_when_waiting`]).
 
 use claimnav_map::{AreaId, SemanticMap};
 use serde::Serialize;
