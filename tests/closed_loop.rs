@@ -367,3 +367,47 @@ fn threads_do_not_change_the_run() {
     assert_eq!(one.t_solo_s, three.t_solo_s);
     assert_eq!(one.infeasible_solves, three.infeasible_solves);
 }
+
+/// A robot that has stood at the closed exit of what it holds asks with the full schedule
+/// search (`claimnav_coordinator::asking`): on S3 the partial claims' small search leaves
+/// robots standing for areas nobody holds, and asking lets them go. The same three instances
+/// with asking on and off: every run safe and home, requests granted, and the fleet home
+/// sooner on the sum of their task times (simulated time: the runs are deterministic).
+#[test]
+fn a_robot_that_has_waited_asks_with_the_full_search_and_the_fleet_gets_home_sooner() {
+    let map = scenario("s3");
+    let (mut asked, mut t_asking, mut t_not) = (0, 0.0, 0.0);
+    for seed in 1..=3 {
+        for ask_when_waiting in [true, false] {
+            let mut cfg = RunConfig::new(9, seed);
+            cfg.claims.ask_when_waiting = ask_when_waiting;
+            cfg.mpc.time_cap_s = 30.0; // nothing in the run reads the clock
+            cfg.solo = false;
+            let r = run(&map, &cfg).unwrap();
+            assert!(
+                r.success,
+                "seed {seed}, asking {ask_when_waiting}: {}/{} home",
+                r.robots_done, r.robots
+            );
+            assert_eq!(
+                (r.collisions, r.left_held_areas),
+                (0, 0),
+                "seed {seed}, asking {ask_when_waiting}"
+            );
+            let sum: f64 = r.arrival_s.iter().map(|a| a.unwrap()).sum();
+            let nudges = r.nudges.unwrap();
+            if ask_when_waiting {
+                asked += nudges;
+                t_asking += sum;
+            } else {
+                assert_eq!(nudges, 0, "seed {seed}: asked with asking off");
+                t_not += sum;
+            }
+        }
+    }
+    assert!(asked > 0, "nobody asked in three S3 runs");
+    assert!(
+        t_asking < t_not,
+        "task times {t_asking:.1} s asking against {t_not:.1} s not"
+    );
+}
