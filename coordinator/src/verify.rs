@@ -214,13 +214,17 @@ pub fn explore(ctx: &Ctx<'_>) -> RunOutcome {
     }
 }
 
-/// Follows one interleaving, the next robot to move drawn from those that can.
+/// Follows one interleaving, the next move drawn from those open (a robot that can cross, or,
+/// with [`ClaimParams::ask_when_waiting`], one that holds nothing ahead and asks). A refused
+/// request changes nothing, so the robot does not ask again before the state changes.
 pub fn random_run(ctx: &Ctx<'_>, rng: &mut fastrand::Rng) -> RunOutcome {
     let mut c = Claims::new(ctx);
     let mut undecided = policy::update(ctx, &mut c).undecided_checks;
     let mut moves = Vec::new();
     let mut states = 1;
     let mut shared_states = 0;
+    // Per robot, the state (its count) in which its last request was refused.
+    let mut refused_in: Vec<Option<usize>> = vec![None; c.n_robots()];
     loop {
         shared_states += usize::from(c.shared_areas() > 0);
         if let Some((k, d)) = check_state(ctx, &c) {
@@ -239,35 +243,43 @@ pub fn random_run(ctx: &Ctx<'_>, rng: &mut fastrand::Rng) -> RunOutcome {
                 violation: None,
             };
         }
-        // A kind of move first (a crossing, a request), then which: every request is a
-        // schedule search, and a refused one changes nothing.
-        let (cross, ask): (Vec<Move>, Vec<Move>) = open_moves(ctx, &c)
-            .into_iter()
-            .partition(|m| matches!(m, Move::Cross(_)));
-        let kind = if ask.is_empty() || (!cross.is_empty() && rng.bool()) {
-            &cross
-        } else {
-            &ask
-        };
-        let m = kind[rng.usize(..kind.len())];
-        let Some(u) = apply(ctx, &mut c, m) else {
-            if let Move::Cross(i) = m {
-                // Unreachable: `i` was movable. Report instead of looping.
-                return RunOutcome {
-                    states,
-                    shared_states,
-                    undecided,
-                    violation: Some((
-                        ViolationKind::Deadlock,
-                        format!("robot {i} could not cross"),
-                        moves,
-                    )),
-                };
+        // Moves until one changes the state: a kind first (a crossing, a request), then which.
+        // There is always a crossing (else the check above reports a deadlock), so this ends.
+        let m = loop {
+            let (cross, ask): (Vec<Move>, Vec<Move>) = open_moves(ctx, &c)
+                .into_iter()
+                .filter(|m| !matches!(m, Move::Ask(i) if refused_in[*i] == Some(states)))
+                .partition(|m| matches!(m, Move::Cross(_)));
+            let kind = if ask.is_empty() || (!cross.is_empty() && rng.bool()) {
+                &cross
+            } else {
+                &ask
+            };
+            let m = kind[rng.usize(..kind.len())];
+            match apply(ctx, &mut c, m) {
+                Some(u) => {
+                    undecided += u;
+                    break m;
+                }
+                None => match m {
+                    Move::Ask(i) => refused_in[i] = Some(states),
+                    Move::Cross(i) => {
+                        // Unreachable: `i` was movable. Report instead of looping.
+                        return RunOutcome {
+                            states,
+                            shared_states,
+                            undecided,
+                            violation: Some((
+                                ViolationKind::Deadlock,
+                                format!("robot {i} could not cross"),
+                                moves,
+                            )),
+                        };
+                    }
+                },
             }
-            continue;
         };
         moves.push(m);
-        undecided += u;
         states += 1;
     }
 }
