@@ -721,9 +721,13 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
                     put_json(&bus, &keys.task_status(st.task_id), &st).await;
                 }
             }
+            // In lockstep only: at wall-clock pace a one-shot run does not ask yet, since what
+            // a hundred robots' requests cost the coordinator there is not measured (in process
+            // it is far slower: docs/BENCHMARKS.md, "A hundred robots in process").
             if life.is_none()
                 && setup.method == Method::Claim
                 && cfg.claims.ask_when_waiting
+                && !cfg.realtime
                 && in_time
             {
                 // The in-process runner's rule on what the robots reported: one that has stood
