@@ -501,9 +501,6 @@ fn run_drawn(
                         k: claims.k(i),
                         held_to: claims.held_to(i),
                     };
-                    let wait = waiting_for(map, holding, pose.position(), v, cfg.mpc.v_max_mps)
-                        .map(|a| (a, cause(&ctx, &claims, i)));
-                    waits.observe(map, i, wait, control_dt_s);
                     let at_exit = claimnav_agent::config::at_closed_exit(
                         map,
                         holding,
@@ -533,6 +530,22 @@ fn run_drawn(
                             claim_groups = policy::groups(&ctx, &claims);
                         }
                     }
+                }
+                // Waits are booked on what each robot holds after the requests, as the
+                // recording shows the step: a robot granted more now is not waiting.
+                for i in (0..n).filter(|&i| arrival[i].is_none()) {
+                    let (Ok(pose), Ok((v, _))) = (world.pose(i), world.velocity(i)) else {
+                        continue;
+                    };
+                    let holding = Holding {
+                        route: &routes[i].0,
+                        interfaces: &routes[i].1,
+                        k: claims.k(i),
+                        held_to: claims.held_to(i),
+                    };
+                    let wait = waiting_for(map, holding, pose.position(), v, cfg.mpc.v_max_mps)
+                        .map(|a| (a, cause(&ctx, &claims, i)));
+                    waits.observe(map, i, wait, control_dt_s);
                 }
             }
             for (i, a) in arrival.iter().enumerate() {
