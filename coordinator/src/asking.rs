@@ -17,6 +17,16 @@
 /// docs/BENCHMARKS.md, "Kept at `e4fc405`").
 pub const NUDGE_AFTER_S: f64 = 0.2;
 
+/// The largest one-shot fleet whose robots ask ([`crate::policy::ClaimParams::asks`]). A
+/// request is a schedule search of the whole fleet: up to 40 robots its cost is measured and
+/// verified (S1–S4, xl with 30 and 40 robots: docs/VERIFICATION.md), while a hundred robots
+/// asking made an in-process run of `gen100` take more than 24 minutes instead of about a
+/// minute, and the verifier's random runs there several minutes each, with the progress
+/// fallback's searches running out of budget in the states requests lead to (docs/BENCHMARKS.md,
+/// "A hundred robots in process"). Larger fleets drive on the claims alone, as before issue 11's
+/// requests, until the search is cheap enough at that size.
+pub const ASK_MAX_ROBOTS: usize = 40;
+
 /// Per robot: how long it has stood at the closed exit of what it holds, and the claims'
 /// version at which its last request was refused.
 #[derive(Debug, Clone)]

@@ -55,7 +55,7 @@ pub enum Move {
 fn open_moves(ctx: &Ctx<'_>, c: &Claims) -> Vec<Move> {
     let n = c.n_robots();
     let mut out: Vec<Move> = (0..n).filter(|&i| c.can_move(i)).map(Move::Cross).collect();
-    if ctx.params.ask_when_waiting && ctx.params.variant == policy::PolicyVariant::Claimnav {
+    if ctx.params.asks(n) {
         out.extend(
             (0..n)
                 .filter(|&i| !c.is_done(ctx, i) && !c.can_move(i))

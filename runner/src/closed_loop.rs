@@ -510,7 +510,7 @@ fn run_drawn(
                     );
                     exit_waits.observe(i, at_exit, control_dt_s);
                 }
-                if claim_params.ask_when_waiting {
+                if claim_params.asks(n) {
                     // A robot that has stood at the closed exit of what it holds asks with the
                     // full search, as in lifelong operation (claimnav_coordinator::asking).
                     let stuck = |i: usize| {

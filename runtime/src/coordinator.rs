@@ -726,7 +726,7 @@ async fn coordinate(cfg: CoordinatorConfig) -> Result<CoordinatorReport> {
             // it is far slower: docs/BENCHMARKS.md, "A hundred robots in process").
             if life.is_none()
                 && setup.method == Method::Claim
-                && cfg.claims.ask_when_waiting
+                && cfg.claims.asks(n)
                 && !cfg.realtime
                 && in_time
             {

@@ -147,8 +147,20 @@ pub struct ClaimParams {
     /// [`crate::asking::NUDGE_AFTER_S`] asks for more with the full search ([`nudge`]), in the
     /// one-shot closed loop and coordinator as in lifelong operation; the verifier's adversary
     /// may make any robot that holds nothing ahead ask at any moment. Off with
-    /// `--claim-ahead far` (the policy before issue 11). Lifelong fleets always ask.
+    /// `--claim-ahead far` (the policy before issue 11), and in one-shot fleets of more than
+    /// [`crate::asking::ASK_MAX_ROBOTS`] ([`ClaimParams::asks`]). Lifelong fleets always ask.
     pub ask_when_waiting: bool,
+}
+
+impl ClaimParams {
+    /// Whether the robots of a one-shot fleet of `n_robots` ask when they have waited
+    /// ([`ClaimParams::ask_when_waiting`], in fleets of up to [`crate::asking::ASK_MAX_ROBOTS`];
+    /// only claimnav's policy asks). The closed loops and the verifier's adversary follow it.
+    pub fn asks(&self, n_robots: usize) -> bool {
+        self.ask_when_waiting
+            && self.variant == PolicyVariant::Claimnav
+            && n_robots <= crate::asking::ASK_MAX_ROBOTS
+    }
 }
 
 impl Default for ClaimParams {
@@ -424,6 +436,27 @@ mod tests {
         let ctx = ctx_for(&m, &[("N0", "A03"), ("P0", "N1"), ("A33", "P3")]);
         let c = Claims::new(&ctx);
         assert_eq!(groups(&ctx, &c), vec![vec![0, 1], vec![2]]);
+    }
+
+    #[test]
+    fn robots_ask_in_fleets_up_to_the_measured_size_and_only_under_claimnavs_policy() {
+        let p = ClaimParams::default();
+        let max = crate::asking::ASK_MAX_ROBOTS;
+        assert!(p.asks(1) && p.asks(max));
+        assert!(
+            !p.asks(max + 1),
+            "a larger fleet drives on the claims alone"
+        );
+        let paper = ClaimParams {
+            variant: PolicyVariant::Paper,
+            ..p
+        };
+        assert!(!paper.asks(3), "Algorithm 1 as printed has no requests");
+        let off = ClaimParams {
+            ask_when_waiting: false,
+            ..p
+        };
+        assert!(!off.asks(3));
     }
 
     #[test]
