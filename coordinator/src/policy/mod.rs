@@ -82,7 +82,9 @@
 //!    cannot show a claim safe that the full search can, and a robot is evaluated again only
 //!    when a crossing touches its route. Granted on the fallback's terms (claimable, a schedule
 //!    with it), so it keeps safety and progress; the verifier's adversary may make any robot
-//!    that holds nothing ahead ask at any moment ([`ClaimParams::ask_when_waiting`]).
+//!    that holds nothing ahead ask at any moment ([`ClaimParams::ask_when_waiting`]). One-shot
+//!    fleets of more than [`crate::asking::ASK_MAX_ROBOTS`] do not ask ([`ClaimParams::asks`]):
+//!    a request searches the whole fleet's schedule, which a hundred robots cannot afford.
 
 use claimnav_map::{AreaId, SemanticMap};
 use serde::Serialize;
