@@ -406,6 +406,26 @@ impl StepLog {
     }
 }
 
+/// What robot `i` holds (`claims`) with where it is and how fast it goes, as the waits and
+/// the requests read it; `None` for a robot the world no longer has.
+fn seen<'r>(
+    world: &World,
+    route: &'r (Vec<AreaId>, Vec<InterfaceId>),
+    claims: &Claims,
+    i: usize,
+) -> Option<(Holding<'r>, Vec2, f64)> {
+    let (Ok(pose), Ok((v, _))) = (world.pose(i), world.velocity(i)) else {
+        return None;
+    };
+    let holding = Holding {
+        route: &route.0,
+        interfaces: &route.1,
+        k: claims.k(i),
+        held_to: claims.held_to(i),
+    };
+    Some((holding, pose.position(), v))
+}
+
 /// Runs `drawn` to the end.
 fn run_drawn(
     map: &SemanticMap,
@@ -492,19 +512,13 @@ fn run_drawn(
                     shared_holds += 1;
                 }
                 for i in (0..n).filter(|&i| arrival[i].is_none()) {
-                    let (Ok(pose), Ok((v, _))) = (world.pose(i), world.velocity(i)) else {
+                    let Some((holding, at, v)) = seen(&world, &routes[i], &claims, i) else {
                         continue;
-                    };
-                    let holding = Holding {
-                        route: &routes[i].0,
-                        interfaces: &routes[i].1,
-                        k: claims.k(i),
-                        held_to: claims.held_to(i),
                     };
                     let at_exit = claimnav_agent::config::at_closed_exit(
                         map,
                         holding,
-                        pose.position(),
+                        at,
                         v,
                         cfg.mpc.v_max_mps,
                     );
@@ -534,16 +548,10 @@ fn run_drawn(
                 // Waits are booked on what each robot holds after the requests, as the
                 // recording shows the step: a robot granted more now is not waiting.
                 for i in (0..n).filter(|&i| arrival[i].is_none()) {
-                    let (Ok(pose), Ok((v, _))) = (world.pose(i), world.velocity(i)) else {
+                    let Some((holding, at, v)) = seen(&world, &routes[i], &claims, i) else {
                         continue;
                     };
-                    let holding = Holding {
-                        route: &routes[i].0,
-                        interfaces: &routes[i].1,
-                        k: claims.k(i),
-                        held_to: claims.held_to(i),
-                    };
-                    let wait = waiting_for(map, holding, pose.position(), v, cfg.mpc.v_max_mps)
+                    let wait = waiting_for(map, holding, at, v, cfg.mpc.v_max_mps)
                         .map(|a| (a, cause(&ctx, &claims, i)));
                     waits.observe(map, i, wait, control_dt_s);
                 }
