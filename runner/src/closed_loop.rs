@@ -478,6 +478,8 @@ fn run_drawn(
     let mut k_phys = vec![0usize; n];
     let mut waits = WaitLog::new(n);
     let mut exit_waits = ExitWaits::new(n);
+    // Whether robots that have waited ask: the exits are watched only for them.
+    let asks = claim_params.asks(n);
     // Bumped whenever the claims change: a refused request is not searched again before.
     let mut claims_version = 0u64;
     let mut nudges = 0u64;
@@ -511,22 +513,22 @@ fn run_drawn(
                 if claims.shared_areas() > 0 {
                     shared_holds += 1;
                 }
-                for i in (0..n).filter(|&i| arrival[i].is_none()) {
-                    let Some((holding, at, v)) = seen(&world, &routes[i], &claims, i) else {
-                        continue;
-                    };
-                    let at_exit = claimnav_agent::config::at_closed_exit(
-                        map,
-                        holding,
-                        at,
-                        v,
-                        cfg.mpc.v_max_mps,
-                    );
-                    exit_waits.observe(i, at_exit, control_dt_s);
-                }
-                if claim_params.asks(n) {
+                if asks {
                     // A robot that has stood at the closed exit of what it holds asks with the
                     // full search, as in lifelong operation (claimnav_coordinator::asking).
+                    for i in (0..n).filter(|&i| arrival[i].is_none()) {
+                        let Some((holding, at, v)) = seen(&world, &routes[i], &claims, i) else {
+                            continue;
+                        };
+                        let at_exit = claimnav_agent::config::at_closed_exit(
+                            map,
+                            holding,
+                            at,
+                            v,
+                            cfg.mpc.v_max_mps,
+                        );
+                        exit_waits.observe(i, at_exit, control_dt_s);
+                    }
                     let stuck = |i: usize| {
                         arrival[i].is_none() && !claims.is_done(&ctx, i) && !claims.can_move(i)
                     };
