@@ -389,7 +389,15 @@ async fn forge(
                 Err(_) => break,
             },
             s = subs[1].recv_async() => match s {
-                Ok(s) => if let Ok(p) = decode_sample::<Progress>(&s) { h.hear_progress(p) },
+                Ok(s) => {
+                    // A progress report answers grants its agent heard before it: the grants
+                    // already here are heard first (`select!` takes ready branches in no
+                    // order), else a real grant read late makes its answer look forged.
+                    while let Ok(Some(g)) = subs[0].try_recv() {
+                        if let Ok(g) = decode_sample::<Grant>(&g) { h.hear_grant(g) }
+                    }
+                    if let Ok(p) = decode_sample::<Progress>(&s) { h.hear_progress(p) }
+                }
                 Err(_) => break,
             },
             s = subs[2].recv_async() => match s {
